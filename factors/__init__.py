@@ -1,0 +1,1 @@
+"""GTSAM factors of springgraph (installed as ``springgraph.factors``)."""

@@ -1,0 +1,59 @@
+"""Command-line entry point: ``springgraph <command> ...``.
+
+Every command lives in its own module ``springgraph.cli.cmd_<name>`` exposing
+``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. The
+modules are imported lazily so ``springgraph --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS: dict[str, str] = {
+    "simulate": "simulate a spring-mounted camera rig (mocap truth, optional video)",
+    "evaluate": "compare an estimated trajectory with a reference (APE, RPE, alignment)",
+    "train": "learn the spring model (DFN) from base + camera recordings",
+    "solve": "estimate metric scale, gravity and base/camera trajectories from VO or video",
+    "bench": "run benchmarks (simulation protocol, timing)",
+    "discover": "model-discrepancy workflow: find and add missing physical effects",
+    "demo": "simulate a rig, render a clip, run VO and solve it with the shipped model",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="springgraph",
+        description="Metric, gravity-aligned monocular state estimation on spring-mounted cameras.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_line in COMMANDS.items():
+        p = sub.add_parser(name, help=help_line, description=help_line)
+        p.set_defaults(_command=name)
+        p.set_defaults(_module=f"springgraph.cli.cmd_{name}")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        parser.parse_args(argv or ["--help"])
+        return 0
+    name = argv[0]
+    module = importlib.import_module(f"springgraph.cli.cmd_{name}")
+    sub = argparse.ArgumentParser(prog=f"springgraph {name}", description=COMMANDS[name])
+    module.add_arguments(sub)
+    args = sub.parse_args(argv[1:])
+    from springgraph.errors import SpringgraphError
+
+    try:
+        return int(module.run(args) or 0)
+    except SpringgraphError as exc:
+        print(f"springgraph {name}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

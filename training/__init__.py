@@ -1,0 +1,1 @@
+"""Spring-model (DFN) datasets, model and training (installed as ``springgraph.training``)."""
