@@ -1,0 +1,1 @@
+"""Model-discrepancy workflow: grey-box rig model, residual analysis, effect naming."""
