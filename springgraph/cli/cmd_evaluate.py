@@ -1,0 +1,61 @@
+"""``springgraph evaluate``: APE/RPE of an estimated trajectory against a reference (thin wrapper)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+HELP = "compare an estimated trajectory with a reference (APE, RPE, alignment)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ref", required=True, help="reference trajectory (TUM or EuRoC CSV)")
+    parser.add_argument("--est", required=True, help="estimated trajectory (TUM or EuRoC CSV)")
+    parser.add_argument("--align", choices=["se3", "sim3", "4dof", "none"], default="se3", help="alignment (default se3)")
+    parser.add_argument("--t_max_diff", type=float, default=0.01, help="max stamp difference for matching, s (0.01)")
+    parser.add_argument("--t_offset", type=float, default=0.0, help="offset added to estimate stamps, s (0)")
+    parser.add_argument("--delta", type=float, default=1.0, help="RPE delta (1.0)")
+    parser.add_argument("--delta_unit", choices=["s", "m", "f"], default="s", help="RPE delta unit: s, m (path) or f (frames)")
+    parser.add_argument("--all_pairs", action="store_true", help="RPE over all pairs instead of consecutive ones")
+    parser.add_argument("--save_json", metavar="OUT.json", help="write the result as JSON")
+    parser.add_argument("--plot", metavar="OUT.png", help="write an X-Z / X-Y trajectory plot")
+
+
+def run(args: argparse.Namespace) -> int:
+    from springgraph.atomic import atomic_output_file
+    from springgraph.evaluate import evaluate_files
+
+    result = evaluate_files(
+        args.ref,
+        args.est,
+        align=args.align,
+        t_max_diff=args.t_max_diff,
+        t_offset=args.t_offset,
+        delta=args.delta,
+        delta_unit=args.delta_unit,
+        all_pairs=args.all_pairs,
+    )
+    # Prepare everything before writing, so a failure leaves no output behind.
+    json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.save_json else None
+    png = None
+    if args.plot:
+        from springgraph.plots import render_png, trajectory_figure
+
+        fig = trajectory_figure(
+            {"reference": result.ref_matched, f"estimate ({result.alignment.mode.value})": result.est_aligned},
+            title=f"APE rmse {result.ape.trans.rmse:.4g} m",
+        )
+        png = render_png(fig)
+    with _maybe(atomic_output_file, args.save_json) as tmp_json, _maybe(atomic_output_file, args.plot) as tmp_png:
+        if tmp_json is not None:
+            tmp_json.write_text(json_text, encoding="utf-8")
+        if tmp_png is not None:
+            tmp_png.write_bytes(png)
+    print(result.table())
+    return 0
+
+
+def _maybe(ctx, path):
+    import contextlib
+
+    return ctx(path) if path else contextlib.nullcontext(None)
