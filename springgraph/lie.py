@@ -64,8 +64,9 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     tr = np.trace(R, axis1=-2, axis2=-1)
     cos_t = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos_t)
     w = vee(R - np.swapaxes(R, -1, -2)) / 2.0  # sin(theta) * axis
+    # atan2 of (sin, cos) is well conditioned everywhere (arccos alone loses ~1e-8 near 0 and pi)
+    theta = np.arctan2(np.linalg.norm(w, axis=-1), cos_t)
     sin_t = np.sin(theta)
     out = np.empty(R.shape[:-2] + (3,))
     near_zero = theta < 1e-4

@@ -56,18 +56,19 @@ def so3_exp(phi: Tensor) -> Tensor:
 def so3_log(R: Tensor) -> Tensor:
     """Rotation matrix (..., 3, 3) -> rotation vector (..., 3).
 
-    Uses ``theta / (2 sin theta) * vee(R - R^T)``; accurate for angles up to
-    about pi - 1e-3 (the spring deflections this is used on are far below).
+    Uses ``theta / (2 sin theta) * vee(R - R^T)`` with ``theta = atan2(sin, cos)``;
+    accurate (~1e-12) for angles up to about pi - 1e-3 (the spring deflections
+    and spline increments this is used on are far below).
     Near pi use :func:`springgraph.lie.so3_log` (numpy) instead.
     """
     tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    cos_t = ((tr - 1) / 2).clamp(-1 + 1e-12, 1 - 1e-12)
+    cos_t = (tr - 1) / 2
     w = vee(R - R.transpose(-1, -2)) / 2  # sin(theta) * axis
     s2 = (w * w).sum(-1)
     small = s2 < 1e-10
-    theta = torch.acos(cos_t)
-    sin_t = torch.sin(theta)
-    sin_safe = torch.where(small, torch.ones_like(sin_t), sin_t)
+    # atan2(sin, cos) is well conditioned (acos loses ~1e-8 near 0 and pi); safe sqrt keeps grads finite
+    sin_safe = torch.sqrt(torch.where(small, torch.ones_like(s2), s2))
+    theta = torch.atan2(sin_safe, cos_t)
     # small angle: theta/sin(theta) ~ 1 + s^2/6 with s = |w| ~ sin(theta)
     factor = torch.where(small, 1 + s2 / 6, theta / sin_safe)
     return factor[..., None] * w
