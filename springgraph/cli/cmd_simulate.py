@@ -1,0 +1,120 @@
+"""``springgraph simulate``: write base.tum, camera.tum and truth.json (+ truth.npz) for a simulated rig."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+HELP = "simulate a spring-mounted camera rig (mocap truth, optional video)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from springgraph.simulator import EFFECTS
+
+    parser.add_argument("--pattern", default="C", help="base motion pattern: A (translation), B (rotation), "
+                        "C (translation + vertical), D (rotation + vertical), rest")
+    parser.add_argument("--seconds", type=float, default=30.0, help="recording length [s]")
+    parser.add_argument("--seed", type=int, default=1, help="random seed (motion content and noise)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--rig", default=None, help="rig YAML (default: configs/rig.yaml)")
+    parser.add_argument("--orientation", default="upright", help="base attitude: upright, side, inverted")
+    parser.add_argument("--intensity", type=float, default=1.0, help="amplitude scale of the base motion")
+    parser.add_argument("--handheld", type=float, default=1.0, help="non-smooth handheld excitation scale (0 = smooth)")
+    parser.add_argument("--rate", type=float, default=360.0, help="mocap output rate [Hz]")
+    parser.add_argument("--substeps", type=int, default=None, help="RK4 steps per output sample (default: automatic)")
+    effects = "; ".join(f"{k} [{u}]" for k, (u, _) in EFFECTS.items())
+    parser.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
+                        help=f"switch on an effect (repeatable): {effects}. com_offset also takes x,y,z")
+    parser.add_argument("--mocap-noise", nargs=2, type=float, default=(0.0, 0.0), metavar=("METRES", "DEG"),
+                        help="white noise std on both streams: position [m] and rotation [deg]")
+    parser.add_argument("--video", default=None, metavar="DIR", nargs="?", const="",
+                        help="also render a video of the camera (DIR, default OUT/video)")
+    parser.add_argument("--intrinsics", default=None, help="camera intrinsics for --video (default 640x480, f=500)")
+    parser.add_argument("--fps", type=float, default=30.0, help="video frame rate for --video")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_effects(items: list[str]) -> dict:
+    """``["damping=0.4", "com_offset=0,0,0.02"]`` -> ``{"damping": 0.4, "com_offset": [0, 0, 0.02]}``."""
+    from springgraph.errors import ConfigError
+    from springgraph.simulator import EFFECTS
+
+    out: dict = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ConfigError(f"--effect {item!r}: expected NAME=VALUE")
+        if name not in EFFECTS:
+            raise ConfigError(f"--effect {item!r}: unknown effect {name!r} (choose from {', '.join(EFFECTS)})")
+        try:
+            parts = [float(v) for v in value.split(",")]
+        except ValueError:
+            raise ConfigError(f"--effect {item!r}: value must be a number") from None
+        out[name] = parts[0] if len(parts) == 1 else parts
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from springgraph.errors import ConfigError
+    from springgraph.rig import load_rig
+    from springgraph.simulator import simulate, write_simulation
+
+    effects = parse_effects(args.effect)
+    rig = load_rig(args.rig)
+    if args.video is not None:
+        try:
+            from springgraph.render import render_video  # noqa: F401
+        except ImportError:
+            raise ConfigError("--video is not available (springgraph.render missing)") from None
+
+    bar = None
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=100, desc="simulate", unit="%", leave=False)
+
+        def progress(frac: float) -> None:
+            bar.update(int(100 * frac) - bar.n)
+
+    try:
+        result = simulate(
+            rig, pattern=args.pattern, seconds=args.seconds, seed=args.seed, orientation=args.orientation,
+            intensity=args.intensity, handheld=args.handheld, effects=effects, rate_hz=args.rate,
+            mocap_noise=tuple(args.mocap_noise), substeps=args.substeps, progress=progress,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    from springgraph.atomic import atomic_output_dir
+
+    out = Path(args.out)
+    with atomic_output_dir(out) as stage:  # simulation and (default-placed) video appear together
+        write_simulation(result, stage)
+        paths = {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"),
+                                              ("truth", "truth.json"), ("arrays", "truth.npz"))}
+        if args.video is not None:
+            paths["video"] = _render(args, result, stage / "video" if not args.video else Path(args.video))
+            if not args.video:
+                paths["video"] = str(out / "video" / Path(paths["video"]).name)
+    s = result.truth["stats"]
+    print(json.dumps({"files": paths, "stats": s, "integrator": result.truth["integrator"]}, indent=2))
+    return 0
+
+
+def _render(args: argparse.Namespace, result, video_dir) -> str:
+    """Render the noise-free camera trajectory with springgraph.render; returns the video path."""
+    import numpy as np
+
+    from springgraph.formats import CameraIntrinsics, read_intrinsics
+    from springgraph.render import render_video
+    from springgraph.trajectory import Trajectory
+
+    intr = read_intrinsics(args.intrinsics) if args.intrinsics else CameraIntrinsics(
+        500.0, 500.0, 319.5, 239.5, np.zeros(4), 640, 480)
+    cam = Trajectory(result.t, result.arrays["T_w_c"], name="camera (truth)")
+    rendered = render_video(cam, intr, video_dir, fps=args.fps, seed=args.seed, progress=not args.no_progress)
+    return str(rendered.video_path)
