@@ -1,0 +1,68 @@
+"""DFN timing: one batched forward + Jacobian dN/dD of 8000 samples (target < 0.5 s), and training time.
+
+    python benchmarks/bench_dfn.py [--model springgraph/data/dfn_default.pt] [--threads 2] [--train-seconds 0]
+
+The Jacobian is the one the estimator takes: ``torch.func.vmap(torch.func.jacrev(model))``
+on (8000, 4, 4) float64 poses -> (8000, 6, 4, 4). Training time is read from the
+model's metrics (the run that produced it); ``--train-seconds S`` also times a
+fresh training loop of S seconds on synthetic samples (epochs per second).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+
+def bench_jacobian(model, n: int = 8000, repeats: int = 3) -> float:
+    from springgraph.lie import se3_exp
+
+    rng = np.random.default_rng(0)
+    xi = rng.normal(0, 1, (n, 6)) * np.array([0.1, 0.1, 0.1, 0.01, 0.01, 0.01])
+    D = torch.tensor(se3_exp(xi) @ np.asarray(_mean_D(model)), dtype=torch.float64)
+    f = torch.func.vmap(torch.func.jacrev(model))
+    f(D[:16])  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        y = model(D)
+        J = f(D)
+        best = min(best, time.perf_counter() - t0)
+    assert y.shape == (n, 6) and J.shape == (n, 6, 4, 4)
+    return best
+
+
+def _mean_D(model) -> np.ndarray:
+    m = model.input_mean.detach().double().numpy()
+    c0, c1 = m[3:6] / np.linalg.norm(m[3:6]), m[6:9]
+    c1 = c1 - c0 * (c0 @ c1)
+    c1 /= np.linalg.norm(c1)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([c0, c1, np.cross(c0, c1)], 1)
+    T[:3, 3] = m[:3]
+    return T
+
+
+def main() -> None:
+    from springgraph.training import default_model_path, load_model
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default=str(default_model_path()))
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    model = load_model(args.model, dtype=torch.float64)
+    t = bench_jacobian(model)
+    arch = model.architecture
+    print(f"forward + vmap(jacrev) Jacobian, 8000 samples, float64, MLP 9-{arch.hidden}x{arch.depth}-6, "
+          f"{args.threads} threads: {t:.3f} s")
+    timing = (model.meta.get("metrics") or {}).get("timing_s")
+    if timing:
+        print(f"training time of this model (recorded): dataset {timing['dataset']:.1f} s, total {timing['total']:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

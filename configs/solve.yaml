@@ -1,0 +1,30 @@
+# springgraph solve: estimator settings (springgraph.estimator.SolveConfig). Units: s, m, rad.
+formulation: two_stage        # two_stage (seed: camera spline fitted to VO, then physics) | joint
+order: 4                      # cubic B-splines
+base_knot_spacing: null       # s; null: chosen from the spring's lowest mode (base_knot_factor / f_min)
+base_knot_factor: 0.25
+camera_knot_spacing: 0.05     # s, camera spline (must resolve the spring's ringing)
+huber_k: 1.345                # VO Huber threshold (whitened units); null = plain Gaussian
+vo_sigma_rot: null            # rad; null: estimated from the VO fit (median absolute residual)
+vo_sigma_trans: null          # VO units; null: estimated
+physics_huber_k: 1.345          # Huber on each physics sample (whitened units); null = Gaussian
+physics_sigma_lin: 0.3        # m/s^2, initial (re-estimated when reweight)
+physics_sigma_ang: 3.0        # rad/s^2, initial
+reweight: true
+correlation_inflation: true
+jerk_psd_trans: null          # m^2/s^5: white-noise-on-jerk base prior (off)
+jerk_psd_rot: null            # rad^2/s^5
+scale_prior: null             # m per VO unit (off)
+scale_prior_sigma_rel: 0.01
+yaw_sigma: 0.001              # rad, yaw gauge prior on R_w_vo
+scale_min: 0.001              # scale search range, m per VO unit
+scale_max: 1000.0
+scale_grid: 13
+n_starts: 2
+start_iterations: 6
+gravity_candidates: 24
+init_rate_hz: 10.0
+max_iterations: 100
+backend: python               # python LM loop (fast) | gtsam C++ LevenbergMarquardtOptimizer
+factor_grouping: sample       # sample: one physics factor per sample (per-sample Huber) | run: per segment
+edge_trim: 0.1                # s trimmed at both ends

@@ -1,0 +1,223 @@
+"""Batched linearisation of many ``gtsam.CustomFactor`` s through one torch call.
+
+A :class:`TorchFactorBatch` owns a residual function ``fn(X, data) -> r`` that
+is evaluated on a batch of *samples*. Sample ``n`` reads the variables with
+keys ``keys[n, 0..S-1]`` (one per *slot*; all samples share the slot kinds).
+A factor is a run of samples with the same key tuple; its residual is the
+concatenation of its samples' residuals (so one factor per spline segment
+holding all its samples, or one factor per sample, are the same code).
+
+Jacobians come from torch autograd at zero tangent perturbation with exactly
+GTSAM's retractions (gtsam 4.3, checked in ``tests/test_factors.py``)::
+
+    Pose3:  X(delta) = X Exp(delta),  delta = [omega, v]   (Pose3.retract)
+    Rot3:   R(delta) = R Exp(delta)                         (Rot3.retract)
+    Vector: x(delta) = x + delta
+
+so ``J = d r(X(delta)) / d delta |_0`` is what ``factor.linearize`` must hold.
+
+Cache: the first factor of a linearisation (or ``graph.error``) that finds the
+cache not matching *its own* input values recomputes the whole batch at the
+``Values`` it was handed, and every later factor checks its own inputs against
+the stored snapshot before reading its slot (never a stale result). Residual-
+only calls (``jacobians is None``) run under ``torch.no_grad``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from enum import Enum
+
+import gtsam
+import numpy as np
+import torch
+
+from springgraph import lie_torch as LT
+
+__all__ = ["VarKind", "TorchFactorBatch", "read_variable", "retract_torch", "tangent_dim"]
+
+Tensor = torch.Tensor
+
+
+class VarKind(Enum):
+    """Kinds of GTSAM variables a batched factor can read."""
+
+    POSE3 = "pose3"
+    ROT3 = "rot3"
+    VECTOR = "vector"
+
+
+def tangent_dim(kind: VarKind, vec_dim: int = 1) -> int:
+    """Tangent dimension of a variable kind (``vec_dim`` for vectors)."""
+    return {VarKind.POSE3: 6, VarKind.ROT3: 3, VarKind.VECTOR: vec_dim}[kind]
+
+
+def read_variable(values: gtsam.Values, key: int, kind: VarKind) -> np.ndarray:
+    """Numeric value of ``key``: Pose3 -> (4, 4), Rot3 -> (3, 3), Vector -> (d,)."""
+    if kind is VarKind.POSE3:
+        return values.atPose3(key).matrix()
+    if kind is VarKind.ROT3:
+        return values.atRot3(key).matrix()
+    return np.atleast_1d(values.atVector(key))
+
+
+def retract_torch(X: Tensor, delta: Tensor, kind: VarKind) -> Tensor:
+    """GTSAM retraction in torch (see module docstring), batched."""
+    if kind is VarKind.POSE3:
+        return X @ LT.se3_exp(delta)
+    if kind is VarKind.ROT3:
+        return X @ LT.so3_exp(delta)
+    return X + delta
+
+
+def _as_tensor(v: np.ndarray | Tensor) -> Tensor:
+    """Float data -> float64 tensor; integer data unchanged."""
+    t = v if torch.is_tensor(v) else torch.as_tensor(np.asarray(v))
+    return t.to(torch.float64) if t.is_floating_point() else t
+
+
+ResidualFn = Callable[[list[Tensor], dict[str, Tensor]], Tensor]
+
+
+class TorchFactorBatch:
+    """One batched torch residual behind many CustomFactors.
+
+    Args:
+        fn: ``fn(X, data) -> r (N, m)``: ``X[j]`` is slot j's variable for every
+            sample ((N, 4, 4) Pose3, (N, 3, 3) Rot3, (N, d) Vector), float64;
+            ``data`` holds the per-sample constant tensors (leading dim N).
+        kinds: kind of each slot, length S.
+        keys: (N, S) integer GTSAM keys per sample.
+        data: per-sample constants (numpy or torch, leading dim N).
+        residual_dim: m, residual size per sample.
+        vec_dims: tangent size of Vector slots, by slot index (default 1).
+        group: ``"run"`` (one factor per run of samples with equal keys) or
+            ``"sample"`` (one factor per sample).
+    """
+
+    def __init__(
+        self,
+        fn: ResidualFn,
+        kinds: Sequence[VarKind],
+        keys: np.ndarray,
+        data: dict[str, np.ndarray | Tensor],
+        residual_dim: int,
+        vec_dims: dict[int, int] | None = None,
+        group: str = "run",
+    ) -> None:
+        self.fn = fn
+        self.kinds = list(kinds)
+        self.keys = np.asarray(keys, dtype=np.int64).reshape(-1, len(self.kinds))
+        self.N = self.keys.shape[0]
+        self.m = int(residual_dim)
+        vec_dims = vec_dims or {}
+        self.dims = [tangent_dim(k, vec_dims.get(j, 1)) for j, k in enumerate(self.kinds)]
+        self.offsets = np.concatenate([[0], np.cumsum(self.dims)]).astype(int)
+        self.data = {k: _as_tensor(v) for k, v in data.items()}
+        # unique variables per slot kind, and each sample's index into them
+        self.unique_keys: dict[VarKind, list[int]] = {}
+        self._slot_index: list[np.ndarray] = []
+        for j, kind in enumerate(self.kinds):
+            self.unique_keys.setdefault(kind, [])
+            self._slot_index.append(np.zeros(0, dtype=np.int64))
+        for kind in list(self.unique_keys):
+            cols = [j for j, k in enumerate(self.kinds) if k is kind]
+            uk, inv = np.unique(self.keys[:, cols], return_inverse=True)
+            inv = inv.reshape(self.N, len(cols))
+            self.unique_keys[kind] = [int(k) for k in uk]
+            for c, j in enumerate(cols):
+                self._slot_index[j] = inv[:, c]
+        # factors: runs of equal key rows (or single samples)
+        if group == "sample" or self.N == 0:
+            starts = np.arange(self.N)
+        else:
+            change = np.any(self.keys[1:] != self.keys[:-1], axis=1)
+            starts = np.concatenate([[0], 1 + np.nonzero(change)[0]])
+        ends = np.concatenate([starts[1:], [self.N]]).astype(int)
+        self.factor_ranges = [(int(a), int(b)) for a, b in zip(starts, ends)]
+        # cache
+        self._snapshot: dict[int, np.ndarray] | None = None
+        self._r: np.ndarray | None = None
+        self._J: np.ndarray | None = None
+        self.n_evaluations = 0
+        self.n_linearisations = 0
+        self.eval_seconds = 0.0
+
+    # ------------------------------------------------------------------ evaluation
+    def _read_all(self, values: gtsam.Values) -> tuple[dict[int, np.ndarray], list[Tensor]]:
+        snap: dict[int, np.ndarray] = {}
+        stacked: dict[VarKind, Tensor] = {}
+        for kind, klist in self.unique_keys.items():
+            arrs = [read_variable(values, k, kind) for k in klist]
+            for k, a in zip(klist, arrs):
+                snap[k] = a
+            stacked[kind] = torch.as_tensor(np.stack(arrs), dtype=torch.float64)
+        X0 = [stacked[kind][torch.as_tensor(self._slot_index[j])] for j, kind in enumerate(self.kinds)]
+        return snap, X0
+
+    def evaluate(self, values: gtsam.Values, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Residuals (N, m) and, if asked, Jacobians (N, m, D) at ``values``; refreshes the cache."""
+        import time
+
+        t_start = time.perf_counter()
+        snap, X0 = self._read_all(values)
+        if jacobians:
+            delta = torch.zeros(self.N, int(self.offsets[-1]), dtype=torch.float64, requires_grad=True)
+            X = [retract_torch(X0[j], delta[:, self.offsets[j]: self.offsets[j + 1]], kind)
+                 for j, kind in enumerate(self.kinds)]
+            r = self.fn(X, self.data)
+            eye = torch.eye(self.m, dtype=r.dtype)[:, None, :].expand(self.m, self.N, self.m)
+            try:
+                (g,) = torch.autograd.grad(r, delta, grad_outputs=eye, is_grads_batched=True)
+            except RuntimeError:  # a model op without a batching rule: one backward per output
+                rows = [torch.autograd.grad(r[:, i].sum(), delta, retain_graph=i < self.m - 1)[0]
+                        for i in range(self.m)]
+                g = torch.stack(rows, 0)
+            J = g.permute(1, 0, 2).detach().numpy()
+            r_np = r.detach().numpy()
+            self.n_linearisations += 1
+        else:
+            with torch.no_grad():
+                r_np = self.fn(X0, self.data).numpy()
+            J = None
+        self.n_evaluations += 1
+        self.eval_seconds += time.perf_counter() - t_start
+        self._snapshot, self._r, self._J = snap, np.ascontiguousarray(r_np, dtype=np.float64), J
+        return self._r, self._J
+
+    def _valid_for(self, values: gtsam.Values, fkeys: Sequence[int], fkinds: Sequence[VarKind],
+                   need_jac: bool) -> bool:
+        if self._snapshot is None or (need_jac and self._J is None):
+            return False
+        for k, kind in zip(fkeys, fkinds):
+            ref = self._snapshot.get(k)
+            if ref is None or not np.array_equal(read_variable(values, k, kind), ref):
+                return False
+        return True
+
+    # ------------------------------------------------------------------ factors
+    def factors(self, noise_model_fn: Callable[[int], gtsam.noiseModel.Base]) -> list[gtsam.CustomFactor]:
+        """One ``CustomFactor`` per sample run; ``noise_model_fn(n_samples)`` gives its noise model."""
+        out = []
+        for a, b in self.factor_ranges:
+            out.append(self._make_factor(a, b, noise_model_fn(b - a)))
+        return out
+
+    def _make_factor(self, a: int, b: int, noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+        fkeys = [int(k) for k in self.keys[a]]
+        fkinds = self.kinds
+        offs = self.offsets
+        batch = self
+
+        def error_func(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
+            need = jacobians is not None
+            if not batch._valid_for(values, fkeys, fkinds, need):
+                batch.evaluate(values, jacobians=need)
+            r = batch._r[a:b].reshape(-1)
+            if need:
+                J = batch._J[a:b]  # (n, m, D)
+                for j in range(len(fkeys)):
+                    jacobians[j] = J[:, :, offs[j]: offs[j + 1]].reshape(-1, offs[j + 1] - offs[j])
+            return r
+
+        return gtsam.CustomFactor(noise, fkeys, error_func)

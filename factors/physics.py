@@ -1,0 +1,174 @@
+"""The physics factor: the spring model's specific force against the VO camera's acceleration.
+
+Seed residual (DESIGN.md section 7), for a sample time ``t_i``::
+
+    r_i = blockdiag(R_w_c, R_w_c) N(T_w_b(t_i)^-1 T_w_c(t_i)) + g6 - [s R_w_vo a_vo(t_i); R_w_vo alpha_vo(t_i)]
+
+with ``g6 = [g_w; 0]``, ``g_w = [0, 0, -9.81]`` m/s^2 and ``N(D) = [f_c; alpha_c]``,
+``f_c = R_w_c^T (a_w_c - g_w)``. So the first block is
+``a_w_c(model) - a_w_c(VO)`` [m/s^2] and the second
+``R_w_c (alpha_c(model) - alpha_c(VO))`` [rad/s^2], both in the world frame.
+
+Frames and variables:
+
+- base ``T_w_b(t)``: SO(3) x R^3 cumulative spline over the control poses
+  ``T_w_bk = A_k(s, R_w_vo) B(k)``, knots ``t0_b + k dt_b``. ``B(k)`` (Pose3,
+  metres) is the k-th control *relative to an anchor* ``A_k = [R_w_vo R_vo_a,
+  s R_w_vo p_vo_a]``, the VO camera spline's pose at the knot's centre time
+  scaled into the world. This change of variables keeps the base attached to
+  the camera when ``s`` or ``R_w_vo`` change (``B(k)`` is roughly the inverse
+  deflection); without it a scale step must move every base control by
+  ``ds * |p|`` in concert, which LM cannot do on this very stiff problem;
+- camera ``T_vo_c(t)``: spline in the VO frame (VO units), either a fixed fit to
+  the VO poses (two-stage, the seed's formulation) or controls ``C(j)``
+  (Pose3, VO frame) estimated jointly;
+- scale ``s = exp(S(0))`` [m per VO unit] (``S(0)`` a 1-vector: log-scale keeps
+  ``s > 0``); alignment ``R_w_vo = G(0)`` (Rot3);
+- camera in the world: ``T_w_c = [R_w_vo R_vo_c, s R_w_vo p_vo_c]`` (the VO
+  origin is the world origin: the world translation gauge);
+- ``a_vo = d^2 p_vo_c / dt^2`` [VO units/s^2], ``alpha_vo = R_vo_c alpha_c``,
+  ``alpha_c`` the camera spline's body angular acceleration [rad/s^2].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from springgraph import lie_torch as LT
+from springgraph.spline import segment_index
+from springgraph.spline_torch import split_spline_eval
+from springgraph.factors.batch import TorchFactorBatch, VarKind
+
+__all__ = ["G_W", "model_forward", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms"]
+
+G_W = (0.0, 0.0, -9.81)
+
+
+def model_forward(model: nn.Module, D: torch.Tensor) -> torch.Tensor:
+    """``N(D)`` (N, 6) float64 for float64 ``D`` (N, 4, 4), running in the model's own dtype."""
+    dtype = getattr(model, "dtype", None)
+    if not isinstance(dtype, torch.dtype):
+        p = next(iter(model.parameters()), None) if hasattr(model, "parameters") else None
+        dtype = p.dtype if p is not None else torch.float64
+    return model(D.to(dtype)).to(torch.float64)
+
+
+def compose_controls(Bk: torch.Tensor, anchors: torch.Tensor, log_s: torch.Tensor, R_w_vo: torch.Tensor) -> torch.Tensor:
+    """World base controls ``A_k B_k`` (..., k, 4, 4) from relative controls, VO anchors (..., k, 4, 4), ``log s`` (..., 1), ``R_w_vo``."""
+    s = torch.exp(log_s)[..., None, :]  # (..., 1, 1)
+    R = R_w_vo[..., None, :, :]
+    A = LT.make_T(R @ anchors[..., :3, :3], s * (R @ anchors[..., :3, 3:])[..., 0])
+    return A @ Bk
+
+
+def compose_controls_np(Bk: np.ndarray, anchors: np.ndarray, scale: float, R_w_vo: np.ndarray) -> np.ndarray:
+    """Numpy twin of :func:`compose_controls` for (K, 4, 4) controls."""
+    A = np.tile(np.eye(4), (len(anchors), 1, 1))
+    A[:, :3, :3] = R_w_vo @ anchors[:, :3, :3]
+    A[:, :3, 3] = scale * anchors[:, :3, 3] @ R_w_vo.T
+    return A @ Bk
+
+
+def relative_controls_np(T_w_bk: np.ndarray, anchors: np.ndarray, scale: float, R_w_vo: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`compose_controls_np`: ``B_k = A_k^-1 T_w_bk``."""
+    from springgraph.lie import inv_T
+
+    return inv_T(compose_controls_np(np.tile(np.eye(4), (len(anchors), 1, 1)), anchors, scale, R_w_vo)) @ T_w_bk
+
+
+def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo) -> tuple[torch.Tensor, torch.Tensor]:
+    T = compose_controls(torch.stack(X, -3), anchors, log_s, R_w_vo)  # (N, k, 4, 4)
+    return T[..., :3, :3], T[..., :3, 3]
+
+
+def physics_terms(
+    model: nn.Module,
+    R_w_b: torch.Tensor, p_w_b: torch.Tensor,
+    R_vo_c: torch.Tensor, p_vo_c: torch.Tensor, alpha_c: torch.Tensor, a_vo: torch.Tensor,
+    log_s: torch.Tensor, R_w_vo: torch.Tensor,
+) -> torch.Tensor:
+    """The seed residual (N, 6) from base pose, camera-spline quantities, log-scale and ``R_w_vo``.
+
+    Units: rows 0-2 m/s^2, rows 3-5 rad/s^2, world frame (module docstring).
+    """
+    s = torch.exp(log_s)  # (N, 1)
+    R_w_c = R_w_vo @ R_vo_c
+    p_w_c = s * (R_w_vo @ p_vo_c[..., None])[..., 0]
+    R_b_w = R_w_b.transpose(-1, -2)
+    D = LT.make_T(R_b_w @ R_w_c, (R_b_w @ (p_w_c - p_w_b)[..., None])[..., 0])
+    y = model_forward(model, D)
+    g = torch.tensor(G_W, dtype=torch.float64)
+    a_model = (R_w_c @ y[:, :3, None])[..., 0] + g
+    a_vo_w = s * (R_w_vo @ a_vo[..., None])[..., 0]
+    r_ang = (R_w_c @ (y[:, 3:] - alpha_c)[..., None])[..., 0]
+    return torch.cat([a_model - a_vo_w, r_ang], -1)
+
+
+def physics_batch_two_stage(
+    model: nn.Module,
+    t: np.ndarray,
+    base_t0: float, base_dt: float, base_keys: np.ndarray, anchors: np.ndarray,
+    camera_sample,
+    scale_key: int, rot_key: int,
+    order: int = 4,
+    group: str = "run",
+) -> TorchFactorBatch:
+    """Physics residuals at times ``t`` (N,) [s] with the camera spline fixed (two-stage).
+
+    ``camera_sample``: a :class:`springgraph.spline.PoseSplineSample` of the VO-fitted
+    camera spline at ``t`` (``T_w_x`` read as ``T_vo_c``, ``alpha_x`` body, ``a_w`` in
+    VO units/s^2). ``base_keys``: (K_b,) keys ``B(k)``. Slots: ``B(i..i+k-1), S(0), G(0)``. ``anchors`` (K_b, 4, 4): VO-frame anchor poses of the controls.
+    """
+    K = len(base_keys)
+    i, u = segment_index(np.asarray(t, float), base_t0, base_dt, K, order)
+    keys = np.concatenate([np.asarray(base_keys)[i[:, None] + np.arange(order)],
+                           np.full((len(t), 1), scale_key), np.full((len(t), 1), rot_key)], 1)
+    T = camera_sample.T_w_x
+    data = dict(u=u, R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3], alpha_c=camera_sample.alpha_x,
+                a_vo=camera_sample.a_w, anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
+
+    def fn(X, d):
+        R_c, p_c = _controls(X[:order], d["anc"], X[order], X[order + 1])
+        R_w_b, p_w_b = split_spline_eval(R_c, p_c, d["u"], base_dt, order)[:2]
+        return physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
+                             X[order], X[order + 1])
+
+    kinds = [VarKind.POSE3] * order + [VarKind.VECTOR, VarKind.ROT3]
+    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
+
+
+def physics_batch_joint(
+    model: nn.Module,
+    t: np.ndarray,
+    base_t0: float, base_dt: float, base_keys: np.ndarray, anchors: np.ndarray,
+    cam_t0: float, cam_dt: float, cam_keys: np.ndarray,
+    scale_key: int, rot_key: int,
+    order: int = 4,
+    group: str = "run",
+) -> TorchFactorBatch:
+    """Physics residuals at ``t`` (N,) [s] with camera controls ``C(j)`` as variables (joint variant).
+
+    Slots: ``B(i..i+k-1), C(j..j+k-1), S(0), G(0)``.
+    """
+    t = np.asarray(t, float)
+    ib, ub = segment_index(t, base_t0, base_dt, len(base_keys), order)
+    ic, uc = segment_index(t, cam_t0, cam_dt, len(cam_keys), order)
+    n = len(t)
+    keys = np.concatenate([np.asarray(base_keys)[ib[:, None] + np.arange(order)],
+                           np.asarray(cam_keys)[ic[:, None] + np.arange(order)],
+                           np.full((n, 1), scale_key), np.full((n, 1), rot_key)], 1)
+
+    def fn(X, d):
+        Rb, pb = _controls(X[:order], d["anc"], X[2 * order], X[2 * order + 1])
+        R_w_b, p_w_b = split_spline_eval(Rb, pb, d["ub"], base_dt, order)[:2]
+        Tc = torch.stack(X[order: 2 * order], -3)
+        Rc, pc = Tc[..., :3, :3], Tc[..., :3, 3]
+        R_vo_c, p_vo_c, _, alpha_c, _, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, order)
+        return physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
+                             X[2 * order], X[2 * order + 1])
+
+    kinds = [VarKind.POSE3] * (2 * order) + [VarKind.VECTOR, VarKind.ROT3]
+    anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]
+    return TorchFactorBatch(fn, kinds, keys, dict(ub=ub, uc=uc, anc=anc), 6, group=group)

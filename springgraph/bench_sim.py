@@ -1,0 +1,191 @@
+"""Simulation benchmark (seed Sec. IV-B protocol) and ground-truth metrics of a solve.
+
+Protocol: simulate the rig (pattern C, handheld motion), take the camera truth
+at 30 Hz, apply an unknown random Sim(3) (rotation uniform, translation
+N(0, 1 m), scale log-uniform in [0.2, 5] VO units per metre), add noise and
+outliers, solve, compare.
+
+Noise unit (stated with every table): level p means per-axis Gaussian noise
+with sigma ``p/100 * RMS|e_rot| / sqrt(3)`` [rad] on rotation (right-multiplied)
+and ``p/100 * RMS|e_trans| / sqrt(3)`` [m] on position, where ``e`` is the
+simulated spring deflection minus its mean (the swing), so the noise vector's
+RMS norm is p% of the RMS swing. Outliers: a fraction O_r of the VO poses
+replaced by random poses (rotation uniform on SO(3), position uniform in the
+trajectory's bounding box enlarged by 50%).
+
+Metrics: ``err_s = |s_gt - s| / s_gt``; ``err_G`` the angle between true and
+estimated gravity in the VO frame [deg]; APE of the base trajectory (RMSE, m)
+after a 4-DoF (yaw + translation) alignment, since the estimate is already
+metric and gravity-aligned; 3-sigma coverage: ``err_s <= 3 scale_sigma/s`` and
+``err_G <= 3 gravity_sigma_deg``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from springgraph.lie import make_T, so3_exp
+from springgraph.metrics import align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
+from springgraph.trajectory import Trajectory
+
+__all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "make_vo", "ground_truth_metrics", "run_case"]
+
+NOISE_LEVELS = (0.0, 3.0, 5.0, 10.0)  # % (outliers 0)
+OUTLIER_LEVELS = (1.0, 3.0, 5.0)  # % at 3 % noise
+#: seed's simulation table (DESIGN.md section 10): (noise %, outlier %) -> (APE m, err_s, err_G deg)
+SEED_TABLE = {
+    (0.0, 0.0): (0.036, 0.006, 0.45), (3.0, 0.0): (0.040, 0.003, 0.64), (5.0, 0.0): (0.067, 0.058, 1.33),
+    (10.0, 0.0): (0.096, 0.042, 1.84), (3.0, 1.0): (0.083, 0.062, 1.58), (3.0, 3.0): (0.141, 0.065, 1.94),
+    (3.0, 5.0): (0.164, 0.108, 2.66),
+}
+
+
+@dataclass
+class BenchRow:
+    """One solve of the protocol."""
+
+    noise_pct: float
+    outlier_pct: float
+    seed: int
+    err_s: float
+    err_G_deg: float
+    ape_m: float
+    scale_rel_sigma: float
+    gravity_sigma_deg: float
+    covered_s: bool
+    covered_G: bool
+    seconds: float
+    converged: bool
+    warnings: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def make_vo(camera: Trajectory, swing_rms: tuple[float, float], noise_pct: float, outlier_pct: float,
+            rng: np.random.Generator) -> tuple[Trajectory, dict]:
+    """VO from camera truth ``T_w_c`` (module docstring); returns VO and the truth of the Sim(3).
+
+    ``swing_rms = (RMS|e_rot| rad, RMS|e_trans| m)``. Truth: ``scale`` [m per VO unit],
+    ``R_vo_w``, ``gravity_vo`` (unit), ``outliers`` (indices).
+    """
+    n = len(camera)
+    R = camera.rotations.copy()
+    p = camera.positions.copy()
+    s_r = noise_pct / 100 * swing_rms[0] / np.sqrt(3)
+    s_t = noise_pct / 100 * swing_rms[1] / np.sqrt(3)
+    if noise_pct > 0:
+        R = R @ so3_exp(rng.normal(size=(n, 3)) * s_r)
+        p = p + rng.normal(size=(n, 3)) * s_t
+    n_out = int(round(outlier_pct / 100 * n))
+    out_idx = np.sort(rng.choice(np.arange(1, n - 1), size=n_out, replace=False)) if n_out else np.zeros(0, int)
+    lo, hi = p.min(0), p.max(0)
+    c, w = 0.5 * (lo + hi), 0.75 * (hi - lo) + 1e-3
+    for i in out_idx:
+        R[i] = _random_rotation(rng)
+        p[i] = c + rng.uniform(-1, 1, 3) * w
+    R_vo_w = _random_rotation(rng)
+    t_vo = rng.normal(size=3)
+    scale = float(np.exp(rng.uniform(np.log(0.2), np.log(5.0))))  # m per VO unit
+    T = make_T(R_vo_w @ R, (p @ R_vo_w.T + t_vo) / scale)
+    truth = dict(scale=scale, R_vo_w=R_vo_w, gravity_vo=R_vo_w @ np.array([0.0, 0.0, -1.0]), outliers=out_idx,
+                 sigma_rot=s_r, sigma_trans=s_t)
+    return Trajectory(camera.t, T, "vo"), truth
+
+
+def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera: Trajectory,
+                         inliers: np.ndarray | None = None) -> dict:
+    """err_s, err_G [deg], APE (base, camera; 4-DoF aligned RMSE, m) and coverage for a :class:`SolveResult`.
+
+    The true scale and gravity of the VO frame come from a Sim(3) Umeyama
+    alignment of the VO positions (``inliers`` only) onto the true camera.
+    """
+    from springgraph.trajectory import associate
+
+    i_gt, i_vo = associate(gt_camera, vo, 0.003)
+    if inliers is not None:
+        keep = inliers[i_vo]
+        i_gt, i_vo = i_gt[keep], i_vo[keep]
+    R, t, s = umeyama_alignment(vo.positions[i_vo], gt_camera.positions[i_gt], with_scale=True)
+    s_gt = float(s)
+    g_vo = R.T @ np.array([0.0, 0.0, -1.0])
+    out = dict(scale_gt=s_gt, err_s=scale_error(s_gt, result.scale),
+               err_G_deg=gravity_error_deg(g_vo, result.gravity_vo))
+    for name, est, gt in (("base", result.base, gt_base), ("camera", result.camera, gt_camera)):
+        ig, ie = associate(gt, est, 0.003)
+        ref, e = gt.subset(ig), est.subset(ie)
+        aligned, _ = align_trajectory(ref, e, "4dof")
+        out[f"ape_{name}_m"] = ape(ref, aligned).trans.to_dict()
+    out["covered_s"] = bool(out["err_s"] <= 3 * result.scale_sigma / result.scale)
+    out["covered_G"] = bool(out["err_G_deg"] <= 3 * result.gravity_sigma_deg)
+    return out
+
+
+def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, seconds: float = 30.0,
+             config=None, vo_rate_hz: float = 30.0) -> tuple[BenchRow, dict]:
+    """Simulate (seeded), make VO, solve, score one case."""
+    import time
+
+    from springgraph.estimator import SpringProblem
+    from springgraph.simulator import simulate
+
+    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
+    step = int(round(360.0 / vo_rate_hz))
+    idx = np.arange(0, len(sim.camera), step)
+    e = np.asarray(sim.arrays["e"])
+    e = e - e.mean(0)
+    swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+    rng = np.random.default_rng(1000 + seed)
+    vo, truth = make_vo(sim.camera.subset(idx), swing, noise_pct, outlier_pct, rng)
+    t0 = time.perf_counter()
+    res = SpringProblem(vo, model, config).solve()
+    dt = time.perf_counter() - t0
+    inl = np.ones(len(vo), bool)
+    inl[truth["outliers"]] = False
+    m = ground_truth_metrics(res, vo, sim.base, sim.camera, inl)
+    # the Umeyama scale equals the Sim(3) truth up to noise; use the exact one
+    m["err_s"] = scale_error(truth["scale"], res.scale)
+    m["err_G_deg"] = gravity_error_deg(truth["gravity_vo"], res.gravity_vo)
+    m["covered_s"] = bool(m["err_s"] <= 3 * res.scale_sigma / res.scale)
+    m["covered_G"] = bool(m["err_G_deg"] <= 3 * res.gravity_sigma_deg)
+    row = BenchRow(noise_pct, outlier_pct, seed, m["err_s"], m["err_G_deg"], m["ape_base_m"]["rmse"],
+                   res.scale_sigma / res.scale, res.gravity_sigma_deg, m["covered_s"], m["covered_G"], dt,
+                   res.converged, len(res.warnings))
+    return row, dict(metrics=m, result=res.to_dict(), swing_rms=swing)
+
+
+def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
+    """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s: totals and per-linearisation/iteration [s]."""
+    import time
+
+    from springgraph.estimator import SpringProblem
+    from springgraph.simulator import simulate
+
+    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
+    idx = np.arange(0, len(sim.camera), 12)
+    e = np.asarray(sim.arrays["e"])
+    e = e - e.mean(0)
+    swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+    vo, _ = make_vo(sim.camera.subset(idx), swing, 3.0, 0.0, np.random.default_rng(seed))
+    t0 = time.perf_counter()
+    prob = SpringProblem(vo, model, config)
+    t_build = time.perf_counter() - t0
+    res = prob.solve()
+    total = time.perf_counter() - t0
+    tm = res.timings
+    return dict(seconds=seconds, n_vo=len(vo), n_base_knots=res.info["n_base_knots"], n_factors=res.info["n_factors"],
+                total_s=total, build_s=t_build, camera_fit_s=tm.get("camera_fit", 0.0),
+                init_s=tm.get("initialisation", 0.0), lm_s=tm.get("lm_seconds", 0.0),
+                iterations=res.iterations, linearize_s=tm.get("linearize_mean"), iteration_s=tm.get("iteration_mean"),
+                marginals_s=tm.get("marginals", 0.0))

@@ -1,0 +1,64 @@
+"""``springgraph discover``: find the physical effects a rig model is missing (DESIGN.md section 9).
+
+Thin wrapper over :func:`springgraph.discovery.workflow.discover` and
+:func:`springgraph.discovery.report.write_report`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+HELP = "model-discrepancy workflow: find and add missing physical effects"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--train", nargs="+", required=True, metavar="DIR",
+                        help="training recordings (folders with base.tum and camera.tum)")
+    parser.add_argument("--test", nargs="+", required=True, metavar="DIR",
+                        help="held-out recordings used to score candidate effects")
+    parser.add_argument("--rig", default=None, help="rig YAML of the starting model (default configs/rig.yaml)")
+    parser.add_argument("--out", required=True, help="output folder (report.json, report.md, plots, rig.yaml)")
+    parser.add_argument("--effects", nargs="+", default=None, metavar="NAME",
+                        help="restrict the candidate library to these effects")
+    parser.add_argument("--knot-dt", type=float, default=None, help="spline knot spacing for differentiation, s")
+    parser.add_argument("--cutoff-hz", type=float, default=None, help="comparison band upper edge, Hz")
+    parser.add_argument("--alpha", type=float, default=None, help="gate significance level (default 0.05)")
+    parser.add_argument("--max-steps", type=int, default=None, help="stop after this many accepted effects")
+    parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from springgraph.discovery.data import KinematicsConfig
+    from springgraph.discovery.gates import GateConfig
+    from springgraph.discovery.report import write_report
+    from springgraph.discovery.workflow import WorkflowConfig, discover_dirs
+    from springgraph.rig import load_rig
+
+    rig = load_rig(args.rig)
+    kin = KinematicsConfig()
+    if args.knot_dt is not None:
+        kin = replace(kin, knot_dt=args.knot_dt)
+    if args.cutoff_hz is not None:
+        kin = replace(kin, cutoff_hz=args.cutoff_hz)
+    gates = GateConfig(seed=args.seed)
+    if args.alpha is not None:
+        gates = replace(gates, alpha=args.alpha)
+    cfg = WorkflowConfig(kinematics=kin, gates=gates)
+    if args.effects:
+        cfg = replace(cfg, library=tuple(args.effects))
+    if args.max_steps is not None:
+        cfg = replace(cfg, max_steps=args.max_steps)
+    result = discover_dirs(args.train, args.test, rig, cfg)
+    write_report(result, args.out, plots=not args.no_plots)
+    named = ", ".join(result.named) or "none"
+    amb = "; ".join("/".join(g) for g in result.ambiguous) or "none"
+    print(
+        f"named: {named}; ambiguous: {amb}; held-out specific-force RMS "
+        f"{result.gap['before']:.4f} -> {result.gap['after']:.4f} m/s^2; wrote {args.out}",
+        file=sys.stdout,
+    )
+    return 0

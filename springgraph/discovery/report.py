@@ -1,0 +1,201 @@
+"""Report of a discovery run: report.json, report.md, figures, and the updated rig.yaml (all atomic).
+
+Figures (matplotlib object API, Agg):
+
+- ``residual_vs_signature_<k>_<effect>.png``: held-out residual of the model
+  before step k against the effect's fitted contribution (its signature),
+- ``simulated_vs_measured.png``: camera deflection simulated from the measured
+  base motion (forward simulation) with the base and the final model against
+  the measured one (first seconds of the first held-out recording),
+- ``residual_spectra.png``: Welch spectra of the held-out residual before/after.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+from matplotlib.figure import Figure
+
+from springgraph.atomic import atomic_output_dir
+from springgraph.discovery import diagnostics, stats
+from springgraph.discovery.greybox import forward_simulate
+from springgraph.discovery.workflow import DiscoveryResult
+from springgraph.lie import inv_T, so3_log
+from springgraph.plots import render_png
+
+
+def report_dict(result: DiscoveryResult) -> dict:
+    """The JSON document (stable field names: named, ambiguous, steps, gap, rounds, diagnostics, ...)."""
+    m = result.metric
+    fs = result.test[0].fs
+    before = [m.project(r) for r in result.base_fit.model.residuals(result.test, result.base_fit.x)]
+    after = [m.project(r) for r in result.final_fit.model.residuals(result.test, result.final_fit.x)]
+    d = result.to_dict()
+    d.update({
+        "format": "springgraph-discovery/1",
+        "units": {"gap": "m/s^2 (held-out RMS of the specific-force residual, lateral spring-force subspace removed)",
+                  "params": "simulator effect units (damping: ratio zeta; com_offset: m, camera frame)"},
+        "library": list(result.config.library),
+        "train": [r.name for r in result.train],
+        "test": [r.name for r in result.test],
+        "rig_in": result.rig_in.name,
+        "rig_out": "rig.yaml",
+        "base_params": dict(zip(result.base_fit.model.names, map(float, result.base_fit.x))),
+        "final_params": dict(zip(result.final_fit.model.names, map(float, result.final_fit.x))),
+        "final_sigma": dict(zip(result.final_fit.model.names, map(float, result.final_fit.sigma))),
+        "metric_sigma": result.metric.sigma.tolist(),
+        "diagnostics": {"before": diagnostics.summarise(before, fs), "after": diagnostics.summarise(after, fs)},
+        "gates": {k: v for k, v in result.config.gates.__dict__.items()},
+        "kinematics": dict(result.config.kinematics.__dict__),
+    })
+    return _jsonable(d)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def _fmt(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{a:.4g}" for a in v) + "]"
+    return f"{v:.4g}"
+
+
+def report_markdown(d: dict) -> str:
+    """Human-readable summary: verdict, step table, candidate tables per round."""
+    lines = ["# Model-discrepancy report", ""]
+    lines.append(f"Named effects: {', '.join(d['named']) or 'none'}")
+    amb = "; ".join(" / ".join(g) for g in d["ambiguous"]) or "none"
+    lines.append(f"Ambiguous (cannot be told apart by this data): {amb}")
+    lines.append(f"Held-out specific-force RMS: {d['gap']['before']:.4f} -> {d['gap']['after']:.4f} m/s^2")
+    lines += ["", "## Steps", "",
+              "| effect | parameter +- CI (95%) | held-out RMS before | after | delta BIC | bootstrap bound | note |",
+              "|---|---|---|---|---|---|---|"]
+    for s in d["steps"]:
+        par = "; ".join(f"{k} = {v:.4g} [{s['ci'][k][0]:.4g}, {s['ci'][k][1]:.4g}]" for k, v in s["params"].items())
+        note = ("ambiguous with " + ", ".join(s["ambiguous_with"])) if s["ambiguous_with"] else ""
+        lines.append(f"| {s['effect']} | {par} | {s['heldout_rms_before']:.4f} | {s['heldout_rms_after']:.4f} | "
+                     f"{s['delta_bic']:.1f} | {s['bootstrap_lb']:.3g} | {note} |")
+    for i, rnd in enumerate(d["rounds"]):
+        lines += ["", f"## Candidates, round {i + 1}", "",
+                  "| effect | value | sigma | held-out gain | bootstrap bound | delta BIC | CI excl. 0 | passed |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for c in rnd:
+            lines.append(f"| {c['effect']} | {_fmt(c['value'])} | {_fmt(c['sigma'])} | {100 * c['rel_improvement']:.2f}% | "
+                         f"{c['bootstrap_lb']:.3g} | {c['delta_bic']:.1f} | {c['ci_excludes_zero']} | {c['passed']} |")
+    lines += ["", "Gates: held-out improvement with one-sided block-bootstrap lower bound > 0 and above the minimum "
+              "relative gain, BIC drop (effective sample count), parameter confidence region excluding zero. "
+              "Residuals: band-limited equation error referred to the COM; the 2-D lateral spring-force output "
+              "subspace (dominated by mocap noise through the stiff lateral spring) is left out.", ""]
+    return "\n".join(lines)
+
+
+def _fig_signature(result: DiscoveryResult, k: int) -> Figure:
+    prev, new = result.history[k], result.history[k + 1]
+    rec = result.test[0]
+    r_before = result.metric.project(prev.model.residuals([rec], prev.x)[0])
+    r_after = result.metric.project(new.model.residuals([rec], new.x)[0])
+    contrib = r_before - r_after
+    t = rec.t[rec.mask]
+    j = int(np.argmax(np.sum(contrib**2, axis=0)))
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1)
+    ax1.plot(t, r_before[:, j], lw=0.8, label="residual before")
+    ax1.plot(t, contrib[:, j], lw=0.8, label=f"{result.steps[k].effect} signature (fitted)")
+    ax1.set_xlabel("t (s)")
+    ax1.set_ylabel(diagnostics.CHANNELS[j])
+    ax1.legend(fontsize="small")
+    ax1.set_title(f"step {k + 1}: {result.steps[k].effect}")
+    ax2.plot(contrib[:, j], r_before[:, j], ".", ms=1.5)
+    ax2.set_xlabel("signature")
+    ax2.set_ylabel("residual before")
+    return fig
+
+
+def _deflection_angle(T_w_b: np.ndarray, T_w_c: np.ndarray) -> np.ndarray:
+    D = inv_T(T_w_b) @ T_w_c
+    return np.degrees(so3_log(D[:, :3, :3]))
+
+
+def _fig_forward(result: DiscoveryResult, seconds: float) -> Figure:
+    rec = result.test[0]
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    base_T = rec.base_traj
+    for label, fit in (("base model", result.base_fit), ("final model", result.final_fit)):
+        sim = forward_simulate(fit.model, fit.x, rec, seconds)
+        n = len(sim.t)
+        ang = _deflection_angle(rec.base_spline.pose(np.clip(sim.t - fit.model.physics(fit.x).time_offset,
+                                                            *rec.base_spline.valid_range())), sim.T_w_c)
+        for i in range(3):
+            axes[i].plot(sim.t, ang[:, i], lw=0.8, label=f"simulated, {label}")
+    t = rec.camera_traj.t
+    keep = t <= t[0] + seconds
+    ang_m = _deflection_angle(rec.base_spline.pose(np.clip(t[keep], *rec.base_spline.valid_range())),
+                              rec.camera_traj.T[keep])
+    for i in range(3):
+        axes[i].plot(t[keep], ang_m[:, i], "k", lw=0.6, label="measured")
+        axes[i].set_ylabel(f"D rot {'xyz'[i]} (deg)")
+    axes[0].legend(fontsize="small", ncol=3)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle("camera deflection (rotation of T_b_c), forward simulation from the measured base")
+    return fig
+
+
+def _fig_spectra(result: DiscoveryResult) -> Figure:
+    m = result.metric
+    fs = result.test[0].fs
+    fig = Figure(figsize=(10, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for label, fit in (("before", result.base_fit), ("after", result.final_fit)):
+        R = np.concatenate([m.project(r) for r in fit.model.residuals(result.test, fit.x)], axis=0)
+        f, p = stats.spectrum(R, fs)
+        axes[0].semilogy(f, p[:, :3].sum(axis=1), label=label)
+        axes[1].semilogy(f, p[:, 3:].sum(axis=1), label=label)
+    axes[0].set_title("specific-force residual PSD ((m/s^2)^2/Hz)")
+    axes[1].set_title("angular-acceleration residual PSD ((rad/s^2)^2/Hz)")
+    for ax in axes:
+        ax.set_xlabel("frequency (Hz)")
+        ax.legend()
+    return fig
+
+
+def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: bool = True, sim_seconds: float = 6.0) -> dict:
+    """Write OUT/report.json, OUT/report.md, OUT/rig.yaml and (``plots``) the figures; returns the JSON dict.
+
+    Everything is computed first and written through :func:`atomic_output_dir`.
+    """
+    d = report_dict(result)
+    md = report_markdown(d)
+    rig_yaml = yaml.safe_dump(result.rig_out.to_dict(), sort_keys=False)
+    figures: dict[str, bytes] = {}
+    if plots:
+        for k in range(len(result.steps)):
+            figures[f"residual_vs_signature_{k + 1}_{result.steps[k].effect}.png"] = render_png(_fig_signature(result, k), 100)
+        figures["simulated_vs_measured.png"] = render_png(_fig_forward(result, sim_seconds), 100)
+        figures["residual_spectra.png"] = render_png(_fig_spectra(result), 100)
+        d["plots"] = sorted(figures)
+    with atomic_output_dir(out_dir) as stage:
+        (stage / "report.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+        (stage / "report.md").write_text(md, encoding="utf-8")
+        (stage / "rig.yaml").write_text(
+            "# springgraph discover: rig with the accepted effects (load with springgraph.rig.load_rig)\n" + rig_yaml,
+            encoding="utf-8",
+        )
+        for name, data in figures.items():
+            (stage / name).write_bytes(data)
+    return d

@@ -1,0 +1,231 @@
+"""The model-discrepancy loop (DESIGN.md section 9): name -> add -> refit jointly -> score held out -> repeat.
+
+1. Fit the base grey-box model (the rig with its own effects) on the training
+   recordings; build the output metric (:func:`greybox.make_metric`).
+2. For every candidate effect not in the model: joint refit on train (chord
+   screening, then a full refit when it helps), held-out loss on test.
+3. Gates (:mod:`.gates`): bootstrap lower bound of the held-out improvement > 0
+   (and above ``min_rel_improvement``), BIC drop, CI excluding zero.
+4. Of the passing candidates take the largest held-out improvement. Any other
+   passing candidate that is not significantly worse on held-out data and does
+   not pass again on top of the best one is confounded with it: the group is
+   reported as ambiguous (the best is kept provisionally in the working model so
+   the search can go on, but it is neither named nor written to the rig file).
+5. Repeat until nothing passes (or ``max_steps``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from springgraph.discovery import stats
+from springgraph.discovery.data import KinematicsConfig, Recording, load_recording
+from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
+from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
+from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
+from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
+from springgraph.rig import Rig
+
+
+@dataclass(frozen=True)
+class WorkflowConfig:
+    """Knobs of the loop. ``screen_gain``: relative train-loss drop after the chord refit above which a
+    candidate gets a full joint refit (``full_iter`` LM iterations). ``sys_cutoff_factor``: the accepted
+    model is refit with the comparison band's edge scaled by this factor; the parameter change is
+    added in quadrature to the statistical sigma of the reported CI (differentiation/band systematics;
+    0 disables)."""
+
+    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
+    gates: GateConfig = field(default_factory=GateConfig)
+    library: tuple[str, ...] = DEFAULT_LIBRARY
+    max_steps: int = 4
+    sys_cutoff_factor: float = 0.75
+    screen_gain: float = 0.01
+    full_iter: int = 5
+    base_iter: int = 4
+
+
+@dataclass
+class Candidate:
+    """One candidate effect scored against the current model."""
+
+    effect: str
+    fit: Fit
+    heldout: list[np.ndarray]
+    loss: list[np.ndarray]
+    gate: GateResult
+    values: dict
+    f_rms_after: float
+
+    def to_dict(self) -> dict:
+        v = self.values[self.effect]
+        return {"effect": self.effect, "value": v["value"], "sigma": v["sigma"], **self.gate.to_dict(),
+                "heldout_f_rms_after": self.f_rms_after}
+
+
+@dataclass
+class Step:
+    """An accepted (or provisionally kept, ambiguous) effect."""
+
+    effect: str
+    params: dict
+    ci: dict
+    heldout_rms_before: float
+    heldout_rms_after: float
+    delta_bic: float
+    bootstrap_lb: float
+    rel_improvement: float
+    ambiguous_with: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class DiscoveryResult:
+    """Outcome: ``named`` effects, ``ambiguous`` groups, ``steps``, held-out ``gap`` (specific-force RMS, m/s^2)."""
+
+    named: list[str]
+    ambiguous: list[list[str]]
+    steps: list[Step]
+    gap: dict
+    rounds: list[list[dict]]
+    base_fit: Fit
+    final_fit: Fit
+    metric: Metric
+    train: list[Recording]
+    test: list[Recording]
+    rig_in: Rig
+    rig_out: Rig
+    config: WorkflowConfig
+    history: list[Fit] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "named": list(self.named),
+            "ambiguous": [list(g) for g in self.ambiguous],
+            "steps": [s.to_dict() for s in self.steps],
+            "gap": dict(self.gap),
+            "rounds": self.rounds,
+        }
+
+
+def f_rms(metric: Metric, residuals: Sequence[np.ndarray]) -> float:
+    """Held-out RMS of the specific-force residual (m/s^2), lateral spring-force noise subspace removed."""
+    R = metric.project(np.concatenate(list(residuals), axis=0))
+    return float(np.sqrt(np.mean(R[:, :3] ** 2)))
+
+
+def systematic_shift(fit: Fit, train: Sequence[Recording], cfg: WorkflowConfig) -> np.ndarray:
+    """|x(band edge * factor) - x| per parameter: refit in a narrower comparison band (same metric)."""
+    if not cfg.sys_cutoff_factor:
+        return np.zeros(len(fit.x))
+    alt = [r.with_cutoff(r.cfg.cutoff_hz * cfg.sys_cutoff_factor) for r in train]
+    f2 = fit_full(fit.model, alt, fit.L, fit.x, n_iter=3, block_s=cfg.gates.block_s)
+    return np.abs(f2.x - fit.x)
+
+
+def _params_ci(model: GreyBoxModel, fit: Fit, effect: str, z: float, sys: np.ndarray | None = None) -> tuple[dict, dict]:
+    cov = fit.cov if sys is None else fit.cov + np.diag(sys**2)
+    v = model.effect_values(fit.x, cov)[effect]
+    val, sig = np.atleast_1d(v["value"]), np.atleast_1d(v["sigma"])
+    names = spec(effect).params if effect != "damping" else ("zeta",)
+    if effect == "com_offset":
+        names = ("r_x", "r_y", "r_z")
+    params = {n: float(a) for n, a in zip(names, val)}
+    ci = {n: [float(a - z * s), float(a + z * s)] for n, a, s in zip(names, val, sig)}
+    return params, ci
+
+
+class _Scorer:
+    def __init__(self, train, test, metric: Metric, cfg: WorkflowConfig, n_eff: float):
+        self.train, self.test, self.metric, self.cfg, self.n_eff = train, test, metric, cfg, n_eff
+        self.fs = train[0].fs
+
+    def heldout(self, fit: Fit):
+        h = fit.model.residuals(self.test, fit.x)
+        return h, sample_loss(h, self.metric.L)
+
+    def candidate(self, current: Fit, cur_loss, effect: str) -> Candidate:
+        cfg = self.cfg
+        fc = fit_extended(current, effect, self.train, n_iter=3, block_s=cfg.gates.block_s)
+        if 1.0 - fc.rss / current.rss > cfg.screen_gain:
+            fc = fit_full(fc.model, self.train, self.metric.L, fc.x, n_iter=cfg.full_iter, block_s=cfg.gates.block_s)
+        h, loss = self.heldout(fc)
+        sl = fc.model.effect_slice(effect)
+        gate = evaluate_gates(cur_loss, loss, bic_of(current, self.n_eff), bic_of(fc, self.n_eff),
+                              fc.x[sl], fc.cov[sl, sl], self.fs, cfg.gates)
+        return Candidate(effect, fc, h, loss, gate, fc.model.effect_values(fc.x, fc.cov), f_rms(self.metric, h))
+
+
+def discover(train: Sequence[Recording], test: Sequence[Recording], rig: Rig, cfg: WorkflowConfig | None = None) -> DiscoveryResult:
+    """Run the workflow on prepared recordings (:func:`data.prepare_recording`) starting from ``rig``."""
+    cfg = cfg or WorkflowConfig()
+    for e in cfg.library:
+        spec(e)
+    train, test = list(train), list(test)
+    model = GreyBoxModel(rig)
+    metric = make_metric(model)
+    f0 = fit_full(model, train, metric.L, n_iter=cfg.base_iter, block_s=cfg.gates.block_s)
+    metric = make_metric(model, f0.train)
+    f0 = fit_full(model, train, metric.L, f0.x, n_iter=cfg.base_iter, block_s=cfg.gates.block_s)
+    n_eff = sum(stats.effective_n(r @ metric.L) for r in f0.train)
+    sc = _Scorer(train, test, metric, cfg, n_eff)
+    current = f0
+    cur_h, cur_loss = sc.heldout(current)
+    gap_before = f_rms(metric, cur_h)
+    named: list[str] = []
+    ambiguous: list[list[str]] = []
+    steps: list[Step] = []
+    rounds: list[list[dict]] = []
+    excluded: set[str] = set()
+    history = [f0]
+    z = cfg.gates.z
+    for _ in range(cfg.max_steps):
+        cands = [e for e in cfg.library if e not in current.model.effects and e not in excluded]
+        scored = [sc.candidate(current, cur_loss, e) for e in cands]
+        rounds.append([c.to_dict() for c in scored])
+        passing = sorted((c for c in scored if c.gate.passed), key=lambda c: -c.gate.rel_improvement)
+        if not passing:
+            break
+        best = passing[0]
+        group = [best.effect]
+        for c in passing[1:]:
+            if significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
+                continue
+            on_top = sc.candidate(best.fit, best.loss, c.effect)
+            if not on_top.gate.passed:
+                group.append(c.effect)
+        params, ci = _params_ci(best.fit.model, best.fit, best.effect, z, systematic_shift(best.fit, train, cfg))
+        step = Step(best.effect, params, ci, f_rms(metric, cur_h), best.f_rms_after, best.gate.delta_bic,
+                    best.gate.bootstrap_lb, best.gate.rel_improvement, [g for g in group if g != best.effect])
+        steps.append(step)
+        if len(group) > 1:
+            ambiguous.append(sorted(group))
+            excluded.update(group)
+        else:
+            named.append(best.effect)
+        current, cur_h, cur_loss = best.fit, best.heldout, best.loss
+        history.append(current)
+    rig_out = current.model.to_rig(current.x, only=named)
+    gap = {"before": gap_before, "after": f_rms(metric, cur_h)}
+    return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg, history)
+
+
+def discover_dirs(
+    train_dirs: Sequence[str | os.PathLike], test_dirs: Sequence[str | os.PathLike], rig: Rig, cfg: WorkflowConfig | None = None
+) -> DiscoveryResult:
+    """:func:`discover` on recording folders (``base.tum`` + ``camera.tum`` each)."""
+    cfg = cfg or WorkflowConfig()
+    train = [load_recording(d, rig.g_w, cfg.kinematics) for d in train_dirs]
+    test = [load_recording(d, rig.g_w, cfg.kinematics) for d in test_dirs]
+    return discover(train, test, rig, cfg)
+
+
+def whitened_train(result: DiscoveryResult) -> np.ndarray:
+    """Whitened training residual vector of the final fit (for diagnostics)."""
+    return stack(result.final_fit.train, result.metric.L)

@@ -1,0 +1,624 @@
+"""The estimator: one GTSAM factor graph for metric scale, gravity and the base trajectory.
+
+Steps (:class:`SpringProblem`, keys in :mod:`springgraph.factors`):
+
+1. Camera spline ``T_vo_c(t)`` fitted to the VO poses with Huber VO factors
+   (stage one of the seed's two-stage formulation; in the joint variant its
+   controls ``C(j)`` stay variables of the main graph with their VO factors).
+2. Physics factors (:mod:`springgraph.factors.physics`) at the VO timestamps,
+   one factor per run of samples sharing their spline controls, all evaluated
+   in one batched torch call per linearisation.
+3. Priors: yaw gauge of ``R_w_vo``; optional scale prior; optional
+   white-noise-on-jerk base prior; any factor the user adds
+   (:meth:`SpringProblem.add_factor`).
+4. Initialisation without the answer (:mod:`springgraph.initialisation`):
+   gravity from a grid of directions scored by how smooth the base implied by
+   inverting the spring model is (quasi-static), scale over decades, several
+   LM starts, the lowest cost kept.
+5. Levenberg-Marquardt (:mod:`springgraph.lm`, GTSAM semantics).
+6. Noise re-estimation (variance components of the physics residual) and a
+   second solve; ``gtsam.Marginals`` for scale and gravity, inflated by the
+   residuals' integrated autocorrelation time (samples of a spline fit are
+   not independent).
+
+Outputs (:class:`SolveResult`): base and camera trajectories (world frame,
+metres) at the VO timestamps, ``scale`` [m per VO unit], ``R_w_vo``,
+``gravity_vo`` (unit vector in the VO frame), their sigmas, cost, iterations,
+convergence, knot spacings and warnings.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any, Callable
+
+import gtsam
+import numpy as np
+import torch
+from torch import nn
+
+from springgraph.errors import ConfigError, EstimationError
+from springgraph.factors import B, C, G, S
+from springgraph.factors.batch import TorchFactorBatch
+from springgraph.factors.physics import (
+    compose_controls_np,
+    physics_batch_joint,
+    physics_batch_two_stage,
+    relative_controls_np,
+)
+from springgraph.factors.priors import jerk_prior_batch, jerk_sigma, scale_prior, yaw_prior
+from springgraph.factors.vo import vo_batch, vo_noise_model
+from springgraph.lie import make_T, so3_exp, so3_log
+from springgraph.lm import LMParams, LMReport, levenberg_marquardt
+from springgraph.observability import (
+    GRAVITY_SIGMA_WARN_DEG,
+    SCALE_REL_SIGMA_WARN,
+    observability_warnings,
+    scale_gravity_sigmas,
+)
+from springgraph.spline import SplitPoseSpline, fit_pose_spline
+from springgraph.trajectory import Trajectory
+
+__all__ = ["Formulation", "SolveConfig", "SolveResult", "SpringProblem", "solve", "fit_camera_spline",
+           "choose_base_knot_spacing"]
+
+
+class Formulation(str, Enum):
+    """Graph formulation."""
+
+    TWO_STAGE = "two_stage"  # camera spline fitted to VO first (the seed's), then physics
+    JOINT = "joint"  # camera-spline controls and VO factors in the physics graph
+
+
+@dataclass
+class SolveConfig:
+    """Estimator settings (``configs/solve.yaml``); units in the comments."""
+
+    formulation: str = Formulation.TWO_STAGE.value
+    order: int = 4
+    base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
+    base_knot_factor: float = 0.25  # dt_b = factor / f_mode_min when chosen from data
+    camera_knot_spacing: float = 0.05  # s
+    huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
+    vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
+    vo_sigma_trans: float | None = None  # VO units; None: estimated
+    physics_huber_k: float | None = 1.345  # Huber on each physics factor (whitened units); None: Gaussian
+    physics_sigma_lin: float = 0.3  # m/s^2 (initial; re-estimated when reweight)
+    physics_sigma_ang: float = 3.0  # rad/s^2
+    reweight: bool = True  # re-estimate physics sigmas from residuals and re-solve
+    correlation_inflation: bool = True  # inflate marginals by the residual autocorrelation time
+    jerk_psd_trans: float | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off)
+    jerk_psd_rot: float | None = None  # rad^2/s^5
+    scale_prior: float | None = None  # m per VO unit (None: off)
+    scale_prior_sigma_rel: float = 0.01
+    yaw_sigma: float = 1e-3  # rad, gauge prior on R_w_vo's yaw
+    scale_min: float = 1e-3  # scale search range, m per VO unit
+    scale_max: float = 1e3
+    scale_grid: int = 13  # log-spaced scale candidates scored before the LM starts
+    n_starts: int = 2  # LM starts (best scale candidates, at least a factor 3 apart)
+    start_iterations: int = 6
+    gravity_candidates: int = 24  # directions on the sphere for the gravity search
+    init_rate_hz: float = 10.0  # sample rate of the initialisation scores
+    max_iterations: int = 100
+    backend: str = "python"  # "python" LM loop or "gtsam" C++ LevenbergMarquardtOptimizer
+    factor_grouping: str = "sample"  # "sample" (one physics factor per sample: per-sample Huber) or "run" (per segment)
+    edge_trim: float = 0.1  # s dropped at both ends (spline end effects)
+    scale_rel_warn: float = SCALE_REL_SIGMA_WARN
+    gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "SolveConfig":
+        d = dict(d or {})
+        names = set(cls.__dataclass_fields__)
+        bad = sorted(set(d) - names)
+        if bad:
+            raise ConfigError(f"unknown solve option(s): {', '.join(bad)}")
+        cfg = cls(**d)
+        try:
+            Formulation(cfg.formulation)
+        except ValueError:
+            raise ConfigError(f"formulation must be one of {[f.value for f in Formulation]}, got {cfg.formulation!r}")
+        if cfg.backend not in ("python", "gtsam"):
+            raise ConfigError(f"backend must be 'python' or 'gtsam', got {cfg.backend!r}")
+        if cfg.factor_grouping not in ("run", "sample"):
+            raise ConfigError(f"factor_grouping must be 'run' or 'sample', got {cfg.factor_grouping!r}")
+        return cfg
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "SolveConfig":
+        import yaml
+
+        try:
+            d = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"{path}: {exc}") from exc
+        if not isinstance(d, dict):
+            raise ConfigError(f"{path}: expected a mapping of solve options")
+        return cls.from_dict(d)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class SolveResult:
+    """Everything the estimator reports. Frames: world ``w`` gravity-aligned (z up), VO frame ``vo``."""
+
+    base: Trajectory  # T_w_b at the VO timestamps [m]
+    camera: Trajectory  # T_w_c at the VO timestamps [m]
+    scale: float  # m per VO unit
+    scale_sigma: float  # m per VO unit, 1 sigma
+    R_w_vo: np.ndarray  # (3, 3)
+    gravity_vo: np.ndarray  # (3,) unit, direction of gravity in the VO frame
+    gravity_sigma_deg: float  # deg, 1 sigma (observability module)
+    cost: float  # final graph error (1/2 sum of squared whitened residuals, robust)
+    iterations: int
+    converged: bool
+    warnings: list[str]
+    knot_spacing: float  # base spline knot spacing [s]
+    camera_knot_spacing: float  # s
+    formulation: str
+    sigma_inflation: float = 1.0  # sqrt(autocorrelation time) applied to the marginals
+    physics_sigmas: tuple[float, float] = (0.0, 0.0)  # (m/s^2, rad/s^2) after re-estimation
+    vo_sigmas: tuple[float, float] = (0.0, 0.0)  # (rad, VO units)
+    timings: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+    residual_t: np.ndarray | None = None  # (N,) s, physics sample times
+    physics_residuals: np.ndarray | None = None  # (N, 6) [m/s^2, rad/s^2]
+    vo_residuals: np.ndarray | None = None  # (M, 6) [rad, VO units] at the VO timestamps
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary with stable field names (no trajectories or residual arrays)."""
+        return dict(
+            scale=float(self.scale), scale_sigma=float(self.scale_sigma),
+            R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist(),
+            gravity_sigma_deg=float(self.gravity_sigma_deg), cost=float(self.cost),
+            iterations=int(self.iterations), converged=bool(self.converged), warnings=list(self.warnings),
+            knot_spacing=float(self.knot_spacing), camera_knot_spacing=float(self.camera_knot_spacing),
+            formulation=self.formulation, sigma_inflation=float(self.sigma_inflation),
+            physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],
+            timings={k: float(v) for k, v in self.timings.items()}, info=_jsonable(self.info),
+        )
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    return x
+
+
+# ----------------------------------------------------------------------------- helpers
+def _robust_sigma(x: np.ndarray, floor: float = 1e-9) -> float:
+    """1.4826 * median absolute value (zero-mean residuals), at least ``floor``."""
+    return max(1.4826 * float(np.median(np.abs(x))), floor)
+
+
+def _coarse_inliers(vo: Trajectory, k: float = 10.0) -> np.ndarray:
+    """Mask of VO poses consistent with their neighbours; for the initial fit only.
+
+    Deviation of each pose from the midpoint of its two neighbours (position,
+    and rotation angle to the neighbours' midpoint); a pose is an outlier when
+    its deviation exceeds ``k`` times the median deviation and is a local maximum.
+    """
+    n = len(vo)
+    if n < 7:
+        return np.ones(n, bool)
+    p = vo.positions
+    R = vo.rotations
+    dev_p = np.zeros(n)
+    dev_p[1:-1] = np.linalg.norm(p[1:-1] - 0.5 * (p[:-2] + p[2:]), axis=1)
+    d = so3_log(np.swapaxes(R[:-2], -1, -2) @ R[2:])  # R_{i-1}^T R_{i+1}
+    mid = R[:-2] @ so3_exp(0.5 * d)
+    dev_r = np.zeros(n)
+    dev_r[1:-1] = np.linalg.norm(so3_log(np.swapaxes(mid, -1, -2) @ R[1:-1]), axis=1)
+    bad = np.zeros(n, bool)
+    for dev in (dev_p, dev_r):
+        thr = k * max(float(np.median(dev[1:-1])), 1e-12)
+        loc = np.ones(n, bool)
+        loc[1:] &= dev[1:] >= dev[:-1]
+        loc[:-1] &= dev[:-1] >= dev[1:]
+        bad |= (dev > thr) & loc
+    # the end poses: compare with the extrapolation of the next two
+    for i, j, l in ((0, 1, 2), (n - 1, n - 2, n - 3)):
+        e = np.linalg.norm(p[i] - (2 * p[j] - p[l]))
+        bad[i] |= e > 2 * k * max(float(np.median(dev_p[1:-1])), 1e-12)
+    return ~bad
+
+
+def _cleaned(vo: Trajectory, mask: np.ndarray) -> Trajectory:
+    """Outliers replaced by the nearest inlier pose (keeps the timestamps)."""
+    if mask.all() or not mask.any():
+        return vo
+    idx = np.nonzero(mask)[0]
+    j = np.searchsorted(idx, np.arange(len(vo)))
+    j0 = idx[np.clip(j - 1, 0, len(idx) - 1)]
+    j1 = idx[np.clip(j, 0, len(idx) - 1)]
+    near = np.where(np.abs(j0 - np.arange(len(vo))) <= np.abs(j1 - np.arange(len(vo))), j0, j1)
+    near[mask] = np.nonzero(mask)[0]
+    return Trajectory(vo.t, vo.T[near], vo.name)
+
+
+def _spline_values(spline: SplitPoseSpline, keyfn: Callable[[int], int]) -> gtsam.Values:
+    v = gtsam.Values()
+    for j, T in enumerate(spline.T_ctrl):
+        v.insert(keyfn(j), gtsam.Pose3(T))
+    return v
+
+
+def _spline_from_values(values: gtsam.Values, keyfn, K: int, t0: float, dt: float, order: int) -> SplitPoseSpline:
+    T = np.stack([values.atPose3(keyfn(j)).matrix() for j in range(K)])
+    return SplitPoseSpline(t0, dt, T[:, :3, :3], T[:, :3, 3], order)
+
+
+def _vo_residuals(spline: SplitPoseSpline, vo: Trajectory) -> np.ndarray:
+    """(N, 6) [rad (chordal), VO units] residuals of the spline at the VO poses (factors.vo convention)."""
+    T = spline.pose(vo.t)
+    E = np.swapaxes(vo.rotations, -1, -2) @ T[:, :3, :3]
+    r_rot = 0.5 * np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], 1)
+    return np.concatenate([r_rot, T[:, :3, 3] - vo.positions], 1)
+
+
+def fit_camera_spline(
+    vo: Trajectory, dt: float, order: int = 4, huber_k: float | None = 1.345,
+    sigma_rot: float | None = None, sigma_trans: float | None = None, lm: LMParams | None = None,
+) -> tuple[SplitPoseSpline, dict]:
+    """Stage one: camera spline ``T_vo_c(t)`` through the VO poses with Huber VO factors.
+
+    Knots: ``t0 = vo.t[0]``, spacing ``dt`` [s] (as :func:`springgraph.spline.fit_pose_spline`).
+    Initial controls from a least-squares fit to the VO poses with coarse outliers
+    replaced by neighbours; sigmas (if not given) by the median absolute residual.
+    Returns the spline and ``info`` (sigmas, LM report, inlier fraction).
+    """
+    mask = _coarse_inliers(vo)
+    init = fit_pose_spline(_cleaned(vo, mask), dt, order, max_nfev=10)
+    r0 = _vo_residuals(init, vo)[mask]
+    s_rot = sigma_rot or _robust_sigma(r0[:, :3])
+    s_tr = sigma_trans or _robust_sigma(r0[:, 3:])
+    K = init.num_knots
+    keys = np.array([C(j) for j in range(K)])
+    batch = vo_batch(vo, init.t0, dt, keys, order)
+    info: dict = {}
+    spline = init
+    for round_ in range(2):
+        graph = gtsam.NonlinearFactorGraph()
+        for f in batch.factors(lambda n: vo_noise_model(s_rot, s_tr, huber_k)):
+            graph.add(f)
+        values, rep = levenberg_marquardt(graph, _spline_values(spline, C),
+                                          lm or LMParams(max_iterations=30, diagonal_damping=True))
+        spline = _spline_from_values(values, C, K, init.t0, dt, order)
+        r = _vo_residuals(spline, vo)
+        if sigma_rot is not None and sigma_trans is not None:
+            break
+        s_rot_new = sigma_rot or _robust_sigma(r[:, :3])
+        s_tr_new = sigma_trans or _robust_sigma(r[:, 3:])
+        converged_sigma = abs(np.log(s_rot_new / s_rot)) < 0.2 and abs(np.log(s_tr_new / s_tr)) < 0.2
+        s_rot, s_tr = s_rot_new, s_tr_new
+        if converged_sigma:
+            break
+    w = np.sqrt(((r[:, :3] / s_rot) ** 2).sum(1) + ((r[:, 3:] / s_tr) ** 2).sum(1))
+    info.update(sigma_rot=s_rot, sigma_trans=s_tr, lm_iterations=rep.iterations, lm_seconds=rep.total_seconds,
+                outlier_fraction=float(np.mean(w > 5 * np.sqrt(6))), coarse_outliers=int((~mask).sum()))
+    return spline, info
+
+
+def choose_base_knot_spacing(model: nn.Module, factor: float = 0.25, lo: float = 0.05, hi: float = 0.3) -> tuple[float, float]:
+    """Base knot spacing ``dt_b = factor / f_min`` [s], clipped to ``[lo, hi]``; returns ``(dt_b, f_min)``.
+
+    ``f_min`` [Hz] is the lowest natural frequency of the spring at the model's
+    static equilibrium: eigenvalues ``omega^2`` of ``-dN/dD`` (acceleration per
+    unit deflection with the base held fixed). The base spline must stay
+    slower than the spring's modes so that it cannot absorb the ringing that
+    carries scale (DESIGN.md section 4).
+    """
+    from springgraph.initialisation import equilibrium_deflection, model_jacobian
+
+    D = equilibrium_deflection(model)
+    J = model_jacobian(model, torch.as_tensor(D[None]))[0]
+    ev = np.linalg.eigvals(-J)
+    w2 = np.real(ev)
+    w2 = w2[w2 > 1e-6]
+    if len(w2) == 0:
+        return float(np.clip(0.1, lo, hi)), float("nan")
+    f_min = float(np.sqrt(w2.min()) / (2 * np.pi))
+    return float(np.clip(factor / f_min, lo, hi)), f_min
+
+
+def _autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
+    """Integrated autocorrelation time ``1 + 2 sum rho_k`` (summed while rho_k > 0), per column, averaged."""
+    taus = []
+    for c in range(x.shape[1]):
+        y = x[:, c] - x[:, c].mean()
+        v = float(np.dot(y, y))
+        if v <= 0 or len(y) < 4:
+            continue
+        tau = 1.0
+        for k in range(1, min(max_lag, len(y) - 1)):
+            rho = float(np.dot(y[:-k], y[k:])) / v
+            if rho <= 0:
+                break
+            tau += 2 * rho
+        taus.append(tau)
+    return float(np.mean(taus)) if taus else 1.0
+
+
+# ----------------------------------------------------------------------------- the problem
+class SpringProblem:
+    """The factor graph for one VO trajectory and one spring model.
+
+    Build, optionally extend, solve::
+
+        problem = SpringProblem(vo, model, SolveConfig())
+        problem.add_factor(gtsam.PriorFactorVector(S(0), np.array([np.log(0.5)]), noise))
+        result = problem.solve()
+
+    Attributes: ``graph`` (all factors), ``config``, ``camera_spline`` (stage one,
+    VO frame), ``base_t0``/``base_dt``/``base_K`` (base knots), ``t_samples``
+    (physics sample times [s]), ``physics`` (the :class:`TorchFactorBatch`).
+    """
+
+    def __init__(self, vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
+                 progress: Callable[[str], None] | None = None) -> None:
+        self.config = cfg = config or SolveConfig()
+        self.vo = vo
+        self.model = model
+        self._progress = progress or (lambda msg: None)
+        self.timings: dict[str, float] = {}
+        self.info: dict[str, Any] = {}
+        if getattr(model, "target_frame", "camera") != "camera":
+            raise EstimationError("the estimator needs a camera-frame spring model (target_frame 'camera')")
+        if len(vo) < 10:
+            raise EstimationError(f"need at least 10 VO poses, got {len(vo)}")
+        duration = vo.t[-1] - vo.t[0]
+        if duration < 4 * max(cfg.camera_knot_spacing, 0.1):
+            raise EstimationError(f"VO trajectory too short ({duration:.2f} s)")
+        k = cfg.order
+        t_start = time.perf_counter()
+        # 1. camera spline (stage one)
+        self._progress("fitting the camera spline to VO")
+        self.camera_spline, cam_info = fit_camera_spline(
+            vo, cfg.camera_knot_spacing, k, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans)
+        self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
+        self.info["camera_fit"] = cam_info
+        self.timings["camera_fit"] = time.perf_counter() - t_start
+        # 2. knots and samples
+        if cfg.base_knot_spacing is None:
+            self.base_dt, f_min = choose_base_knot_spacing(model, cfg.base_knot_factor)
+            self.info["spring_f_min_hz"] = f_min
+            self.info["knot_spacing_source"] = f"{cfg.base_knot_factor:g} / f_min"
+        else:
+            self.base_dt = float(cfg.base_knot_spacing)
+            self.info["knot_spacing_source"] = "config"
+        trim = cfg.edge_trim
+        sel = (vo.t >= vo.t[0] + trim) & (vo.t <= vo.t[-1] - trim)
+        self.t_samples = vo.t[sel]
+        self.base_t0 = float(self.t_samples[0])
+        n_seg = max(1, int(np.ceil((self.t_samples[-1] - self.base_t0) / self.base_dt - 1e-9)))
+        self.base_K = n_seg + k - 1
+        self.base_keys = np.array([B(j) for j in range(self.base_K)])
+        self.cam_keys = np.array([C(j) for j in range(self.camera_spline.num_knots)])
+        # anchors: camera-spline pose at each base control's centre time (VO frame; factors.physics)
+        t_c = np.clip(self.base_t0 + (np.arange(self.base_K) + 1 - k / 2) * self.base_dt, *self.camera_spline.valid_range())
+        self.anchors = self.camera_spline.pose(t_c)
+        # 3. graph
+        self.physics_sigmas = (cfg.physics_sigma_lin, cfg.physics_sigma_ang)
+        self.user_factors: list[gtsam.NonlinearFactor] = []
+        self.user_values = gtsam.Values()
+        self._build_batches()
+        self.graph = self._assemble()
+
+    # ------------------------------------------------------------------ graph
+    def _build_batches(self) -> None:
+        cfg = self.config
+        k = cfg.order
+        if cfg.formulation == Formulation.JOINT.value:
+            cs = self.camera_spline
+            self.physics = physics_batch_joint(self.model, self.t_samples, self.base_t0, self.base_dt, self.base_keys,
+                                               self.anchors, cs.t0, cs.dt, self.cam_keys, S(0), G(0), k, cfg.factor_grouping)
+            self.vo_batch = vo_batch(self.vo, cs.t0, cs.dt, self.cam_keys, k)
+        else:
+            sample = self.camera_spline.evaluate(self.t_samples)
+            self.physics = physics_batch_two_stage(self.model, self.t_samples, self.base_t0, self.base_dt,
+                                                   self.base_keys, self.anchors, sample, S(0), G(0), k, cfg.factor_grouping)
+            self.vo_batch = None
+        self.jerk = None
+        if cfg.jerk_psd_trans or cfg.jerk_psd_rot:
+            self.jerk = jerk_prior_batch(self.base_keys, self.anchors, S(0), G(0))
+        self._yaw_R0 = np.eye(3)
+
+    def _assemble(self, yaw_R0: np.ndarray | None = None) -> gtsam.NonlinearFactorGraph:
+        cfg = self.config
+        g = gtsam.NonlinearFactorGraph()
+        sl, sa = self.physics_sigmas
+        def phys_noise(n: int) -> gtsam.noiseModel.Base:
+            base = gtsam.noiseModel.Diagonal.Sigmas(np.tile([sl] * 3 + [sa] * 3, n))
+            if cfg.physics_huber_k is None:
+                return base
+            return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.physics_huber_k), base)
+
+        for f in self.physics.factors(phys_noise):
+            g.add(f)
+        if self.vo_batch is not None:
+            sr, st = self.vo_sigmas
+            for f in self.vo_batch.factors(lambda n: vo_noise_model(sr, st, cfg.huber_k)):
+                g.add(f)
+        if self.jerk is not None:
+            h = self.base_dt
+            s_rot = jerk_sigma(cfg.jerk_psd_rot, h) if cfg.jerk_psd_rot else 1e3
+            s_tr = jerk_sigma(cfg.jerk_psd_trans, h) if cfg.jerk_psd_trans else 1e3
+            for f in self.jerk.factors(lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.array([s_rot] * 3 + [s_tr] * 3))):
+                g.add(f)
+        if yaw_R0 is not None:
+            self._yaw_R0 = yaw_R0
+        self.yaw_batch, f_yaw = yaw_prior(G(0), self._yaw_R0, cfg.yaw_sigma)
+        g.add(f_yaw)
+        if cfg.scale_prior is not None:
+            g.add(scale_prior(S(0), cfg.scale_prior, cfg.scale_prior_sigma_rel))
+        for f in self.user_factors:
+            g.add(f)
+        return g
+
+    def add_factor(self, factor: gtsam.NonlinearFactor, new_values: gtsam.Values | None = None) -> None:
+        """Add a user factor (any gtsam factor over ``B(k)``, ``S(0)``, ``G(0)``, ``C(j)`` or new keys).
+
+        ``new_values``: initial values of any new variables the factor introduces.
+        The factor takes part in the initialisation's LM starts and in the solve.
+        """
+        self.user_factors.append(factor)
+        self.graph.add(factor)
+        if new_values is not None:
+            self.user_values.insert(new_values)
+
+    # ------------------------------------------------------------------ values
+    def values_from(self, scale: float, R_w_vo: np.ndarray, base_T: np.ndarray) -> gtsam.Values:
+        """Values for a start: ``scale`` [m/VO], ``R_w_vo`` (3, 3), world base controls ``T_w_bk`` (K_b, 4, 4)."""
+        v = gtsam.Values()
+        rel = relative_controls_np(base_T, self.anchors, scale, R_w_vo)
+        for j in range(self.base_K):
+            v.insert(B(j), gtsam.Pose3(rel[j]))
+        v.insert(S(0), np.array([np.log(scale)]))
+        v.insert(G(0), gtsam.Rot3(R_w_vo))
+        if self.vo_batch is not None:
+            v.insert(_spline_values(self.camera_spline, C))
+        if self.user_values.size() > 0:
+            v.insert(self.user_values)
+        return v
+
+    def base_spline(self, values: gtsam.Values) -> SplitPoseSpline:
+        """Base spline ``T_w_b(t)`` from the ``B(k)``, ``S(0)``, ``G(0)`` in ``values`` (world controls ``A_k B_k``)."""
+        rel = np.stack([values.atPose3(B(j)).matrix() for j in range(self.base_K)])
+        T = compose_controls_np(rel, self.anchors, float(np.exp(values.atVector(S(0))[0])), values.atRot3(G(0)).matrix())
+        return SplitPoseSpline(self.base_t0, self.base_dt, T[:, :3, :3], T[:, :3, 3], self.config.order)
+
+    def camera_spline_vo(self, values: gtsam.Values) -> SplitPoseSpline:
+        """Camera spline ``T_vo_c(t)`` (fixed in two-stage, from ``C(j)`` in joint)."""
+        if self.vo_batch is None:
+            return self.camera_spline
+        cs = self.camera_spline
+        return _spline_from_values(values, C, cs.num_knots, cs.t0, cs.dt, self.config.order)
+
+    # ------------------------------------------------------------------ solve
+    def _lm(self, values: gtsam.Values, max_iterations: int) -> tuple[gtsam.Values, LMReport]:
+        p = LMParams(max_iterations=max_iterations, backend=self.config.backend, diagonal_damping=True)
+        return levenberg_marquardt(self.graph, values, p)
+
+    def initial_values(self) -> gtsam.Values:
+        """Multi-start initialisation (module docstring, step 4); the lowest-cost start after a few LM steps."""
+        from springgraph.initialisation import initial_candidates
+
+        cfg = self.config
+        t0 = time.perf_counter()
+        self._progress("initialising (gravity and scale search)")
+        cands, init_info = initial_candidates(self)
+        self.info["init"] = init_info
+        best = None
+        starts = []
+        for c in cands:
+            self._assemble_yaw(c["R_w_vo"])
+            v = self.values_from(c["scale"], c["R_w_vo"], c["base_T"])
+            v, rep = self._lm(v, cfg.start_iterations)
+            starts.append(dict(scale0=c["scale"], scale=float(np.exp(v.atVector(S(0))[0])), cost=rep.final_error))
+            if best is None or rep.final_error < best[0]:
+                best = (rep.final_error, v, c["R_w_vo"])
+        if best is None:
+            raise EstimationError("initialisation found no start")
+        self._assemble_yaw(best[2])
+        self.info["starts"] = starts
+        self.timings["initialisation"] = time.perf_counter() - t0
+        return best[1]
+
+    def _assemble_yaw(self, R_w_vo: np.ndarray) -> None:
+        self.graph = self._assemble(yaw_R0=R_w_vo)
+
+    def solve(self, initial: gtsam.Values | None = None) -> "SolveResult":
+        """Initialise (unless ``initial`` is given), run LM, re-estimate noise, re-solve, marginals."""
+        cfg = self.config
+        t_all = time.perf_counter()
+        values = initial if initial is not None else self.initial_values()
+        self._progress("solving")
+        t0 = time.perf_counter()
+        values, rep = self._lm(values, cfg.max_iterations)
+        reports = [rep]
+        if cfg.reweight:
+            for _ in range(2):
+                r = self.physics_residuals(values)
+                sl = self.physics_sigmas[0] * np.sqrt(np.mean((r[:, :3] / self.physics_sigmas[0]) ** 2))
+                sa = self.physics_sigmas[1] * np.sqrt(np.mean((r[:, 3:] / self.physics_sigmas[1]) ** 2))
+                change = max(abs(np.log(sl / self.physics_sigmas[0])), abs(np.log(sa / self.physics_sigmas[1])))
+                self.physics_sigmas = (float(sl), float(sa))
+                self.graph = self._assemble()
+                values, rep = self._lm(values, cfg.max_iterations)
+                reports.append(rep)
+                if change < 0.1:
+                    break
+        self.timings["solve"] = time.perf_counter() - t0
+        return self._result(values, reports, time.perf_counter() - t_all)
+
+    def physics_residuals(self, values: gtsam.Values) -> np.ndarray:
+        """Unwhitened physics residuals (N, 6) [m/s^2, rad/s^2] at ``values``."""
+        r, _ = self.physics.evaluate(values, jacobians=False)
+        return r.copy()
+
+    def _result(self, values: gtsam.Values, reports: list[LMReport], total: float) -> SolveResult:
+        cfg = self.config
+        t0 = time.perf_counter()
+        sig = scale_gravity_sigmas(self.graph, values, S(0), G(0))
+        self.timings["marginals"] = time.perf_counter() - t0
+        r_phys = self.physics_residuals(values)
+        infl = np.sqrt(_autocorr_time(r_phys)) if cfg.correlation_inflation else 1.0
+        scale = float(np.exp(values.atVector(S(0))[0]))
+        R_w_vo = values.atRot3(G(0)).matrix()
+        g_vo = R_w_vo.T @ np.array([0.0, 0.0, -1.0])
+        scale_sigma = sig["scale_sigma"] * infl
+        grav_sigma = sig["gravity_sigma_deg"] * infl
+        warnings = observability_warnings(scale, scale_sigma, grav_sigma, cfg.scale_rel_warn, cfg.gravity_warn_deg)
+        last = reports[-1]
+        if not last.converged:
+            warnings.append(f"LM did not converge in {last.iterations} iterations")
+        # trajectories at the VO timestamps (base spline clamped to its valid range)
+        base_sp = self.base_spline(values)
+        lo, hi = base_sp.valid_range()
+        t_vo = self.vo.t
+        T_w_b = base_sp.pose(np.clip(t_vo, lo, hi))
+        cam_sp = self.camera_spline_vo(values)
+        T_vo_c = cam_sp.pose(np.clip(t_vo, *cam_sp.valid_range()))
+        T_w_c = T_vo_c.copy()
+        T_w_c[:, :3, :3] = R_w_vo @ T_vo_c[:, :3, :3]
+        T_w_c[:, :3, 3] = scale * T_vo_c[:, :3, 3] @ R_w_vo.T
+        lin_s = [r.linearize_seconds for r in reports]
+        lin = [x for xs in lin_s for x in xs]
+        its = [x for r in reports for x in r.iteration_seconds]
+        self.timings.update(
+            total=total, lm_seconds=sum(r.total_seconds for r in reports),
+            linearize_mean=float(np.mean(lin)) if lin else float("nan"),
+            iteration_mean=float(np.mean(its)) if its else float("nan"),
+        )
+        self.info.update(n_physics_factors=len(self.physics.factor_ranges), n_samples=len(self.t_samples),
+                         n_base_knots=self.base_K, n_factors=int(self.graph.size()),
+                         lm_iterations_per_round=[r.iterations for r in reports],
+                         log_scale_sigma=sig["log_scale_sigma"] * infl,
+                         gravity_cov_vo=sig["gravity_cov_vo"] * infl**2)
+        return SolveResult(
+            base=Trajectory(t_vo, T_w_b, "base"), camera=Trajectory(t_vo, T_w_c, "camera"),
+            scale=scale, scale_sigma=float(scale_sigma), R_w_vo=R_w_vo, gravity_vo=g_vo,
+            gravity_sigma_deg=float(grav_sigma), cost=float(last.final_error),
+            iterations=int(sum(r.iterations for r in reports)), converged=bool(last.converged), warnings=warnings,
+            knot_spacing=self.base_dt, camera_knot_spacing=self.camera_spline.dt, formulation=cfg.formulation,
+            sigma_inflation=float(infl), physics_sigmas=self.physics_sigmas, vo_sigmas=self.vo_sigmas,
+            timings=dict(self.timings), info=dict(self.info), residual_t=self.t_samples.copy(),
+            physics_residuals=r_phys, vo_residuals=_vo_residuals(cam_sp, self.vo),
+        )
+
+
+def solve(vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
+          progress: Callable[[str], None] | None = None) -> SolveResult:
+    """Build the graph for ``vo`` (VO units, any frame) and ``model`` and solve it (library entry point)."""
+    return SpringProblem(vo, model, config, progress).solve()

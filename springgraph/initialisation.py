@@ -1,0 +1,304 @@
+"""Initialisation of the estimator without the answer.
+
+1. Spring equilibrium ``D_eq``: the model's nominal deflection (rig geometry,
+   or the training input mean) moved to the closest deflection where the
+   model predicts ``alpha_c = 0`` and ``|f_c| = |g|``.
+2. Gravity: for each candidate up direction ``u`` in the VO frame (a
+   Fibonacci grid, then a finer cap around the best), the quasi-static
+   target ``y = [|g| R_vo_c^T u; alpha_c]`` (camera-spline ``alpha_c``; the
+   unknown-scale acceleration dropped) is inverted through the model,
+   ``N(D) = y`` per sample (damped Newton, batched), giving an implied base
+   ``R_vo_b = R_vo_c R_b_c^T``. The base is smooth, so the right direction is
+   the one with the smallest implied base angular acceleration.
+3. Scale: with ``u`` fixed, the full target
+   ``y = [R_vo_c^T (s a_vo + |g| u); alpha_c]`` is inverted for log-spaced ``s``
+   over ``[scale_min, scale_max]``; score = implied base acceleration (linear
+   in m/s^2 over ``sigma_lin``, angular over ``sigma_ang``), squared mean.
+4. The ``n_starts`` best local minima (at least a factor 3 apart) become LM
+   starts; base controls from a spline fit to the implied base poses.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import nn
+
+from springgraph import lie_torch as LT
+from springgraph.factors.physics import G_W, model_forward
+from springgraph.lie import inv_T, make_T, se3_exp, so3_exp, so3_log
+from springgraph.spline import fit_pose_spline
+from springgraph.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from springgraph.estimator import SpringProblem
+
+__all__ = ["nominal_deflection", "equilibrium_deflection", "model_jacobian", "invert_model",
+           "fibonacci_sphere", "align_up", "initial_candidates"]
+
+GRAVITY = float(-G_W[2])
+
+
+def nominal_deflection(model: nn.Module) -> np.ndarray:
+    """A typical deflection ``D`` (4, 4) for ``model``: its own hint, the rig's unloaded spring, or the input mean."""
+    if hasattr(model, "nominal_deflection"):
+        return np.asarray(model.nominal_deflection(), float)
+    rig = getattr(model, "rig", None)
+    if rig is not None and hasattr(rig, "T_b_root") and hasattr(rig, "T_c_tip"):
+        e0 = np.asarray(getattr(rig, "e0", np.zeros(6)), float)
+        return np.asarray(rig.T_b_root) @ se3_exp(e0) @ inv_T(np.asarray(rig.T_c_tip))
+    if hasattr(model, "T_root_b") and hasattr(model, "T_c_tip"):  # springgraph.spring_model.ExactSpringModel
+        e0 = model.e0.detach().cpu().numpy().astype(float) if hasattr(model, "e0") else np.zeros(6)
+        T_b_root = inv_T(model.T_root_b.detach().cpu().numpy().astype(float))
+        return T_b_root @ se3_exp(e0) @ inv_T(model.T_c_tip.detach().cpu().numpy().astype(float))
+    mean = getattr(model, "input_mean", None)
+    if mean is not None and int(np.prod(mean.shape)) == 9:
+        m = mean.detach().cpu().numpy().astype(float).reshape(9)
+        a, b = m[3:6], m[6:9]
+        x = a / np.linalg.norm(a)
+        y = b - x * (x @ b)
+        y /= np.linalg.norm(y)
+        return make_T(np.stack([x, y, np.cross(x, y)], 1), m[:3])
+    return np.eye(4)
+
+
+def model_jacobian(model: nn.Module, D: torch.Tensor) -> np.ndarray:
+    """``d N(D Exp(delta)) / d delta`` at 0, (N, 6, 6), tangent ``[omega, v]``."""
+    J, _ = _jac_and_value(model, D)
+    return J.numpy()
+
+
+def _jac_and_value(model: nn.Module, D: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    D = D.to(torch.float64)
+    delta = torch.zeros(D.shape[0], 6, dtype=torch.float64, requires_grad=True)
+    y = model_forward(model, D @ LT.se3_exp(delta))
+    eye = torch.eye(6, dtype=torch.float64)[:, None, :].expand(6, D.shape[0], 6)
+    try:
+        (g,) = torch.autograd.grad(y, delta, grad_outputs=eye, is_grads_batched=True)
+    except RuntimeError:
+        g = torch.stack([torch.autograd.grad(y[:, i].sum(), delta, retain_graph=i < 5)[0] for i in range(6)], 0)
+    return g.permute(1, 0, 2).detach(), y.detach()
+
+
+def invert_model(model: nn.Module, y_target: np.ndarray, D_init: np.ndarray, iterations: int = 12,
+                 max_step: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``N(D) = y_target`` (N, 6) per sample by damped Newton from ``D_init`` ((4,4) or (N,4,4)).
+
+    Returns ``D`` (N, 4, 4) and the final residual norm (N,) in the model's units
+    (each row normalised: linear by |g|, angular by 10 rad/s^2).
+    """
+    y_t = torch.as_tensor(y_target, dtype=torch.float64)
+    N = y_t.shape[0]
+    D = torch.as_tensor(np.broadcast_to(D_init, (N, 4, 4)).copy(), dtype=torch.float64)
+    w = torch.tensor([1 / GRAVITY] * 3 + [0.1] * 3, dtype=torch.float64)
+    for _ in range(iterations):
+        J, y = _jac_and_value(model, D)
+        r = (y - y_t) * w
+        Jw = J * w[None, :, None]
+        H = Jw.transpose(1, 2) @ Jw
+        mu = 1e-12 * H.diagonal(dim1=1, dim2=2).mean(-1)[:, None, None] + 1e-12
+        step = -torch.linalg.solve(H + mu * torch.eye(6, dtype=torch.float64), (Jw.transpose(1, 2) @ r[..., None]))[..., 0]
+        n = step.norm(dim=-1, keepdim=True)
+        step = step * torch.clamp(max_step / (n + 1e-300), max=1.0)
+        D = D @ LT.se3_exp(step)
+    with torch.no_grad():
+        r = ((model_forward(model, D) - y_t) * w).norm(dim=-1)
+    return D.numpy(), r.numpy()
+
+
+def equilibrium_deflection(model: nn.Module, iterations: int = 30) -> np.ndarray:
+    """Deflection closest to :func:`nominal_deflection` with ``alpha_c = 0`` and ``|f_c| = |g|`` (min-norm Gauss-Newton)."""
+    D = torch.as_tensor(nominal_deflection(model)[None], dtype=torch.float64)
+    for _ in range(iterations):
+        J, y = _jac_and_value(model, D)
+        f = y[0, :3]
+        nf = f.norm()
+        r = torch.cat([(nf - GRAVITY)[None] / GRAVITY, y[0, 3:] / 10.0])
+        df = (f / (nf + 1e-12)) @ J[0, :3] if nf > 1e-9 else J[0, 2]
+        A = torch.cat([df[None] / GRAVITY, J[0, 3:] / 10.0], 0)  # (4, 6)
+        step = -torch.linalg.pinv(A) @ r
+        n = step.norm()
+        if n > 0.2:
+            step = step * 0.2 / n
+        D = D @ LT.se3_exp(step[None])
+        if r.norm() < 1e-10:
+            break
+    return D[0].numpy()
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) nearly uniform unit vectors."""
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    th = np.pi * (1 + 5**0.5) * i
+    return np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], 1)
+
+
+def align_up(u: np.ndarray) -> np.ndarray:
+    """Smallest rotation ``R_w_vo`` with ``R_w_vo u = e_z`` (up in VO -> world z)."""
+    u = np.asarray(u, float) / np.linalg.norm(u)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(u, z)
+    s, c = np.linalg.norm(axis), float(u @ z)
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else so3_exp(np.array([np.pi, 0.0, 0.0]))
+    return so3_exp(axis / s * np.arctan2(s, c))
+
+
+def _cap(u: np.ndarray, n: int, radius: float) -> np.ndarray:
+    """``n`` directions within ``radius`` rad of ``u`` (including ``u``)."""
+    R = align_up(u).T  # maps z to u
+    g = fibonacci_sphere(4 * n)
+    g = g[np.arccos(np.clip(g[:, 2], -1, 1)) <= radius]
+    return np.concatenate([u[None], g @ R.T], 0)
+
+
+def _rot_accel(R: np.ndarray, h: float) -> np.ndarray:
+    """(M, N-2) angular acceleration magnitudes^2 from second differences of rotations (M, N, 3, 3)."""
+    d = so3_log(np.swapaxes(R[:, :-1], -1, -2) @ R[:, 1:]) / h
+    return (np.diff(d, axis=1) / h) ** 2
+
+
+class _Scorer:
+    """Implied-base roughness for candidate (up direction u in VO, scale s) pairs at the init samples."""
+
+    def __init__(self, problem: "SpringProblem", rate_hz: float | None = None, max_samples: int = 240) -> None:
+        cfg = problem.config
+        self.model = problem.model
+        t_all = problem.t_samples
+        dt_vo = float(np.median(np.diff(t_all)))
+        # at least 3 samples per base knot interval, so the spline projection is a real smoother
+        rate = max(rate_hz or cfg.init_rate_hz, 3.0 / problem.base_dt)
+        step = max(1, int(np.floor(1.0 / (rate * dt_vo))))
+        t = t_all[::step]
+        if len(t) > max_samples:  # a centred window keeps the cost bounded on long recordings
+            a = (len(t) - max_samples) // 2
+            t = t[a: a + max_samples]
+        self.t = t
+        self.h = float(np.median(np.diff(self.t)))
+        cam = problem.camera_spline.evaluate(self.t)
+        self.R_vo_c, self.p_vo_c = cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3]
+        self.a_vo, self.alpha_c = cam.a_w, cam.alpha_x
+        self.D0 = nominal_deflection(self.model)
+        self.sl, self.sa = cfg.physics_sigma_lin, cfg.physics_sigma_ang
+        self.n_eval = 0
+        # spline projection at the init samples (base knots), and the whitened model Jacobian
+        from springgraph.spline import cumulative_basis, segment_index
+
+        i, u = segment_index(self.t, problem.base_t0, problem.base_dt, problem.base_K, cfg.order)
+        lam = cumulative_basis(u, cfg.order, problem.base_dt)[0]
+        Bw = lam - np.concatenate([lam[:, 1:], np.zeros((len(lam), 1))], 1)
+        Bm = np.zeros((len(self.t), problem.base_K))
+        for j in range(cfg.order):
+            Bm[np.arange(len(self.t)), i + j] = Bw[:, j]
+        Bm = Bm[:, np.abs(Bm).sum(0) > 0]
+        self.P = Bm @ np.linalg.pinv(Bm)
+        J = model_jacobian(self.model, torch.as_tensor(self.D0[None]))[0]
+        # deflection D = T_b^-1 T_c: a base error dx (base frame) changes D by ~ -Ad(D^-1) dx; magnitude only
+        from springgraph.lie import se3_adjoint
+
+        self.WJ = (np.diag([1 / self.sl] * 3 + [1 / self.sa] * 3) @ J @ se3_adjoint(inv_T(self.D0)))
+
+    def implied_base(self, U: np.ndarray, s: np.ndarray | None, R_vo_c, p_vo_c, a_vo, alpha_c):
+        """Base poses (M, n, 4, 4) in the world (R_w_vo = align_up(u)) and inversion residuals (M, n).
+
+        ``s`` None: quasi-static (no linear acceleration; rotations only are meaningful).
+        """
+        M, n = len(U), len(R_vo_c)
+        acc = GRAVITY * U[:, None, :] + (0.0 if s is None else s[:, None, None] * a_vo[None])
+        f = np.einsum("nji,mnj->mni", R_vo_c, np.broadcast_to(acc, (M, n, 3)))
+        y = np.concatenate([f, np.broadcast_to(alpha_c, f.shape)], -1).reshape(-1, 6)
+        D, res = invert_model(self.model, y, self.D0)
+        D = D.reshape(M, n, 4, 4)
+        R_w_vo = np.stack([align_up(u) for u in U])  # (M, 3, 3)
+        T_w_c = np.empty((M, n, 4, 4))
+        T_w_c[...] = np.eye(4)
+        T_w_c[..., :3, :3] = R_w_vo[:, None] @ R_vo_c[None]
+        sc = np.ones(M) if s is None else s
+        T_w_c[..., :3, 3] = sc[:, None, None] * np.einsum("mij,nj->mni", R_w_vo, p_vo_c)
+        self.n_eval += M
+        return T_w_c @ inv_T(D), res.reshape(M, n)
+
+    def score(self, U: np.ndarray, s: np.ndarray | None) -> np.ndarray:
+        """Linearised physics cost of the implied base's spline misfit, robust (median), (M,).
+
+        The implied base is projected onto the base spline (linear least squares on
+        positions and rotation-matrix entries, basis ``P``); the misfit
+        ``[dtheta; dp]`` (base frame) maps to physics residuals through the model
+        Jacobian at the nominal deflection, whitened by the physics sigmas.
+        """
+        Tb, res = self.implied_base(U, s, self.R_vo_c, self.p_vo_c, self.a_vo, self.alpha_c)
+        R, p = Tb[..., :3, :3], Tb[..., :3, 3]
+        M, n = R.shape[:2]
+        Rf = np.einsum("ij,mjab->miab", self.P, R)
+        pf = np.einsum("ij,mjb->mib", self.P, p)
+        E = np.swapaxes(R, -1, -2) @ Rf
+        dth = 0.5 * np.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0], E[..., 1, 0] - E[..., 0, 1]], -1)
+        dp = np.einsum("mnji,mnj->mni", R, pf - p)
+        r = np.einsum("ij,mnj->mni", self.WJ, np.concatenate([dth, dp], -1))
+        if s is None:  # quasi-static: rotation misfit only is meaningful
+            r = np.einsum("ij,mnj->mni", self.WJ[:, :3], dth)
+        return np.median((r**2).sum(-1), axis=1) + 1e3 * np.median(res, axis=1) ** 2
+
+
+def initial_candidates(problem: "SpringProblem") -> tuple[list[dict], dict]:
+    """LM starts ``[{scale, R_w_vo, base_T (K_b, 4, 4)}]`` and a summary ``info`` (module docstring).
+
+    Coordinate search: quasi-static gravity grid; scale scan over decades; then
+    alternating refinement of gravity (caps of shrinking radius) and scale
+    (finer log grids) with the full dynamic target.
+    """
+    cfg = problem.config
+    sc = _Scorer(problem)
+    U = fibonacci_sphere(cfg.gravity_candidates)
+    g_scores = sc.score(U, None)
+    u = U[int(np.argmin(g_scores))]
+    u = _refine_u(sc, u, None, (0.35,))
+    scales = np.exp(np.linspace(np.log(cfg.scale_min), np.log(cfg.scale_max), cfg.scale_grid))
+    s_scores = sc.score(np.broadcast_to(u, (len(scales), 3)), scales)
+    order = np.argsort(s_scores)
+    chosen: list[int] = []
+    for i in order:
+        if all(abs(np.log(scales[i] / scales[j])) > np.log(3.0) for j in chosen):
+            chosen.append(int(i))
+        if len(chosen) >= cfg.n_starts:
+            break
+    step = np.log(scales[1] / scales[0]) if len(scales) > 1 else 0.5
+    cands = []
+    for i in chosen:
+        s, uu = float(scales[i]), u.copy()
+        for radius, width in ((0.15, step),):
+            uu = _refine_u(sc, uu, s, (radius,))
+            grid = s * np.exp(np.linspace(-width, width, 9))
+            ss = sc.score(np.broadcast_to(uu, (9, 3)), grid)
+            s = float(grid[int(np.argmin(ss))])
+        best = float(sc.score(uu[None], np.array([s]))[0])
+        cands.append((best, s, uu))
+    cands.sort(key=lambda c: c[0])
+    # base controls for each start at the full sample rate
+    t_all = problem.t_samples
+    cam = problem.camera_spline.evaluate(t_all)
+    starts = []
+    for _, s, uu in cands:
+        Tb, _ = sc.implied_base(uu[None], np.array([s]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3], cam.a_w,
+                                cam.alpha_x)
+        sp = fit_pose_spline(Trajectory(t_all, Tb[0]), problem.base_dt, cfg.order, max_nfev=5)
+        starts.append(dict(scale=s, R_w_vo=align_up(uu), base_T=sp.T_ctrl))
+    info = dict(up_vo=[c[2].tolist() for c in cands], scale_candidates=[c[1] for c in cands],
+                scores=[c[0] for c in cands], n_scored=sc.n_eval)
+    return starts, info
+
+
+def _refine_u(sc: _Scorer, u: np.ndarray, s: float | None, radii: tuple[float, ...]) -> np.ndarray:
+    for radius in radii:
+        for _ in range(2):
+            U2 = _cap(u, 8, radius)
+            ss = sc.score(U2, None if s is None else np.full(len(U2), s))
+            u_new = U2[int(np.argmin(ss))]
+            moved = float(np.arccos(np.clip(u_new @ u, -1, 1)))
+            u = u_new / np.linalg.norm(u_new)
+            if moved < 0.5 * radius:
+                break
+    return u

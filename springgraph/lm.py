@@ -1,0 +1,171 @@
+"""Levenberg-Marquardt driven from Python, with GTSAM's semantics.
+
+Why: gtsam's C++ optimizers pay, on every Python ``CustomFactor`` callback, a
+cost that grows with the size of the whole ``Values`` (DESIGN.md section 7).
+This loop calls ``graph.linearize`` once per iteration, solves the damped
+system ``(J^T J + lambda I) delta = -J^T r`` by sparse elimination
+(``GaussianFactorGraph.optimize``, COLAMD ordering), retracts and evaluates
+``graph.error``, exactly as ``gtsam.LevenbergMarquardtOptimizer`` does with its
+defaults (``lambdaInitial 1e-5``, ``lambdaFactor 10``, fixed lambda factor,
+no diagonal damping, ``minModelFidelity 1e-3``, relative/absolute error
+tolerance 1e-5, ``lambdaUpperBound 1e5``), with GTSAM's ``diagonalDamping``
+option available (``lambda diag(J^T J)``, clamped to ``[1e-6, 1e32]``): the
+estimator uses it, since its whitened Jacobians span many decades (the
+spring's angular channel reacts at ~1e2 rad/s^2 per mm of deflection). ``backend="gtsam"`` runs the C++
+optimizer instead (for benchmarks).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+__all__ = ["LMParams", "LMReport", "levenberg_marquardt"]
+
+
+@dataclass
+class LMParams:
+    """GTSAM's LevenbergMarquardtParams defaults (see module docstring)."""
+
+    max_iterations: int = 100
+    relative_error_tol: float = 1e-5
+    absolute_error_tol: float = 1e-5
+    error_tol: float = 0.0
+    lambda_initial: float = 1e-5
+    lambda_factor: float = 10.0
+    lambda_upper_bound: float = 1e5
+    lambda_lower_bound: float = 0.0
+    min_model_fidelity: float = 1e-3
+    diagonal_damping: bool = False  # GTSAM's diagonalDamping: lambda * diag(J^T J) instead of lambda * I
+    min_diagonal: float = 1e-6
+    max_diagonal: float = 1e32
+    backend: str = "python"  # "python" | "gtsam"
+
+
+@dataclass
+class LMReport:
+    """Outcome of one LM run; times in seconds."""
+
+    initial_error: float
+    final_error: float
+    iterations: int
+    converged: bool
+    linearize_seconds: list[float] = field(default_factory=list)
+    iteration_seconds: list[float] = field(default_factory=list)
+    total_seconds: float = 0.0
+    message: str = ""
+
+
+def hessian_diagonal(linear: gtsam.GaussianFactorGraph, dims: dict[int, int]) -> dict[int, np.ndarray]:
+    """Diagonal of ``J^T J`` per key from a linear graph (sum of squared whitened Jacobian columns)."""
+    diag = {k: np.zeros(d) for k, d in dims.items()}
+    for i in range(linear.size()):
+        f = linear.at(i)
+        if f is None:
+            continue
+        A, _ = f.jacobian()
+        c = 0
+        for k in f.keys():
+            d = dims[int(k)]
+            diag[int(k)] += (A[:, c: c + d] ** 2).sum(0)
+            c += d
+    return diag
+
+
+def _converged(p: LMParams, current: float, new: float) -> bool:
+    """gtsam::checkConvergence."""
+    if new <= p.error_tol:
+        return True
+    dec = current - new
+    rel = dec / current if current > 0 else 0.0
+    return (0 <= rel <= p.relative_error_tol) or (0 <= dec <= p.absolute_error_tol)
+
+
+def levenberg_marquardt(
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    params: LMParams | None = None,
+    callback: Callable[[int, float], None] | None = None,
+) -> tuple[gtsam.Values, LMReport]:
+    """Minimise ``graph.error`` from ``values``; returns the optimised values and a report.
+
+    ``graph.error = 1/2 sum_f |r_f|^2_Sigma`` (robust losses as GTSAM defines them).
+    ``callback(iteration, error)`` is called after each accepted step.
+    """
+    p = params or LMParams()
+    t_start = time.perf_counter()
+    if p.backend == "gtsam":
+        gp = gtsam.LevenbergMarquardtParams()
+        gp.setMaxIterations(p.max_iterations)
+        gp.setRelativeErrorTol(p.relative_error_tol)
+        gp.setAbsoluteErrorTol(p.absolute_error_tol)
+        gp.setlambdaInitial(p.lambda_initial)
+        gp.setlambdaFactor(p.lambda_factor)
+        gp.setlambdaUpperBound(p.lambda_upper_bound)
+        gp.setDiagonalDamping(p.diagonal_damping)
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, gp)
+        e0 = graph.error(values)
+        result = opt.optimize()
+        e1 = graph.error(result)
+        it = opt.iterations()
+        rep = LMReport(e0, e1, it, it < p.max_iterations, total_seconds=time.perf_counter() - t_start)
+        return result, rep
+
+    dims = {int(k): int(len(values.zeroVectors().at(k))) for k in values.keys()}
+    lam = p.lambda_initial
+    error = graph.error(values)
+    rep = LMReport(error, error, 0, False)
+    for it in range(p.max_iterations):
+        t_it = time.perf_counter()
+        t0 = time.perf_counter()
+        linear = graph.linearize(values)
+        rep.linearize_seconds.append(time.perf_counter() - t0)
+        accepted = False
+        stop = False
+        if p.diagonal_damping:
+            sqrt_diag = {k: np.sqrt(np.clip(v, p.min_diagonal, p.max_diagonal))
+                         for k, v in hessian_diagonal(linear, dims).items()}
+        while True:
+            damped = linear.clone()
+            s = np.sqrt(lam)
+            for k, d in dims.items():
+                A = s * (np.diag(sqrt_diag[k]) if p.diagonal_damping else np.eye(d))
+                damped.add(k, A, np.zeros(d), gtsam.noiseModel.Unit.Create(d))
+            try:
+                delta = damped.optimize()
+                new_values = values.retract(delta)
+                new_error = graph.error(new_values)
+                lin_new = linear.error(delta)
+                lin_change = error - lin_new
+                cost_change = error - new_error
+                fidelity = cost_change / lin_change if lin_change > 0 else -np.inf
+                ok = np.isfinite(new_error) and lin_change >= 0 and fidelity >= p.min_model_fidelity
+            except RuntimeError:  # indeterminant system
+                ok = False
+            if ok:
+                accepted = True
+                values, prev, error = new_values, error, new_error
+                lam = max(p.lambda_lower_bound, lam / p.lambda_factor)
+                break
+            if lam >= p.lambda_upper_bound:
+                stop = True
+                rep.message = "lambda reached its upper bound"
+                break
+            lam *= p.lambda_factor
+        rep.iteration_seconds.append(time.perf_counter() - t_it)
+        rep.iterations = it + 1
+        if stop:
+            rep.converged = True  # no descent possible: at a (local) minimum to numerical precision
+            break
+        if callback is not None:
+            callback(it + 1, error)
+        if accepted and _converged(p, prev, error):
+            rep.converged = True
+            break
+    rep.final_error = error
+    rep.total_seconds = time.perf_counter() - t_start
+    return values, rep

@@ -1,0 +1,126 @@
+"""Estimator: config, VO Huber fit under outliers, observability warning, truth consistency, CLI smoke."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from springgraph.bench_sim import make_vo
+from springgraph.estimator import SolveConfig, SpringProblem, fit_camera_spline
+from springgraph.lie import so3_log
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate
+from springgraph.spring_model import ExactSpringModel
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    torch.set_num_threads(1)
+    return load_rig(ROOT / "configs" / "rig.yaml")
+
+
+def _vo(rig, seconds, pattern="C", noise=3.0, outliers=0.0, seed=2):
+    sim = simulate(rig, pattern, seconds=seconds, seed=seed)
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    vo, truth = make_vo(cam, (0.05, 0.005), noise, outliers, np.random.default_rng(seed))
+    return sim, cam, vo, truth
+
+
+def test_config_file_loads():
+    cfg = SolveConfig.from_yaml(ROOT / "configs" / "solve.yaml")
+    assert cfg.formulation == "two_stage" and cfg.huber_k == pytest.approx(1.345)
+    from springgraph.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        SolveConfig.from_dict({"no_such_option": 1})
+
+
+def test_huber_vo_fit_resists_outliers(rig):
+    """5 % random-pose outliers: the Huber camera spline stays close to the truth; plain least squares does not."""
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=3.0, outliers=5.0)
+    inl = np.ones(len(vo), bool)
+    inl[truth["outliers"]] = False
+
+    def err(spline):
+        T = spline.pose(vo.t[inl])
+        return float(np.sqrt(np.mean(np.sum((T[:, :3, 3] - vo.positions[inl]) ** 2, 1)))) * truth["scale"]
+
+    e_huber = err(fit_camera_spline(vo, 0.05, huber_k=1.345)[0])
+    s_rot, s_tr = fit_camera_spline(vo, 0.05, huber_k=1.345)[1]["sigma_rot"], None
+    e_plain = err(fit_camera_spline(vo, 0.05, huber_k=None, sigma_rot=0.01, sigma_trans=0.01)[0])
+    noise_m = truth["sigma_trans"] * np.sqrt(3)
+    assert e_huber < 1.0 * noise_m + 1e-4  # within the VO noise
+    assert e_plain > 3 * e_huber  # measurably worse without Huber
+
+
+def test_base_at_rest_warns(rig):
+    """Base at rest: no spring excitation, the scale must be reported unobservable, not confident."""
+    sim, cam, vo, truth = _vo(rig, 4.0, pattern="rest", noise=3.0)
+    res = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(**FAST)).solve()
+    assert any("scale weakly observable" in w for w in res.warnings)
+
+
+def test_truth_is_a_fixed_point(rig):
+    """Started at the truth, the solve stays there (physics factor, frames and signs consistent)."""
+    from springgraph.lie import inv_T
+    from springgraph.spline import fit_pose_spline
+
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=0.0)
+    prob = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(**FAST))
+    base = sim.base.subset(np.searchsorted(sim.base.t, prob.t_samples))
+    sp = fit_pose_spline(base, prob.base_dt)
+    R_w_vo = truth["R_vo_w"].T
+    prob._assemble_yaw(R_w_vo)
+    # the world origin of the estimator is the VO origin: shift the true base accordingly
+    t_vo = np.zeros(3)
+    T = sp.T_ctrl.copy()
+    T[:, :3, 3] -= (R_w_vo @ (vo.positions[0] * truth["scale"]) - cam.positions[0]) * 0 + t_vo
+    res = prob.solve(prob.values_from(truth["scale"], R_w_vo, _shift(T, vo, cam, truth)))
+    assert abs(res.scale / truth["scale"] - 1) < 0.01
+    g_err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
+    assert g_err < 0.5
+
+
+def _shift(T_ctrl, vo, cam, truth):
+    """True base controls expressed in the estimator's world (origin at the VO origin, yaw of R_w_vo)."""
+    R_w_vo = truth["R_vo_w"].T
+    # camera in the estimator world: s R_w_vo p_vo; in the true world: p_w. Offset between the two frames:
+    off = truth["scale"] * (vo.positions[0] @ R_w_vo.T) - cam.positions[0]
+    out = T_ctrl.copy()
+    out[:, :3, 3] += off
+    return out
+
+
+def test_cli_solve_smoke(rig, tmp_path):
+    from springgraph.cli.main import main
+    from springgraph.formats import write_tum
+
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=3.0)
+    write_tum(tmp_path / "vo.tum", vo)
+    import yaml
+
+    (tmp_path / "solve.yaml").write_text(yaml.safe_dump(FAST))
+    gt = tmp_path / "gt"
+    gt.mkdir()
+    write_tum(gt / "base.tum", sim.base)
+    write_tum(gt / "camera.tum", sim.camera)
+    rc = main(["solve", "--trajectory", str(tmp_path / "vo.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
+               "--out", str(tmp_path / "out"), "--config", str(tmp_path / "solve.yaml"), "--gt", str(gt)])
+    assert rc == 0
+    out = tmp_path / "out"
+    for f in ("base.tum", "camera.tum", "result.json", "metrics.json", "trajectories_xz.png", "residuals.png"):
+        assert (out / f).exists(), f
+    r = json.loads((out / "result.json").read_text())
+    for k in ("scale", "scale_sigma", "R_w_vo", "gravity_vo", "gravity_sigma_deg", "cost", "iterations", "converged",
+              "warnings", "knot_spacing"):
+        assert k in r
+    assert abs(np.linalg.norm(r["gravity_vo"]) - 1) < 1e-9
+    m = json.loads((out / "metrics.json").read_text())
+    assert {"err_s", "err_G_deg", "ape_base_m"} <= set(m)

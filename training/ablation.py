@@ -1,0 +1,107 @@
+"""Ablations of the DFN, printed as markdown tables (the seed's normalisation and pattern tables).
+
+    python -m springgraph.training.ablation normalisation REC_DIR ... [--config C] [--seed 0] [--max-time 60]
+    python -m springgraph.training.ablation patterns      REC_DIR ... [--config C] [--seed 0] [--max-time 60]
+
+``normalisation``: the same split and network trained on camera-frame
+targets ``[f_c; alpha_c]`` (normalised) and on world-frame targets
+``[a_w - g_w; alpha_w]`` (direct). A direct model needs ``R_w_c`` to give a
+camera-frame quantity; here its predictions are rotated into the camera
+frame with the true (spline) ``R_w_c`` of each test sample, so both rows are
+errors of the same camera-frame vectors (a favourable setting for the
+direct model: the estimator would not know ``R_w_c``).
+
+``patterns``: held-out test = one whole recording per pattern (the last of
+each pattern among the inputs); the rest is cut into train/val blocks. One
+model per pattern trained on that pattern's recordings alone, one on all;
+all evaluated on the same held-out recordings of all patterns.
+
+Errors: per-axis mean absolute error, camera frame, linear m/s^2, angular
+rad/s^2; against simulator truth where the recordings carry it, else against
+the spline targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from springgraph.training.config import TrainConfig, load_config
+from springgraph.training.dataset import build_dataset
+from springgraph.training.pipeline import make_split
+from springgraph.training.samples import SampleSet, Split, split_blocks
+from springgraph.training.train import error_table, markdown_table, train_model
+
+
+def _against(s: SampleSet) -> str:
+    return "truth" if s.y_true_c is not None else "targets"
+
+
+def normalisation_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dict[str, dict]:
+    """Rows ``normalised`` and ``direct``: test errors (camera frame) on one shared split."""
+    split = make_split(samples, cfg, seed)
+    train, val, test = samples.subset(split.train), samples.subset(split.val), samples.subset(split.test)
+    rows = {}
+    for frame, name in (("camera", "normalised"), ("world", "direct")):
+        res = train_model(train, val, cfg.model, cfg.optim, frame, seed=seed)
+        rows[name] = error_table(res.model, test, _against(test))
+    return rows
+
+
+def pattern_split(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> tuple[Split, dict[str, list[int]]]:
+    """Test: the last recording of each pattern; train/val: blocks of the others. Returns split and pattern -> ids."""
+    by_pattern: dict[str, list[int]] = {}
+    for i, info in enumerate(samples.info or [{} for _ in samples.names]):
+        by_pattern.setdefault(str(info.get("pattern") or "?"), []).append(i)
+    test_ids = [ids[-1] for ids in by_pattern.values() if len(ids) > 1]
+    is_test = np.isin(samples.recording, test_ids)
+    rest_idx = np.nonzero(~is_test)[0]
+    inner = split_blocks(samples.subset(rest_idx), cfg.split.block_s, cfg.split.val_fraction, 0.0, cfg.split.guard_s, seed)
+    train = rest_idx[np.concatenate([inner.train, inner.test])]
+    split = Split(train=train, val=rest_idx[inner.val], test=np.nonzero(is_test)[0],
+                  description={"mode": "pattern_holdout", "test": [samples.names[i] for i in test_ids]})
+    return split, by_pattern
+
+
+def pattern_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dict[str, dict]:
+    """Rows ``pattern X only`` and ``all patterns``, all on the same held-out recordings."""
+    split, by_pattern = pattern_split(samples, cfg, seed)
+    test = samples.subset(split.test)
+    rows = {}
+    groups = {f"{p} only": ids for p, ids in sorted(by_pattern.items())}
+    groups["all patterns"] = list(range(len(samples.names)))
+    for name, ids in groups.items():
+        tr = split.train[np.isin(samples.recording[split.train], ids)]
+        va = split.val[np.isin(samples.recording[split.val], ids)]
+        res = train_model(samples.subset(tr), samples.subset(va), cfg.model, cfg.optim, cfg.target_frame, seed=seed)
+        rows[name] = error_table(res.model, test, _against(test))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m springgraph.training.ablation", description=__doc__.splitlines()[0])
+    ap.add_argument("which", choices=["normalisation", "patterns"])
+    ap.add_argument("recordings", nargs="+", metavar="REC_DIR")
+    ap.add_argument("--config", default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-time", type=float, default=None, help="training budget per model (s)")
+    ap.add_argument("--hidden", type=int, default=None, help="override the MLP width (reduced-size runs)")
+    args = ap.parse_args(argv)
+    cfg = load_config(args.config)
+    if args.max_time is not None:
+        cfg = cfg.replace(optim={"max_time_s": args.max_time})
+    if args.hidden is not None:
+        cfg = cfg.replace(model={"hidden": args.hidden})
+    samples, _ = build_dataset(args.recordings, cfg.dataset)
+    rows = normalisation_ablation(samples, cfg, args.seed) if args.which == "normalisation" else pattern_ablation(samples, cfg, args.seed)
+    against = _against(samples)
+    print(f"{args.which} ablation: test mean absolute error vs {against}, camera frame "
+          f"(linear m/s^2, angular rad/s^2); {len(args.recordings)} recordings, seed {args.seed}")
+    print(markdown_table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""Regenerate the default DFN training set: 16 simulated recordings of the default rig.
+
+    python -m springgraph.training.default_data --out /tmp/dfn_set          # ~1.5 min, ~120 MB
+    springgraph train /tmp/dfn_set/rec_* --out springgraph/data/dfn_default.pt \\
+        --metrics springgraph/data/dfn_default_metrics.json \\
+        --config configs/train.yaml --seed 0 --compare-direct
+
+Recording ``i`` (0..15): pattern ``"ABCD"[i % 4]``, orientation
+``(upright, side, inverted)[i % 3]`` (all 12 pattern x orientation pairs in
+the first 12, four more upright/side/inverted/upright), duration 25-45 s,
+intensity 0.8-1.2, handheld excitation on (1.0), mocap noise 0.3 mm and
+0.1 deg at 360 Hz, simulator seed ``1000 + i``; rig ``configs/rig.yaml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+PATTERNS = ("A", "B", "C", "D")
+ORIENTATIONS = ("upright", "side", "inverted")
+DURATIONS_S = (30.0, 35.0, 25.0, 40.0, 45.0, 30.0, 35.0, 25.0, 40.0, 45.0, 30.0, 35.0, 40.0, 25.0, 45.0, 30.0)
+INTENSITIES = (1.0, 0.8, 1.2, 1.0)
+MOCAP_NOISE = (3e-4, 0.1)  # m, deg
+RATE_HZ = 360.0
+N_RECORDINGS = 16
+
+
+@dataclass(frozen=True)
+class RecordingSpec:
+    """Parameters of one simulated recording."""
+
+    name: str
+    pattern: str
+    orientation: str
+    seconds: float
+    intensity: float
+    seed: int
+    handheld: float = 1.0
+
+
+def default_specs(n: int = N_RECORDINGS) -> list[RecordingSpec]:
+    """The specs of the default set (see the module docstring)."""
+    out = []
+    for i in range(n):
+        p, o = PATTERNS[i % 4], ORIENTATIONS[i % 3]
+        out.append(
+            RecordingSpec(
+                name=f"rec_{i:02d}_{p}_{o}",
+                pattern=p,
+                orientation=o,
+                seconds=DURATIONS_S[i % len(DURATIONS_S)],
+                intensity=INTENSITIES[(i // 4) % len(INTENSITIES)],
+                seed=1000 + i,
+            )
+        )
+    return out
+
+
+def generate(out_dir: str | os.PathLike, rig_path: str | os.PathLike | None = None, n: int = N_RECORDINGS,
+             progress: bool = False) -> list[Path]:
+    """Simulate and write the default set into ``out_dir/<name>/``; returns the recording folders."""
+    from springgraph.rig import load_rig
+    from springgraph.simulator import simulate, write_simulation
+
+    rig = load_rig(rig_path)
+    specs = default_specs(n)
+    it = specs
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(specs, desc="simulate", unit="rec")
+    paths = []
+    for s in it:
+        res = simulate(rig, s.pattern, s.seconds, s.seed, s.orientation, s.intensity, s.handheld,
+                       rate_hz=RATE_HZ, mocap_noise=MOCAP_NOISE)
+        write_simulation(res, Path(out_dir) / s.name)
+        paths.append(Path(out_dir) / s.name)
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m springgraph.training.default_data", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True, help="output folder (one sub-folder per recording)")
+    ap.add_argument("--rig", default=None, help="rig YAML (default configs/rig.yaml)")
+    ap.add_argument("-n", type=int, default=N_RECORDINGS, help="number of recordings (default 16)")
+    args = ap.parse_args(argv)
+    paths = generate(args.out, args.rig, args.n, progress=True)
+    print("\n".join(str(p) for p in paths))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""Recordings -> dataset -> split -> trained DFN -> model file and metrics.json (behind ``springgraph train``)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from springgraph.atomic import atomic_output_file
+from springgraph.training.config import TrainConfig
+from springgraph.training.dataset import build_dataset, rig_fingerprint_of
+from springgraph.training.model import SpringModel
+from springgraph.training.model_file import FORMAT_VERSION, save_model
+from springgraph.training.samples import SampleSet, Split, split_blocks, split_recordings
+from springgraph.training.train import constant_error_table, error_table, train_model
+
+METRICS_FORMAT = "springgraph-dfn-metrics/1"
+VARIANT_NAMES = {"camera": "normalised", "world": "direct"}
+
+
+@dataclass
+class TrainReport:
+    """What :func:`train_from_recordings` produced."""
+
+    model: SpringModel
+    metrics: dict
+    models: dict[str, SpringModel] = field(default_factory=dict)
+    model_path: Path | None = None
+    metrics_path: Path | None = None
+
+
+def make_split(samples: SampleSet, cfg: TrainConfig, seed: int) -> Split:
+    """The configured split (``blocks`` or ``recording``)."""
+    s = cfg.split
+    if s.mode == "recording":
+        return split_recordings(samples, val_fraction=s.val_fraction, test_fraction=s.test_fraction, seed=seed)
+    return split_blocks(samples, s.block_s, s.val_fraction, s.test_fraction, s.guard_s, seed=seed)
+
+
+def evaluate_variant(model: SpringModel, train: SampleSet, test: SampleSet) -> dict:
+    """Test errors of ``model`` (camera frame) against spline targets and, where present, simulator truth.
+
+    ``targets``: against the test split's spline-derived targets (the real-data protocol);
+    ``truth``: against the simulator's exact ``[f_c; alpha_c]``, model fed the spline ``D``;
+    ``truth_clean_D``: same, model fed the noise-free ``D`` (the learned function's own error).
+    """
+    out = {"targets": error_table(model, test, "targets")}
+    if test.y_true_c is not None:
+        out["truth"] = error_table(model, test, "truth")
+        if test.D_true is not None:
+            clean = SampleSet(test.t, test.D_true, test.y_c, test.y_w, test.R_w_c, test.recording, test.names, test.y_true_c)
+            out["truth_clean_D"] = error_table(model, clean, "truth")
+    out["constant_predictor"] = constant_error_table(train, test, "truth" if test.y_true_c is not None else "targets")
+    return out
+
+
+def train_on_samples(
+    samples: SampleSet,
+    cfg: TrainConfig,
+    seed: int = 0,
+    progress: bool = False,
+    variants: tuple[str, ...] = ("camera",),
+    split: Split | None = None,
+) -> tuple[dict[str, SpringModel], dict]:
+    """Split, train one model per target frame in ``variants`` and evaluate; returns (models, metrics)."""
+    split = split or make_split(samples, cfg, seed)
+    train, val, test = samples.subset(split.train), samples.subset(split.val), samples.subset(split.test)
+    models: dict[str, SpringModel] = {}
+    metrics: dict = {
+        "format": METRICS_FORMAT,
+        "units": {"linear": "m/s^2", "angular": "rad/s^2", "frame": "camera", "errors": "absolute, per axis"},
+        "split": {**split.description, "n_train": len(train), "n_val": len(val), "n_test": len(test)},
+        "variants": {},
+    }
+    for frame in variants:
+        res = train_model(train, val, cfg.model, cfg.optim, frame, seed=seed, progress=progress)
+        name = VARIANT_NAMES[frame]
+        models[frame] = res.model
+        metrics["variants"][name] = {
+            "target_frame": frame,
+            "test": evaluate_variant(res.model, train, test),
+            "training": {
+                "time_s": res.time_s,
+                "epochs": len(res.history),
+                "best_epoch": res.best_epoch,
+                "best_val_loss": res.best_val_loss,
+                "stop_reason": res.stop_reason,
+            },
+        }
+    return models, metrics
+
+
+def train_from_recordings(
+    rec_dirs: list[str | os.PathLike],
+    out: str | os.PathLike | None,
+    cfg: TrainConfig | None = None,
+    seed: int = 0,
+    progress: bool = False,
+    compare_direct: bool = False,
+    rig_fingerprint: str | None = None,
+    metrics_path: str | os.PathLike | None = None,
+) -> TrainReport:
+    """Train the normalised DFN (and, with ``compare_direct``, the direct variant for the table).
+
+    Writes ``out`` (model file) and ``metrics_path`` (default: ``metrics.json``
+    next to ``out``) atomically. ``rig_fingerprint`` defaults to the one in
+    the recordings' ``truth.json``.
+    """
+    cfg = cfg or TrainConfig()
+    torch.set_num_threads(max(1, int(cfg.optim.threads)))
+    t0 = time.perf_counter()
+    samples, recs = build_dataset(rec_dirs, cfg.dataset, progress=progress)
+    t_data = time.perf_counter() - t0
+    fp = rig_fingerprint or rig_fingerprint_of(recs)
+    variants = (cfg.target_frame,) + (("world",) if compare_direct and cfg.target_frame == "camera" else ())
+    models, metrics = train_on_samples(samples, cfg, seed, progress, variants)
+    model = models[cfg.target_frame]
+    metrics.update(
+        {
+            "model_format_version": FORMAT_VERSION,
+            "rig_fingerprint": fp,
+            "recordings": [{"name": r.name, "path": r.path, **r.info} for r in recs],
+            "config": cfg.to_dict(),
+            "seed": seed,
+            "timing_s": {"dataset": t_data, "total": time.perf_counter() - t0},
+            "machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(), "platform": platform.platform()},
+        }
+    )
+    model.meta = {
+        "rig": {"fingerprint": fp},
+        "recordings": [r.name for r in recs],
+        "metrics": metrics,
+        "training": {"config": cfg.to_dict(), "seed": seed, "time_s": metrics["timing_s"]["total"]},
+    }
+    report = TrainReport(model=model, metrics=metrics, models=models)
+    if out is not None:
+        report.model_path = save_model(model, out)
+        mpath = Path(metrics_path) if metrics_path is not None else Path(out).with_name("metrics.json")
+        write_metrics(metrics, mpath)
+        report.metrics_path = mpath
+    return report
+
+
+def write_metrics(metrics: dict, path: str | os.PathLike) -> None:
+    """``metrics.json`` (indented, stable keys), atomically."""
+    with atomic_output_file(path) as tmp:
+        Path(tmp).write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n", encoding="utf-8")
+
+
+def _json_default(x):
+    if isinstance(x, (np.generic,)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
