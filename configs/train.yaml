@@ -25,6 +25,6 @@ optim:
   lr_patience: 6            # plateau learning-rate decay (x0.5)
   lr_factor: 0.5
   max_time_s: 420           # training-loop wall-clock budget
-  threads: 2
+  threads: 1                # 1 is faster than 2 on a shared 2-core machine
   dtype: float32            # weights; load_model(..., dtype=torch.float64) for the estimator
   loss: mse

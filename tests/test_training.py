@@ -226,3 +226,35 @@ def test_dataset_targets_match_simulator_truth(sim_recording):
         np.testing.assert_allclose(np.einsum("nij,nj->ni", s.R_w_c, s.y_c[:, :3]), s.y_w[:, :3], atol=1e-9)
     assert np.all(errs[0.01] < 0.05 * scale), (errs[0.01], scale)
     assert np.all(errs[0.01] < errs[0.02] + 1e-6)
+
+
+def test_train_cli_writes_model_and_metrics(sim_recording, tmp_path):
+    import json
+
+    from springgraph.cli.main import main
+
+    path, rig = sim_recording
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text("model: {hidden: 16, depth: 1}\nsplit: {block_s: 1.5}\noptim: {max_epochs: 3}\n")
+    out = tmp_path / "out" / "model.pt"
+    assert main(["train", str(path), "--out", str(out), "--config", str(cfg), "--no-progress"]) == 0
+    m = load_model(out, expected_rig_fingerprint=rig.fingerprint())
+    metrics = json.loads((out.parent / "metrics.json").read_text())
+    lin = metrics["variants"]["normalised"]["test"]["truth"]["linear"]["x"]
+    assert set(lin) == {"mean", "median", "std"} and m.meta["recordings"] == ["rec_D"]
+    assert main(["train", str(path / "missing"), "--out", str(tmp_path / "x.pt"), "--no-progress"]) == 2
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_shipped_default_model_loads_for_the_default_rig():
+    from springgraph.rig import load_rig
+    from springgraph.training import default_model_path, load_default_model
+
+    if not default_model_path().is_file():
+        pytest.skip("default model not built")
+    m = load_default_model(expected_rig_fingerprint=load_rig().fingerprint(), dtype=torch.float64)
+    assert m.target_frame == "camera" and m.dtype == torch.float64
+    assert default_model_path().stat().st_size < 3_000_000
+    # the shipped metrics are the seed-table layout
+    t = m.meta["metrics"]["variants"]["normalised"]["test"]["targets"]
+    assert all(t[p][a]["mean"] > 0 for p in ("linear", "angular") for a in "xyz")

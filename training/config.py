@@ -60,7 +60,7 @@ class OptimConfig:
     lr_patience: int = 6
     lr_factor: float = 0.5
     max_time_s: float = 420.0
-    threads: int = 2
+    threads: int = 1
     dtype: str = "float32"
     loss: str = "mse"
 
