@@ -5,9 +5,11 @@ Steps (:class:`SpringProblem`, keys in :mod:`springgraph.factors`):
 1. Camera spline ``T_vo_c(t)`` fitted to the VO poses with Huber VO factors
    (stage one of the seed's two-stage formulation; in the joint variant its
    controls ``C(j)`` stay variables of the main graph with their VO factors).
-2. Physics factors (:mod:`springgraph.factors.physics`) at the VO timestamps,
-   one factor per run of samples sharing their spline controls, all evaluated
-   in one batched torch call per linearisation.
+2. Physics factors (:mod:`springgraph.factors.physics`) at the VO timestamps
+   (one per sample by default, so the physics Huber loss acts per sample; or
+   one per spline segment), all evaluated in one batched torch call per
+   linearisation. Base controls are relative to camera anchors (see
+   :mod:`springgraph.factors.physics`), which keeps scale and gravity movable.
 3. Priors: yaw gauge of ``R_w_vo``; optional scale prior; optional
    white-noise-on-jerk base prior; any factor the user adds
    (:meth:`SpringProblem.add_factor`).
@@ -42,7 +44,6 @@ from torch import nn
 
 from springgraph.errors import ConfigError, EstimationError
 from springgraph.factors import B, C, G, S
-from springgraph.factors.batch import TorchFactorBatch
 from springgraph.factors.physics import (
     compose_controls_np,
     physics_batch_joint,
@@ -51,7 +52,7 @@ from springgraph.factors.physics import (
 )
 from springgraph.factors.priors import jerk_prior_batch, jerk_sigma, scale_prior, yaw_prior
 from springgraph.factors.vo import vo_batch, vo_noise_model
-from springgraph.lie import make_T, so3_exp, so3_log
+from springgraph.lie import so3_exp, so3_log
 from springgraph.lm import LMParams, LMReport, levenberg_marquardt
 from springgraph.observability import (
     GRAVITY_SIGMA_WARN_DEG,
@@ -276,19 +277,22 @@ def fit_camera_spline(
     Knots: ``t0 = vo.t[0]``, spacing ``dt`` [s] (as :func:`springgraph.spline.fit_pose_spline`).
     Initial controls from a least-squares fit to the VO poses with coarse outliers
     replaced by neighbours; sigmas (if not given) by the median absolute residual.
+    With Huber, poses whose whitened residual norm exceeds ``50 sqrt(6)`` (and the
+    coarse outliers) are dropped and the fit repeated (at most three rounds).
     Returns the spline and ``info`` (sigmas, LM report, inlier fraction).
     """
     mask = _coarse_inliers(vo)
-    init = fit_pose_spline(_cleaned(vo, mask), dt, order, max_nfev=10)
+    init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10)
     r0 = _vo_residuals(init, vo)[mask]
     s_rot = sigma_rot or _robust_sigma(r0[:, :3])
     s_tr = sigma_trans or _robust_sigma(r0[:, 3:])
     K = init.num_knots
     keys = np.array([C(j) for j in range(K)])
-    batch = vo_batch(vo, init.t0, dt, keys, order)
     info: dict = {}
     spline = init
-    for round_ in range(2):
+    keep = mask.copy() if huber_k is not None else np.ones(len(vo), bool)
+    for round_ in range(3):
+        batch = vo_batch(vo.subset(keep), init.t0, dt, keys, order)
         graph = gtsam.NonlinearFactorGraph()
         for f in batch.factors(lambda n: vo_noise_model(s_rot, s_tr, huber_k)):
             graph.add(f)
@@ -296,17 +300,18 @@ def fit_camera_spline(
                                           lm or LMParams(max_iterations=30, diagonal_damping=True))
         spline = _spline_from_values(values, C, K, init.t0, dt, order)
         r = _vo_residuals(spline, vo)
-        if sigma_rot is not None and sigma_trans is not None:
-            break
-        s_rot_new = sigma_rot or _robust_sigma(r[:, :3])
-        s_tr_new = sigma_trans or _robust_sigma(r[:, 3:])
-        converged_sigma = abs(np.log(s_rot_new / s_rot)) < 0.2 and abs(np.log(s_tr_new / s_tr)) < 0.2
+        s_rot_new = sigma_rot or _robust_sigma(r[keep, :3])
+        s_tr_new = sigma_trans or _robust_sigma(r[keep, 3:])
+        change = max(abs(np.log(s_rot_new / s_rot)), abs(np.log(s_tr_new / s_tr)))
         s_rot, s_tr = s_rot_new, s_tr_new
-        if converged_sigma:
+        w = np.sqrt(((r[:, :3] / s_rot) ** 2).sum(1) + ((r[:, 3:] / s_tr) ** 2).sum(1))
+        # gross outliers (whitened norm > 50 sqrt(6), far beyond Huber's linear zone) leave the graph
+        new_keep = mask & (w < 50 * np.sqrt(6)) if huber_k is not None else keep
+        if change < 0.2 and np.array_equal(new_keep, keep):
             break
-    w = np.sqrt(((r[:, :3] / s_rot) ** 2).sum(1) + ((r[:, 3:] / s_tr) ** 2).sum(1))
+        keep = new_keep
     info.update(sigma_rot=s_rot, sigma_trans=s_tr, lm_iterations=rep.iterations, lm_seconds=rep.total_seconds,
-                outlier_fraction=float(np.mean(w > 5 * np.sqrt(6))), coarse_outliers=int((~mask).sum()))
+                outlier_fraction=float(np.mean(~keep)), coarse_outliers=int((~mask).sum()))
     return spline, info
 
 

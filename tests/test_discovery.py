@@ -235,6 +235,13 @@ def test_two_hidden_effects_both_named():
     res = _discover({"com_offset": 0.01, "cubic_stiffness": 3.0})
     assert sorted(res.named) == ["com_offset", "cubic_stiffness"], (res.named, res.ambiguous)
     assert res.gap["after"] <= 0.5 * res.gap["before"]
+    final = {s.effect: s for s in res.steps}
+    lo, hi = final["cubic_stiffness"].final_ci["kappa"]  # the final joint fit's CIs cover the truths
+    assert lo <= TRUTH["cubic_stiffness"] <= hi
+    lo, hi = final["com_offset"].final_ci["r_z"]
+    assert lo <= TRUTH["com_offset"] <= hi
+    # off-axis components: within 0.1 mm of zero (a few-sigma, ~30 um bias is seen here)
+    assert abs(final["com_offset"].final_params["r_x"]) < 1e-4 and abs(final["com_offset"].final_params["r_y"]) < 1e-4
 
 
 def test_cli_discover_writes_report(tmp_path):
@@ -248,7 +255,7 @@ def test_cli_discover_writes_report(tmp_path):
     rig = _rig()
     dirs = []
     for s in (21, 22, 23):
-        r = simulate(rig, "C", 10.0, seed=s, effects={"time_offset": 0.005}, mocap_noise=NOISE)
+        r = simulate(rig, "C", 9.0, seed=s, effects={"time_offset": 0.005}, mocap_noise=NOISE)
         d = tmp_path / f"rec{s}"
         write_simulation(r, d)
         dirs.append(str(d))
@@ -261,5 +268,62 @@ def test_cli_discover_writes_report(tmp_path):
         assert key in d["steps"][0]
     assert set(d["gap"]) >= {"before", "after"} and d["gap"]["after"] < d["gap"]["before"]
     assert (out / "report.md").exists() and (out / "residual_spectra.png").exists()
+    assert d["forward_check"]["final model"] < d["forward_check"]["base model"]
     back = load_rig(out / "rig.yaml")
     assert back.effects["time_offset"] == pytest.approx(0.005, abs=5e-4)
+
+
+def _narrowband_recording(rig, effects, seconds, seed, f0=1.2, amp=0.03):
+    """Base moving as one sinusoid at ``f0`` Hz (x translation + pitch), ramped in over 2 s; camera simulated."""
+    from springgraph.discovery.data import KinematicsConfig, prepare_recording
+    from springgraph.lie import make_T, so3_exp
+    from springgraph.simulator import simulate_camera
+    from springgraph.trajectory import Trajectory
+
+    rng = np.random.default_rng(seed)
+    ph = rng.uniform(0, 2 * np.pi, 2)
+    w = 2 * np.pi * f0
+
+    def base(t):
+        t = np.asarray(t, float)
+        s = np.clip(t / 2.0, 0, 1)
+        r = s * s * (3 - 2 * s)
+        dr = np.where((t > 0) & (t < 2), 3 * s * (1 - s), 0.0)
+        z = np.zeros_like(t)
+        x, dx = amp * r * np.sin(w * t + ph[0]), amp * (dr * np.sin(w * t + ph[0]) + r * w * np.cos(w * t + ph[0]))
+        th, dth = 0.15 * r * np.sin(w * t + ph[1]), 0.15 * (dr * np.sin(w * t + ph[1]) + r * w * np.cos(w * t + ph[1]))
+        T = make_T(so3_exp(np.stack([z, th, z], -1)), np.stack([x, z, 1.2 + z], -1))
+        return T, np.stack([z, dth, z], -1), np.stack([dx, z, z], -1)
+
+    t = np.arange(-1.0, seconds, 1 / 360)
+    sim = simulate_camera(rig, base, t, effects=effects)
+    keep = t >= 0
+
+    def noisy(T):
+        out = T.copy()
+        out[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0, np.radians(NOISE[1]), (len(T), 3)))
+        out[:, :3, 3] += rng.normal(0, NOISE[0], (len(T), 3))
+        return out
+
+    b = Trajectory(t[keep], noisy(base(t[keep])[0]), "base")
+    c = Trajectory(t[keep], noisy(sim.T_w_c[keep]), "camera")
+    return prepare_recording(b, c, rig.g_w, KinematicsConfig(), name=f"narrow{seed}")
+
+
+@pytest.mark.slow
+def test_damping_vs_time_offset_confounding():
+    """Narrow-band motion: time_offset alone also explains hidden damping (both pass the gates on their own);
+    the workflow keeps damping and rejects time_offset once damping is in (or reports them ambiguous).
+    Broad-band motion: time_offset does not pass on its own."""
+    from springgraph.discovery.workflow import discover
+
+    rig = _rig()
+    recs = [_narrowband_recording(rig, {"damping": 0.05}, SECONDS, s) for s in (1, 2, 3)]
+    res = discover(recs[:2], recs[2:], rig.replace(beta=0.0))
+    first = {c["effect"]: c for c in res.rounds[0]}
+    assert first["damping"]["passed"] and first["time_offset"]["passed"]
+    assert res.named == ["damping"] or ["damping", "time_offset"] in res.ambiguous
+    assert "time_offset" not in res.named
+    broad = _discover({"damping": TRUTH["damping"]})
+    assert not {c["effect"]: c for c in broad.rounds[0]}["time_offset"]["passed"]
+    assert broad.named == ["damping"] and broad.ambiguous == []

@@ -251,14 +251,15 @@ def forward_simulate(model: GreyBoxModel, x: np.ndarray, rec: Recording, seconds
     """Camera simulated from the measured base motion (spline) with the fitted model (:func:`simulator.simulate_camera`).
 
     Starts at the first camera stamp from the measured camera state; returns the
-    :class:`~springgraph.simulator.CameraSim` at the measured camera stamps
-    (the first ``seconds`` s only, if given).
+    :class:`~springgraph.simulator.CameraSim` on a uniform grid from the first
+    measured camera stamp at the median stamp interval (the first ``seconds`` s only, if given).
     """
     from springgraph.simulator import simulate_camera
 
-    t = rec.camera_traj.t
-    if seconds is not None:
-        t = t[t <= t[0] + seconds]
+    t_meas = rec.camera_traj.t
+    dt = float(np.median(np.diff(t_meas)))  # file stamps carry rounding: simulate on a uniform grid
+    n = len(t_meas) if seconds is None else int(min(len(t_meas), round(seconds / dt) + 1))
+    t = t_meas[0] + dt * np.arange(n)
     phys = model.physics(x)
     lo, hi = rec.base_spline.valid_range()
     base = rec.base_spline

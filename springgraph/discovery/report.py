@@ -83,12 +83,14 @@ def report_markdown(d: dict) -> str:
     lines.append(f"Ambiguous (cannot be told apart by this data): {amb}")
     lines.append(f"Held-out specific-force RMS: {d['gap']['before']:.4f} -> {d['gap']['after']:.4f} m/s^2")
     lines += ["", "## Steps", "",
-              "| effect | parameter +- CI (95%) | held-out RMS before | after | delta BIC | bootstrap bound | note |",
-              "|---|---|---|---|---|---|---|"]
+              "| effect | parameter +- CI (95%) when added | final joint fit | held-out RMS before | after | delta BIC | bootstrap bound | note |",
+              "|---|---|---|---|---|---|---|---|"]
     for s in d["steps"]:
         par = "; ".join(f"{k} = {v:.4g} [{s['ci'][k][0]:.4g}, {s['ci'][k][1]:.4g}]" for k, v in s["params"].items())
         note = ("ambiguous with " + ", ".join(s["ambiguous_with"])) if s["ambiguous_with"] else ""
-        lines.append(f"| {s['effect']} | {par} | {s['heldout_rms_before']:.4f} | {s['heldout_rms_after']:.4f} | "
+        fin = "; ".join(f"{k} = {v:.4g} [{s['final_ci'][k][0]:.4g}, {s['final_ci'][k][1]:.4g}]"
+                        for k, v in s.get("final_params", {}).items())
+        lines.append(f"| {s['effect']} | {par} | {fin} | {s['heldout_rms_before']:.4f} | {s['heldout_rms_after']:.4f} | "
                      f"{s['delta_bic']:.1f} | {s['bootstrap_lb']:.3g} | {note} |")
     for i, rnd in enumerate(d["rounds"]):
         lines += ["", f"## Candidates, round {i + 1}", "",
@@ -131,28 +133,39 @@ def _deflection_angle(T_w_b: np.ndarray, T_w_c: np.ndarray) -> np.ndarray:
     return np.degrees(so3_log(D[:, :3, :3]))
 
 
-def _fig_forward(result: DiscoveryResult, seconds: float) -> Figure:
+def forward_check(result: DiscoveryResult, seconds: float) -> dict:
+    """Forward simulation from the measured base (first held-out recording, first ``seconds`` s), base vs final model.
+
+    Returns ``t_meas``, ``meas`` (deflection rotation vector of ``T_b_c``, deg) and per model
+    ``{t, sim, rms_deg}``, the RMS of simulated minus measured deflection angle (deg).
+    """
     rec = result.test[0]
-    fig = Figure(figsize=(10, 6), layout="constrained")
-    axes = fig.subplots(3, 1, sharex=True)
-    base_T = rec.base_traj
-    for label, fit in (("base model", result.base_fit), ("final model", result.final_fit)):
-        sim = forward_simulate(fit.model, fit.x, rec, seconds)
-        n = len(sim.t)
-        ang = _deflection_angle(rec.base_spline.pose(np.clip(sim.t - fit.model.physics(fit.x).time_offset,
-                                                            *rec.base_spline.valid_range())), sim.T_w_c)
-        for i in range(3):
-            axes[i].plot(sim.t, ang[:, i], lw=0.8, label=f"simulated, {label}")
+    lo, hi = rec.base_spline.valid_range()
     t = rec.camera_traj.t
     keep = t <= t[0] + seconds
-    ang_m = _deflection_angle(rec.base_spline.pose(np.clip(t[keep], *rec.base_spline.valid_range())),
-                              rec.camera_traj.T[keep])
+    meas = _deflection_angle(rec.base_spline.pose(np.clip(t[keep], lo, hi)), rec.camera_traj.T[keep])
+    out = {"t_meas": t[keep], "meas": meas, "models": {}}
+    for label, fit in (("base model", result.base_fit), ("final model", result.final_fit)):
+        sim = forward_simulate(fit.model, fit.x, rec, seconds)
+        tau = fit.model.physics(fit.x).time_offset
+        ang = _deflection_angle(rec.base_spline.pose(np.clip(sim.t - tau, lo, hi)), sim.T_w_c)
+        ref = np.stack([np.interp(sim.t, t[keep], meas[:, i]) for i in range(3)], axis=1)
+        out["models"][label] = {"t": sim.t, "sim": ang, "rms_deg": float(np.sqrt(np.mean((ang - ref) ** 2)))}
+    return out
+
+
+def _fig_forward(check: dict) -> Figure:
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for label, m in check["models"].items():
+        for i in range(3):
+            axes[i].plot(m["t"], m["sim"][:, i], lw=0.8, label=f"simulated, {label} (RMS {m['rms_deg']:.2f} deg)")
     for i in range(3):
-        axes[i].plot(t[keep], ang_m[:, i], "k", lw=0.6, label="measured")
+        axes[i].plot(check["t_meas"], check["meas"][:, i], "k", lw=0.6, label="measured")
         axes[i].set_ylabel(f"D rot {'xyz'[i]} (deg)")
     axes[0].legend(fontsize="small", ncol=3)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle("camera deflection (rotation of T_b_c), forward simulation from the measured base")
+    fig.suptitle("camera deflection (rotation vector of T_b_c), forward simulation from the measured base")
     return fig
 
 
@@ -174,7 +187,7 @@ def _fig_spectra(result: DiscoveryResult) -> Figure:
     return fig
 
 
-def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: bool = True, sim_seconds: float = 6.0) -> dict:
+def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: bool = True, sim_seconds: float = 4.0) -> dict:
     """Write OUT/report.json, OUT/report.md, OUT/rig.yaml and (``plots``) the figures; returns the JSON dict.
 
     Everything is computed first and written through :func:`atomic_output_dir`.
@@ -186,7 +199,10 @@ def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: boo
     if plots:
         for k in range(len(result.steps)):
             figures[f"residual_vs_signature_{k + 1}_{result.steps[k].effect}.png"] = render_png(_fig_signature(result, k), 100)
-        figures["simulated_vs_measured.png"] = render_png(_fig_forward(result, sim_seconds), 100)
+        check = forward_check(result, sim_seconds)
+        d["forward_check"] = {"seconds": sim_seconds, "recording": result.test[0].name,
+                              **{k: v["rms_deg"] for k, v in check["models"].items()}}
+        figures["simulated_vs_measured.png"] = render_png(_fig_forward(check), 100)
         figures["residual_spectra.png"] = render_png(_fig_spectra(result), 100)
         d["plots"] = sorted(figures)
     with atomic_output_dir(out_dir) as stage:

@@ -43,7 +43,7 @@ class WorkflowConfig:
     gates: GateConfig = field(default_factory=GateConfig)
     library: tuple[str, ...] = DEFAULT_LIBRARY
     max_steps: int = 4
-    sys_cutoff_factor: float = 0.75
+    sys_cutoff_factor: float = 0.5
     screen_gain: float = 0.01
     full_iter: int = 5
     base_iter: int = 4
@@ -69,7 +69,8 @@ class Candidate:
 
 @dataclass
 class Step:
-    """An accepted (or provisionally kept, ambiguous) effect."""
+    """An accepted (or provisionally kept, ambiguous) effect: ``params``/``ci`` when it was added,
+    ``final_params``/``final_ci`` from the final joint fit of all accepted effects."""
 
     effect: str
     params: dict
@@ -80,6 +81,8 @@ class Step:
     bootstrap_lb: float
     rel_improvement: float
     ambiguous_with: list[str] = field(default_factory=list)
+    final_params: dict = field(default_factory=dict)
+    final_ci: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -211,6 +214,10 @@ def discover(train: Sequence[Recording], test: Sequence[Recording], rig: Rig, cf
             named.append(best.effect)
         current, cur_h, cur_loss = best.fit, best.heldout, best.loss
         history.append(current)
+    if steps:  # every accepted effect's parameter from the final joint fit (later effects can shift earlier ones)
+        sys_final = systematic_shift(current, train, cfg)
+        for st in steps:
+            st.final_params, st.final_ci = _params_ci(current.model, current, st.effect, z, sys_final)
     rig_out = current.model.to_rig(current.x, only=named)
     gap = {"before": gap_before, "after": f_rms(metric, cur_h)}
     return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg, history)

@@ -1,0 +1,42 @@
+"""``springgraph demo``: simulate the default rig, render a clip, run VO and solve it (thin wrapper)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "simulate a rig, render a short clip, run VO and solve it with the shipped model"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from springgraph.demo import DemoSettings
+
+    d = DemoSettings()
+    parser.add_argument("--out", default="springgraph_demo", metavar="DIR", help="output folder (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="simulation and render seed (default %(default)s)")
+    parser.add_argument("--pattern", default=d.pattern, choices=list("ABCD"), help="base motion pattern")
+    parser.add_argument("--seconds", type=float, default=d.seconds, help="clip length [s] (default %(default)s)")
+    parser.add_argument("--vo", default=d.vo_method, choices=["colmap", "klt"], help="VO method (default %(default)s)")
+    parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default configs/rig.yaml)")
+    parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    from springgraph.demo import DemoSettings, run_demo
+
+    settings = DemoSettings(pattern=args.pattern, seconds=args.seconds, seed=args.seed, vo_method=args.vo)
+    report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.no_progress)
+    m, r = report.metrics, report.result
+    print("springgraph demo: default rig, pattern {p}, {s:g} s, seed {seed}, VO {vo}".format(
+        p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))
+    print(f"  scale       {r['scale']:.5g} +- {r['scale_sigma']:.2g} m/VO unit (truth {m['scale_gt']:.5g})")
+    print(f"  err_s       {m['err_s']:.4f}  (|s_gt - s| / s_gt)")
+    print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {r['gravity_sigma_deg']:.3f} deg)")
+    print(f"  APE base    {m['ape_base_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
+    print(f"  APE camera  {m['ape_camera_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
+    for w in r["warnings"]:
+        print(f"  warning: {w}")
+    print("  time        " + ", ".join(f"{k} {v:.1f} s" for k, v in report.timings.items()))
+    print(f"  outputs     {report.paths['result']}, plots {report.paths.get('trajectories.png', '-')}, "
+          f"{report.paths.get('residuals.png', '-')}")
+    return 0

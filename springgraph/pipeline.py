@@ -1,0 +1,148 @@
+"""End-to-end jobs behind ``springgraph solve`` and ``springgraph demo``.
+
+``solve_video``: video -> VO (:mod:`springgraph.vo`) -> estimator
+(:mod:`springgraph.estimator`); ``write_solve_outputs`` writes everything a
+solve produces into one folder, all or nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from springgraph.atomic import atomic_output_dir
+from springgraph.errors import VOError
+from springgraph.trajectory import Trajectory
+
+MIN_REGISTERED_FRACTION = 0.8
+"""VO must register at least this fraction of the frames for ``solve --video``."""
+
+
+@dataclass
+class VideoSolve:
+    """Result of :func:`solve_video`: the VO output and the estimator's result."""
+
+    vo: "object"  # springgraph.vo.VOResult
+    result: "object"  # springgraph.estimator.SolveResult
+
+
+def solve_video(video_path, intrinsics, model, config=None, vo_method: str = "colmap", stride: int = 1,
+                resize=None, cache_dir=None, progress: bool = True,
+                min_registered_fraction: float = MIN_REGISTERED_FRACTION) -> VideoSolve:
+    """Run VO on ``video_path`` with ``intrinsics`` and solve the spring graph on its poses.
+
+    Raises :class:`~springgraph.errors.VOError` for an unreadable video, missing
+    intrinsics, or when VO registers less than ``min_registered_fraction`` of
+    the frames (the message says what fraction registered) or splits into
+    several models with a main one too short.
+    """
+    from springgraph.estimator import SpringProblem
+    from springgraph.vo import run_vo
+
+    if intrinsics is None:
+        raise VOError("solve --video needs camera intrinsics (--intrinsics: OpenCV YAML, Kalibr camchain or plain text)")
+    vo = run_vo(video_path, intrinsics, method=vo_method, stride=stride, resize=resize, cache_dir=cache_dir,
+                progress=progress, min_registered_fraction=min_registered_fraction)
+    if vo.segments:
+        kept = len(vo.trajectory)
+        raise VOError(f"VO split into {1 + len(vo.segments)} models (largest holds {kept} of {vo.num_frames} frames, "
+                      f"{vo.registered_fraction:.0%}); the estimator needs one continuous trajectory")
+    result = SpringProblem(vo.trajectory, model, config).solve()
+    return VideoSolve(vo=vo, result=result)
+
+
+def residual_figure(result):
+    """Physics residuals over time (m/s^2, rad/s^2) and VO residuals, as a matplotlib Figure."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 6.5), layout="constrained")
+    ax = fig.subplots(3, 1, sharex=True)
+    t, r = result.residual_t, result.physics_residuals
+    for j, lab in enumerate("xyz"):
+        ax[0].plot(t, r[:, j], lw=0.6, label=f"f_{lab}")
+        ax[1].plot(t, r[:, 3 + j], lw=0.6, label=f"alpha_{lab}")
+    ax[0].set_ylabel("physics lin [m/s^2]")
+    ax[1].set_ylabel("physics ang [rad/s^2]")
+    v = result.vo_residuals
+    ax[2].plot(result.base.t, np.degrees(np.linalg.norm(v[:, :3], axis=1)), lw=0.6, label="rot [deg]")
+    ax2 = ax[2].twinx()
+    ax2.plot(result.base.t, np.linalg.norm(v[:, 3:], axis=1), lw=0.6, color="C1", label="trans [VO units]")
+    ax[2].set_ylabel("VO rot [deg]")
+    ax2.set_ylabel("VO trans [VO units]")
+    ax[2].set_xlabel("t [s]")
+    for a in ax[:2]:
+        a.legend(fontsize=7, ncol=3)
+    return fig
+
+
+def ground_truth_metrics_from_dir(result, vo: Trajectory, gt_dir, t_offset: float = 0.0) -> dict:
+    """The seed's metrics (err_s, err_G, APE) against a simulator/mocap folder with base.tum and camera.tum.
+
+    ``t_offset`` [s] is added to the truth's stamps (e.g. minus a video's first frame time).
+    """
+    from springgraph.bench_sim import ground_truth_metrics
+    from springgraph.formats import read_trajectory
+
+    gt = Path(gt_dir)
+
+    def shifted(p: Path) -> Trajectory:
+        tr = read_trajectory(p)
+        return Trajectory(tr.t + t_offset, tr.T, tr.name)
+
+    return ground_truth_metrics(result, vo, shifted(gt / "base.tum"), shifted(gt / "camera.tum"))
+
+
+def write_solve_outputs(out_dir, result, metrics: dict | None = None, plots: bool = True,
+                        vo_trajectory: Trajectory | None = None, extra_json: dict | None = None) -> dict:
+    """Write ``base.tum``, ``camera.tum``, ``result.json``, ``residuals.npz``, plots, optional
+    ``metrics.json`` and ``vo.tum`` into ``out_dir`` (all or nothing). Returns the paths written."""
+    from springgraph.formats import write_tum
+
+    summary = result.to_dict()
+    if extra_json:
+        summary.update(extra_json)
+    pngs: dict[str, bytes] = {}
+    if plots:
+        from springgraph.plots import render_png, trajectory_figure
+
+        pngs["trajectories.png"] = render_png(trajectory_figure({"base": result.base, "camera": result.camera},
+                                                                ("xz", "xy")))
+        pngs["residuals.png"] = render_png(residual_figure(result))
+    names = {}
+    with atomic_output_dir(out_dir) as stage:
+        write_tum(stage / "base.tum", result.base, header="springgraph solve: base T_w_b, gravity-aligned world (z up), metres")
+        write_tum(stage / "camera.tum", result.camera, header="springgraph solve: camera T_w_c, gravity-aligned world (z up), metres")
+        names["base"], names["camera"] = "base.tum", "camera.tum"
+        if vo_trajectory is not None:
+            write_tum(stage / "vo.tum", vo_trajectory, header="springgraph solve: VO camera T_vo_c (VO frame, VO units)")
+            names["vo"] = "vo.tum"
+        (stage / "result.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        names["result"] = "result.json"
+        if metrics is not None:
+            (stage / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n", encoding="utf-8")
+            names["metrics"] = "metrics.json"
+        for name, data in pngs.items():
+            (stage / name).write_bytes(data)
+            names[name] = name
+        np.savez_compressed(stage / "residuals.npz", t=result.residual_t, physics=result.physics_residuals,
+                            vo=result.vo_residuals)
+        names["residuals"] = "residuals.npz"
+    out = Path(out_dir)
+    return {k: str(out / v) for k, v in names.items()}
+
+
+def summary_lines(result, metrics: dict | None = None) -> list[str]:
+    """Human-readable lines for the CLI."""
+    lines = [
+        f"scale {result.scale:.6g} +- {result.scale_sigma:.2g} m/VO unit, gravity_vo "
+        f"{np.round(result.gravity_vo, 4).tolist()} +- {result.gravity_sigma_deg:.2g} deg",
+        f"base knot spacing {result.knot_spacing:.3g} s, {result.iterations} LM iterations, converged {result.converged}",
+    ]
+    lines += [f"warning: {w}" for w in result.warnings]
+    if metrics is not None:
+        lines.append(f"err_s {metrics['err_s']:.4g}, err_G {metrics['err_G_deg']:.3g} deg, "
+                     f"APE base {metrics['ape_base_m']['rmse']:.4g} m, APE camera {metrics['ape_camera_m']['rmse']:.4g} m")
+    return lines
