@@ -27,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"switch on an effect (repeatable): {effects}. com_offset also takes x,y,z")
     parser.add_argument("--mocap-noise", nargs=2, type=float, default=(0.0, 0.0), metavar=("METRES", "DEG"),
                         help="white noise std on both streams: position [m] and rotation [deg]")
-    parser.add_argument("--video", default=None, metavar="DIR", nargs="?", const="",
-                        help="also render a video of the camera (DIR, default OUT/video)")
+    parser.add_argument("--video", action="store_true",
+                        help="also render OUT/video.mp4 and OUT/intrinsics.yaml from the camera truth")
     parser.add_argument("--intrinsics", default=None, help="camera intrinsics for --video (default 640x480, f=500)")
     parser.add_argument("--fps", type=float, default=30.0, help="video frame rate for --video")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     effects = parse_effects(args.effect)
     rig = load_rig(args.rig)
-    if args.video is not None:
+    if args.video:
         try:
             from springgraph.render import render_video  # noqa: F401
         except ImportError:
@@ -96,17 +96,17 @@ def run(args: argparse.Namespace) -> int:
         write_simulation(result, stage)
         paths = {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"),
                                               ("truth", "truth.json"), ("arrays", "truth.npz"))}
-        if args.video is not None:
-            paths["video"] = _render(args, result, stage / "video" if not args.video else Path(args.video))
-            if not args.video:
-                paths["video"] = str(out / "video" / Path(paths["video"]).name)
+        if args.video:
+            _render(args, result, stage)
+            paths["video"] = str(out / "video.mp4")
+            paths["intrinsics"] = str(out / "intrinsics.yaml")
     s = result.truth["stats"]
     print(json.dumps({"files": paths, "stats": s, "integrator": result.truth["integrator"]}, indent=2))
     return 0
 
 
 def _render(args: argparse.Namespace, result, video_dir) -> str:
-    """Render the noise-free camera trajectory with springgraph.render; returns the video path."""
+    """Render the noise-free camera trajectory into ``video_dir`` (video.mp4, intrinsics.yaml); returns the video path."""
     import numpy as np
 
     from springgraph.formats import CameraIntrinsics, read_intrinsics

@@ -10,7 +10,13 @@ HELP = "estimate metric scale, gravity and base/camera trajectories from VO or v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--trajectory", required=True, metavar="VO.tum", help="VO camera poses (TUM or EuRoC CSV), any scale and frame")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--trajectory", metavar="VO.tum", help="VO camera poses (TUM or EuRoC CSV), any scale and frame")
+    source.add_argument("--video", metavar="CLIP.mp4", help="run VO on this video first (any container OpenCV reads)")
+    parser.add_argument("--intrinsics", metavar="CAM.yaml", help="camera intrinsics for --video (OpenCV YAML, Kalibr, plain text)")
+    parser.add_argument("--vo", default="colmap", choices=["colmap", "klt"], help="VO method for --video (default %(default)s)")
+    parser.add_argument("--stride", type=int, default=1, help="use every n-th video frame (--video)")
+    parser.add_argument("--vo-cache", metavar="DIR", default=None, help="VO cache folder (default ~/.cache/springgraph/vo)")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", metavar="MODEL.pt", help="learned spring model (DFN) file")
     src.add_argument("--exact-rig", metavar="RIG.yaml", help="use the analytic spring model of this rig instead of a DFN")
@@ -57,7 +63,31 @@ def residual_figure(result):
     return fig
 
 
+def run_video(args: argparse.Namespace) -> int:
+    """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
+    from springgraph.estimator import SolveConfig
+    from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs
+
+    model = load_spring_model(args.model, args.exact_rig)
+    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
+    solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
+                         cache_dir=args.vo_cache)
+    metrics = None
+    if args.gt:
+        metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
+    write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
+                        vo_trajectory=solved.vo.trajectory,
+                        extra_json={"vo": {"method": args.vo, "registered_fraction": solved.vo.registered_fraction,
+                                           "num_frames": solved.vo.num_frames}})
+    print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
+    for line in summary_lines(solved.result, metrics):
+        print(line)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.video:
+        return run_video(args)
     import numpy as np
     from tqdm import tqdm
 
