@@ -6,7 +6,7 @@ model:
   depth: 3                  # hidden layers
   activation: silu          # smooth (the estimator differentiates N(D)): silu | tanh | gelu | softplus
 dataset:
-  knot_spacing_s: 0.04      # spline knots for base and camera (25 Hz knot rate; choice in training/dataset.py)
+  knot_spacing_s: 0.03      # spline knots (33 Hz knot rate): resolves the coil rig's 9 Hz lateral-tilt modes (0.04 s: 2x alpha_x,z label error)
   sample_rate_hz: 120       # samples per second taken from the splines (every 3rd 360 Hz stamp)
   trim_s: 0.25              # dropped at both ends of each recording
   fit_max_nfev: 3           # Gauss-Newton evaluations of each spline fit

@@ -19,8 +19,8 @@ Elastic potential (J)::
     U(e) = 1/2 e^T K6 e + cubic/4 * sum_{i in rot} K6_ii e_i^4
 
 ``K6`` (6x6, SPD, ``[rot; trans]`` order, units N m/rad, N/rad, N/m) is built
-from physical cantilever parameters (``spring.model: beam``) or given as a
-matrix / diagonal. Damping ``C6 = beta K6`` (``beta`` in s).
+from physical coil-spring parameters (``spring.model: coil``, the default rig),
+from cantilever parameters (``spring.model: beam``) or given as a matrix / diagonal. Damping ``C6 = beta K6`` (``beta`` in s).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ import yaml
 from springgraph.errors import ConfigError
 from springgraph.lie import make_T, so3_exp
 
-__all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "DEFAULT_RIG_PATH", "DECOUPLED_RIG_PATH"]
+__all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "coil_stiffness", "DEFAULT_RIG_PATH", "DECOUPLED_RIG_PATH"]
 
 _CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_RIG_PATH = _CONFIGS / "rig.yaml"
@@ -72,6 +72,42 @@ def beam_stiffness(length: float, EI_x: float, EI_y: float, axial: float, torsio
     K[1, 3] = K[3, 1] = -6 * EI_y / L**2
     K[2, 2] = torsion
     K[5, 5] = axial
+    return K
+
+
+def coil_stiffness(shear, bending, axial: float, torsion: float, coupling: float) -> np.ndarray:
+    """Tip stiffness K6 of a coil spring in bending, ``[rot; trans]`` order, about the unloaded tip.
+
+    A coil spring is a beam whose shear compliance is not negligible (Timoshenko
+    beam with a large shear parameter), so its lateral tip stiffness, tip tilt
+    stiffness and their coupling are set independently rather than by one
+    ``EI / L^n`` family. Parameters (axes of the root frame, spring axis +z):
+
+    - ``shear`` [k_x, k_y] N/m: lateral tip stiffness along x, y with the tip tilt held
+      (the diagonal ``K6[3, 3], K6[4, 4]``); a scalar means both.
+    - ``bending`` [k_thx, k_thy] N m/rad: tilt stiffness about x, y with the tip position
+      held (``K6[0, 0], K6[1, 1]``); a scalar means both.
+    - ``axial`` N/m (``K6[5, 5]``), ``torsion`` N m/rad (``K6[2, 2]``).
+    - ``coupling`` c (dimensionless, ``|c| < 1``): translation-tilt coupling as a fraction
+      of ``sqrt(k_th k)``, with the cantilever's sign (c > 0: a tip pushed along +x tilts
+      about +y, as a bent beam does)::
+
+          K6[0, 4] = +c sqrt(k_thx k_y)      K6[1, 3] = -c sqrt(k_thy k_x)
+
+      A clamped Euler-Bernoulli beam has ``c = sqrt(3)/2``; a Timoshenko beam
+      ``sqrt(3 / (4 + phi))`` with shear parameter ``phi = 12 EI / (G A_s L^2)``, small for a coil.
+
+    The potential ``U = 1/2 e^T K6 e`` is positive definite for ``|c| < 1`` (each 2x2
+    tilt-translation block has determinant ``(1 - c^2) k_th k``).
+    """
+    kx, ky = (float(v) for v in np.broadcast_to(np.asarray(shear, float), (2,)))
+    bx, by = (float(v) for v in np.broadcast_to(np.asarray(bending, float), (2,)))
+    c = float(coupling)
+    K = np.zeros((6, 6))
+    K[0, 0], K[1, 1], K[2, 2] = bx, by, float(torsion)
+    K[3, 3], K[4, 4], K[5, 5] = kx, ky, float(axial)
+    K[0, 4] = K[4, 0] = c * np.sqrt(bx * ky)
+    K[1, 3] = K[3, 1] = -c * np.sqrt(by * kx)
     return K
 
 
@@ -305,6 +341,26 @@ def _spring(src: str, d: dict) -> tuple[np.ndarray, np.ndarray | None, dict]:
                 raise ConfigError(f"{src}: rig: spring.{name} must be positive, got {v}")
         K6 = beam_stiffness(L, EI_x, EI_y, axial, torsion)
         e0 = None
+    elif model == "coil":
+        def pair(key: str) -> tuple[float, float]:
+            v = sp.get(key)
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                return float(v), float(v)
+            if v is None:
+                raise ConfigError(f"{src}: rig: missing 'spring.{key}'")
+            a = _array(src, v, (2,), f"spring.{key}")
+            return float(a[0]), float(a[1])
+
+        shear, bending = pair("shear"), pair("bending")
+        axial, torsion = _num(src, sp, "axial"), _num(src, sp, "torsion")
+        coupling = _num(src, sp, "coupling", 0.0)
+        for name, v in (("shear", min(shear)), ("bending", min(bending)), ("axial", axial), ("torsion", torsion)):
+            if not (v > 0):
+                raise ConfigError(f"{src}: rig: spring.{name} must be positive, got {v}")
+        if not abs(coupling) < 1:
+            raise ConfigError(f"{src}: rig: spring.coupling must satisfy |c| < 1 (SPD stiffness), got {coupling}")
+        K6 = coil_stiffness(shear, bending, axial, torsion, coupling)
+        e0 = None
     elif model == "diagonal":
         k_rot = _array(src, sp.get("k_rot"), (3,), "spring.k_rot")
         k_trans = _array(src, sp.get("k_trans"), (3,), "spring.k_trans")
@@ -314,7 +370,7 @@ def _spring(src: str, d: dict) -> tuple[np.ndarray, np.ndarray | None, dict]:
         K6 = _array(src, sp.get("K6"), (6, 6), "spring.K6")
         e0 = None
     else:
-        raise ConfigError(f"{src}: rig: unknown spring.model {model!r} (beam, diagonal, matrix)")
+        raise ConfigError(f"{src}: rig: unknown spring.model {model!r} (coil, beam, diagonal, matrix)")
     if "K6" in d and d["K6"] is not None:
         given = _array(src, d["K6"], (6, 6), "K6")
         if not np.allclose(given, K6, rtol=1e-9, atol=1e-9):

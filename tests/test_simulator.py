@@ -232,8 +232,11 @@ def test_default_rig_is_plausible(rig, run_c):
     modes = rig_modes(rig)
     f = modes["freq_hz"]
     assert np.all((f[:4] >= 1.5) & (f[:4] <= 5.0)), f  # swing, torsion and axial modes
-    assert np.all(f[4:] > 20.0), f  # stiff lateral-tilt modes (strongly damped)
-    assert np.all(modes["zeta"][:4] < 0.1)  # light damping of the swing modes
+    # lateral-tilt pair (tip shuttling under the COM): soft coil, well below the 15 Hz Nyquist of 30 Hz VO
+    assert np.all((f[4:] >= 5.0) & (f[4:] <= 12.0)), f
+    assert rig.K6[3, 3] < 2 * rig.K6[5, 5] and rig.K6[4, 4] < 2 * rig.K6[5, 5]  # shear not stiffer than axial (no stiff beam)
+    zeta = modes["zeta"]
+    assert len(zeta) == 6 and np.all((zeta > 0.005) & (zeta < 0.08)), zeta  # light damping on every mode
     stats = run_c.truth["stats"]
     assert 1.0 <= stats["static_sag_cm"] <= 3.0
     assert 10.0 <= stats["swing_max_deg"] <= 30.0

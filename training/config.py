@@ -25,7 +25,7 @@ class DatasetConfig:
     initial fit is already close; 3 converges on 0.1 deg noise).
     """
 
-    knot_spacing_s: float = 0.04
+    knot_spacing_s: float = 0.03
     sample_rate_hz: float = 120.0
     trim_s: float = 0.25
     huber: float | None = None

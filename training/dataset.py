@@ -19,18 +19,17 @@ stamp, and build
 with ``g_w = [0, 0, -9.81]`` m/s^2, ``a_w_c`` the position spline's second
 derivative and ``alpha_c`` the rotation spline's body angular acceleration.
 
-Knot spacing (default 0.04 s, ``configs/train.yaml``): the swing modes sit at
-1.5-5 Hz and handheld jerks excite the camera above them, so the spline must
-pass ~10 Hz: a cubic least-squares B-spline passes frequencies well below its
-knot rate 1/h = 25 Hz (noise-free differentiation error on a simulated
-pattern-D recording: 0.03/0.21/0.03 m/s^2 and 1.2/0.17/1.0 rad/s^2 mean at
-h = 0.04 s, halving at 0.03 s). Label noise grows as h^-2.5 (0.3 mm / 0.1 deg
-white noise at 360 Hz: total label error 0.35 m/s^2, 2.3 rad/s^2 at 0.03 s;
-0.18-0.24 m/s^2, 1-3.6 rad/s^2 at 0.04 s), and the deformation's own noise
-(0.17 mm, 0.05 deg RMS at 0.04 s) feeds a very stiff map (on the default rig
-alpha_c x/z change by ~600 rad/s^2 per mm of lateral deflection). A pilot on
-the default set gave the lowest test errors against simulator truth at
-0.04 s among 0.03/0.04/0.05 s.
+Knot spacing (default 0.03 s, ``configs/train.yaml``): on the default coil
+rig (swing 1.5-2 Hz, torsion 2.5 Hz, axial 4.1 Hz, lateral-tilt 8.9-9.5 Hz,
+the last lightly damped, zeta ~5.5%) the spline must pass ~10 Hz. Measured
+on the default set (0.3 mm / 0.1 deg mocap noise at 360 Hz), mean label error
+against simulator truth [f x/y/z m/s^2; alpha x/y/z rad/s^2]: h = 0.04 s
+0.21/0.30/0.19, 5.4-8.4/1.0-1.2/7.7-10.7 (the 9 Hz modes attenuated: a
+systematic, D-correlated bias); h = 0.03 s 0.35-0.36/0.39/0.35-0.38,
+3.2-4.4/2.1/4.0-5.1 (more, but zero-mean, noise); h = 0.025 s noisier still.
+The deformation's own noise is ~0.27-0.28 mm RMS at 0.03 s; alpha_c changes
+by ~11-12 rad/s^2 per mm of lateral deflection on this rig (vs ~600 on the
+former stiff beam, configs/rig_beam.yaml, for which 0.04 s was chosen).
 """
 
 from __future__ import annotations
