@@ -3,13 +3,16 @@ formulation: two_stage        # two_stage (seed: camera spline fitted to VO, the
 order: 4                      # cubic B-splines
 base_knot_spacing: null       # s; null: chosen from the spring's lowest mode (base_knot_factor / f_min)
 base_knot_factor: 0.25
-camera_knot_spacing: 0.05     # s, camera spline (must resolve the spring's ringing)
+camera_knot_spacing: null     # s, camera spline; null: the VO frame interval (resolves ringing up to ~VO rate/4)
 huber_k: 1.345                # VO Huber threshold (whitened units); null = plain Gaussian
 vo_sigma_rot: null            # rad; null: estimated from the VO fit (median absolute residual)
 vo_sigma_trans: null          # VO units; null: estimated
 physics_huber_k: 1.345          # Huber on each physics sample (whitened units); null = Gaussian
 physics_sigma_lin: 0.3        # m/s^2, initial (re-estimated when reweight)
 physics_sigma_ang: 3.0        # rad/s^2, initial
+physics_noise: diagonal       # diagonal | deflection (Sigma_i = J_i Sigma_D J_i^T + diag(sl^2, sa^2), per sample)
+deflection_sigma_rot: 0.001   # rad, Sigma_D rotation (physics_noise: deflection)
+deflection_sigma_trans: 0.0002  # m, Sigma_D translation
 reweight: true
 correlation_inflation: true
 jerk_psd_trans: null          # m^2/s^5: white-noise-on-jerk base prior (off)

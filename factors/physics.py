@@ -41,7 +41,7 @@ from springgraph.spline import segment_index
 from springgraph.spline_torch import split_spline_eval
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 
-__all__ = ["G_W", "model_forward", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms"]
+__all__ = ["G_W", "model_forward", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms", "deflection_whitening"]
 
 G_W = (0.0, 0.0, -9.81)
 
@@ -114,8 +114,12 @@ def physics_batch_two_stage(
     scale_key: int, rot_key: int,
     order: int = 4,
     group: str = "run",
+    whiten: np.ndarray | None = None,
 ) -> TorchFactorBatch:
     """Physics residuals at times ``t`` (N,) [s] with the camera spline fixed (two-stage).
+
+    ``whiten`` (N, 6, 6): optional fixed per-sample matrices ``W_i`` applied to the
+    residual (``W_i r_i``; see :func:`deflection_whitening`), then use unit noise.
 
     ``camera_sample``: a :class:`springgraph.spline.PoseSplineSample` of the VO-fitted
     camera spline at ``t`` (``T_w_x`` read as ``T_vo_c``, ``alpha_x`` body, ``a_w`` in
@@ -128,15 +132,48 @@ def physics_batch_two_stage(
     T = camera_sample.T_w_x
     data = dict(u=u, R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3], alpha_c=camera_sample.alpha_x,
                 a_vo=camera_sample.a_w, anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
+    if whiten is not None:
+        data["W"] = np.asarray(whiten, float).reshape(len(t), 6, 6)
 
     def fn(X, d):
         R_c, p_c = _controls(X[:order], d["anc"], X[order], X[order + 1])
         R_w_b, p_w_b = split_spline_eval(R_c, p_c, d["u"], base_dt, order)[:2]
-        return physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
-                             X[order], X[order + 1])
+        r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
+                          X[order], X[order + 1])
+        if "W" in d:
+            r = (d["W"] @ r[..., None])[..., 0]
+        return r
 
     kinds = [VarKind.POSE3] * order + [VarKind.VECTOR, VarKind.ROT3]
     return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
+
+
+def deflection_whitening(model: nn.Module, D: np.ndarray, R_w_c: np.ndarray, sigma_D: tuple[float, float],
+                         sigma_y: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample whitening ``W_i`` (N, 6, 6) of the physics residual, and ``Sigma_i`` (N, 6, 6).
+
+    ``Sigma_i = Rb (J_i Sigma_D J_i^T + diag(sl^2 I3, sa^2 I3)) Rb^T`` with
+    ``J_i = dN(D_i Exp(delta))/d delta`` (tangent ``[omega, v]``), ``Rb =
+    blockdiag(R_w_c, R_w_c)``, ``Sigma_D = diag(sr^2 I3, st^2 I3)``:
+    ``sigma_D = (sr rad, st m)`` is the deflection / base-misfit uncertainty, ``sigma_y
+    = (sl m/s^2, sa rad/s^2)`` the model / acceleration noise. A stiff direction of
+    the spring turns a sub-millimetre base misfit into a large force; this noise
+    model expresses such residuals in deflection units instead. ``W_i = L_i^-1``
+    with ``L_i L_i^T = Sigma_i`` so ``|W_i r_i|^2 = r_i^T Sigma_i^-1 r_i``.
+    """
+    from springgraph.initialisation import model_jacobian
+
+    J = model_jacobian(model, torch.as_tensor(np.asarray(D, float)))  # (N, 6, 6)
+    sd = np.array([sigma_D[0]] * 3 + [sigma_D[1]] * 3) ** 2
+    sy = np.array([sigma_y[0]] * 3 + [sigma_y[1]] * 3) ** 2
+    Sc = np.einsum("nij,j,nkj->nik", J, sd, J) + np.diag(sy)
+    Rb = np.zeros((len(D), 6, 6))
+    Rb[:, :3, :3] = R_w_c
+    Rb[:, 3:, 3:] = R_w_c
+    L = np.linalg.cholesky(Sc)
+    W = np.linalg.solve(L, np.swapaxes(Rb, -1, -2))
+    Sigma = Rb @ Sc @ np.swapaxes(Rb, -1, -2)
+    return W, Sigma
 
 
 def physics_batch_joint(

@@ -26,8 +26,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+
 from springgraph.lie import make_T, so3_exp
-from springgraph.metrics import align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
+from springgraph.metrics import MetricsError, align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
 from springgraph.trajectory import Trajectory
 
 __all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "make_vo", "ground_truth_metrics", "run_case"]
@@ -125,9 +126,12 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
     for name, est, gt in (("base", result.base, gt_base), ("camera", result.camera, gt_camera)):
         ig, ie = associate(gt, est, 0.003)
         ref, e = gt.subset(ig), est.subset(ie)
-        aligned, _ = align_trajectory(ref, e, "4dof")
-        out[f"ape_{name}_m"] = ape(ref, aligned).trans.to_dict()
-    out["covered_s"] = bool(out["err_s"] <= 3 * result.scale_sigma / result.scale)
+        try:
+            aligned, _ = align_trajectory(ref, e, "4dof")
+            out[f"ape_{name}_m"] = ape(ref, aligned).trans.to_dict()
+        except MetricsError:  # a collapsed estimate (e.g. scale near zero): no alignment, APE undefined
+            out[f"ape_{name}_m"] = {k: float("nan") for k in ("rmse", "mean", "median", "std", "min", "max")}
+    out["covered_s"] = bool(result.scale > 0 and out["err_s"] <= 3 * result.scale_sigma / result.scale)
     out["covered_G"] = bool(out["err_G_deg"] <= 3 * result.gravity_sigma_deg)
     return out
 
@@ -157,10 +161,10 @@ def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, second
     # the Umeyama scale equals the Sim(3) truth up to noise; use the exact one
     m["err_s"] = scale_error(truth["scale"], res.scale)
     m["err_G_deg"] = gravity_error_deg(truth["gravity_vo"], res.gravity_vo)
-    m["covered_s"] = bool(m["err_s"] <= 3 * res.scale_sigma / res.scale)
+    m["covered_s"] = bool(res.scale > 0 and m["err_s"] <= 3 * res.scale_sigma / res.scale)
     m["covered_G"] = bool(m["err_G_deg"] <= 3 * res.gravity_sigma_deg)
     row = BenchRow(noise_pct, outlier_pct, seed, m["err_s"], m["err_G_deg"], m["ape_base_m"]["rmse"],
-                   res.scale_sigma / res.scale, res.gravity_sigma_deg, m["covered_s"], m["covered_G"], dt,
+                   res.scale_sigma / res.scale if res.scale > 0 else float("inf"), res.gravity_sigma_deg, m["covered_s"], m["covered_G"], dt,
                    res.converged, len(res.warnings))
     return row, dict(metrics=m, result=res.to_dict(), swing_rms=swing)
 

@@ -82,13 +82,16 @@ class SolveConfig:
     order: int = 4
     base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
     base_knot_factor: float = 0.25  # dt_b = factor / f_mode_min when chosen from data
-    camera_knot_spacing: float = 0.05  # s
+    camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
     vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
     vo_sigma_trans: float | None = None  # VO units; None: estimated
     physics_huber_k: float | None = 1.345  # Huber on each physics factor (whitened units); None: Gaussian
     physics_sigma_lin: float = 0.3  # m/s^2 (initial; re-estimated when reweight)
     physics_sigma_ang: float = 3.0  # rad/s^2
+    physics_noise: str = "diagonal"  # "diagonal" (sigmas above) or "deflection" (Sigma_i = J Sigma_D J^T + diag, per sample)
+    deflection_sigma_rot: float = 1e-3  # rad, Sigma_D rotation part (base misfit / deflection uncertainty)
+    deflection_sigma_trans: float = 2e-4  # m, Sigma_D translation part
     reweight: bool = True  # re-estimate physics sigmas from residuals and re-solve
     correlation_inflation: bool = True  # inflate marginals by the residual autocorrelation time
     jerk_psd_trans: float | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off)
@@ -124,6 +127,8 @@ class SolveConfig:
             raise ConfigError(f"formulation must be one of {[f.value for f in Formulation]}, got {cfg.formulation!r}")
         if cfg.backend not in ("python", "gtsam"):
             raise ConfigError(f"backend must be 'python' or 'gtsam', got {cfg.backend!r}")
+        if cfg.physics_noise not in ("diagonal", "deflection"):
+            raise ConfigError(f"physics_noise must be 'diagonal' or 'deflection', got {cfg.physics_noise!r}")
         if cfg.factor_grouping not in ("run", "sample"):
             raise ConfigError(f"factor_grouping must be 'run' or 'sample', got {cfg.factor_grouping!r}")
         return cfg
@@ -383,14 +388,19 @@ class SpringProblem:
         if len(vo) < 10:
             raise EstimationError(f"need at least 10 VO poses, got {len(vo)}")
         duration = vo.t[-1] - vo.t[0]
-        if duration < 4 * max(cfg.camera_knot_spacing, 0.1):
+        # Camera knots at the VO frame interval: measured on the coil rig (modes 1.5-9 Hz, 30 Hz VO,
+        # pattern C) the camera spline's angular-acceleration error was 0.58 rad/s^2 RMS at 0.05 s
+        # knots vs 0.15 at 1/30 s (smooth base); 233 vs 57 with handheld footfalls. Finer than the
+        # frame interval is under-determined between frames (3.2 and 178 at 0.02 s).
+        self.camera_dt = float(cfg.camera_knot_spacing or np.median(np.diff(vo.t)))
+        if duration < 4 * max(self.camera_dt, 0.1):
             raise EstimationError(f"VO trajectory too short ({duration:.2f} s)")
         k = cfg.order
         t_start = time.perf_counter()
         # 1. camera spline (stage one)
         self._progress("fitting the camera spline to VO")
         self.camera_spline, cam_info = fit_camera_spline(
-            vo, cfg.camera_knot_spacing, k, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans)
+            vo, self.camera_dt, k, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans)
         self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
         self.info["camera_fit"] = cam_info
         self.timings["camera_fit"] = time.perf_counter() - t_start
@@ -432,19 +442,25 @@ class SpringProblem:
         else:
             sample = self.camera_spline.evaluate(self.t_samples)
             self.physics = physics_batch_two_stage(self.model, self.t_samples, self.base_t0, self.base_dt,
-                                                   self.base_keys, self.anchors, sample, S(0), G(0), k, cfg.factor_grouping)
+                                                   self.base_keys, self.anchors, sample, S(0), G(0), k, cfg.factor_grouping,
+                                                   whiten=getattr(self, "W", None))
             self.vo_batch = None
         self.jerk = None
         if cfg.jerk_psd_trans or cfg.jerk_psd_rot:
             self.jerk = jerk_prior_batch(self.base_keys, self.anchors, S(0), G(0))
-        self._yaw_R0 = np.eye(3)
+        if not hasattr(self, "_yaw_R0"):
+            self._yaw_R0 = np.eye(3)
 
     def _assemble(self, yaw_R0: np.ndarray | None = None) -> gtsam.NonlinearFactorGraph:
         cfg = self.config
         g = gtsam.NonlinearFactorGraph()
         sl, sa = self.physics_sigmas
+        whitened = getattr(self, "W", None) is not None
         def phys_noise(n: int) -> gtsam.noiseModel.Base:
-            base = gtsam.noiseModel.Diagonal.Sigmas(np.tile([sl] * 3 + [sa] * 3, n))
+            if whitened:
+                base = gtsam.noiseModel.Unit.Create(6 * n)
+            else:
+                base = gtsam.noiseModel.Diagonal.Sigmas(np.tile([sl] * 3 + [sa] * 3, n))
             if cfg.physics_huber_k is None:
                 return base
             return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.physics_huber_k), base)
@@ -550,9 +566,21 @@ class SpringProblem:
         values = initial if initial is not None else self.initial_values()
         self._progress("solving")
         t0 = time.perf_counter()
+        deflection = cfg.physics_noise == "deflection"
+        if deflection:
+            self.update_whitening(values)
         values, rep = self._lm(values, cfg.max_iterations)
         reports = [rep]
-        if cfg.reweight:
+        if deflection:  # re-linearise the noise model at the solution, rescale it (variance factor), re-solve
+            for _ in range(2 if cfg.reweight else 1):
+                r_w, _ = self.physics.evaluate(values, jacobians=False)
+                c = float(np.sqrt(np.mean(r_w ** 2))) if cfg.reweight else 1.0
+                self.update_whitening(values, c)
+                values, rep = self._lm(values, cfg.max_iterations)
+                reports.append(rep)
+                if abs(np.log(c)) < 0.1:
+                    break
+        elif cfg.reweight:
             for _ in range(2):
                 r = self.physics_residuals(values)
                 sl = self.physics_sigmas[0] * np.sqrt(np.mean((r[:, :3] / self.physics_sigmas[0]) ** 2))
@@ -570,7 +598,40 @@ class SpringProblem:
     def physics_residuals(self, values: gtsam.Values) -> np.ndarray:
         """Unwhitened physics residuals (N, 6) [m/s^2, rad/s^2] at ``values``."""
         r, _ = self.physics.evaluate(values, jacobians=False)
+        W = getattr(self, "W", None)
+        if W is not None:
+            return np.linalg.solve(W, r[..., None])[..., 0]
         return r.copy()
+
+    def deflections(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+        """Deflections ``D_i = T_w_b^-1 T_w_c`` (N, 4, 4) and ``R_w_c`` (N, 3, 3) at the physics samples."""
+        from springgraph.lie import inv_T
+
+        scale = float(np.exp(values.atVector(S(0))[0]))
+        R_w_vo = values.atRot3(G(0)).matrix()
+        T_b = self.base_spline(values).pose(self.t_samples)
+        T_c = self.camera_spline_vo(values).pose(self.t_samples)
+        T_w_c = T_c.copy()
+        T_w_c[:, :3, :3] = R_w_vo @ T_c[:, :3, :3]
+        T_w_c[:, :3, 3] = scale * T_c[:, :3, 3] @ R_w_vo.T
+        return inv_T(T_b) @ T_w_c, T_w_c[:, :3, :3]
+
+    def update_whitening(self, values: gtsam.Values, factor: float = 1.0) -> None:
+        """Per-sample deflection-space noise (``physics_noise: deflection``) at ``values``; rebuilds the graph.
+
+        ``factor`` scales all the standard deviations (variance-component re-estimation).
+        """
+        from springgraph.factors.physics import deflection_whitening
+
+        cfg = self.config
+        self._noise_factor = getattr(self, "_noise_factor", 1.0) * factor
+        c = self._noise_factor
+        D, R_w_c = self.deflections(values)
+        self.W, _ = deflection_whitening(self.model, D, R_w_c,
+                                         (c * cfg.deflection_sigma_rot, c * cfg.deflection_sigma_trans),
+                                         (c * self.physics_sigmas[0], c * self.physics_sigmas[1]))
+        self._build_batches()
+        self.graph = self._assemble()
 
     def _result(self, values: gtsam.Values, reports: list[LMReport], total: float) -> SolveResult:
         cfg = self.config
