@@ -2,7 +2,7 @@
 formulation: two_stage        # two_stage (seed: camera spline fitted to VO, then physics) | joint
 order: 4                      # cubic B-splines
 base_knot_spacing: null       # s; null: chosen from the spring's lowest mode (base_knot_factor / f_min)
-base_knot_factor: 0.25
+base_knot_factor: 0.36           # measured: 0.1 s knots -> err_s 5-8 %, 0.15 s -> 1.2 %, 0.2 s -> 0.03-0.4 %, 0.3 s -> gravity 1.8-3.9 deg (smooth base, noise-free VO)
 camera_knot_spacing: null     # s, camera spline; null: the VO frame interval (resolves ringing up to ~VO rate/4)
 huber_k: 1.345                # VO Huber threshold (whitened units); null = plain Gaussian
 vo_sigma_rot: null            # rad; null: estimated from the VO fit (median absolute residual)

@@ -81,7 +81,7 @@ class SolveConfig:
     formulation: str = Formulation.TWO_STAGE.value
     order: int = 4
     base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
-    base_knot_factor: float = 0.25  # dt_b = factor / f_mode_min when chosen from data
+    base_knot_factor: float = 0.36  # dt_b = factor / f_mode_min when chosen from data (0.2 s on the default rig)
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
     vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
@@ -320,21 +320,32 @@ def fit_camera_spline(
     return spline, info
 
 
-def choose_base_knot_spacing(model: nn.Module, factor: float = 0.25, lo: float = 0.05, hi: float = 0.3) -> tuple[float, float]:
+def choose_base_knot_spacing(model: nn.Module, factor: float = 0.36, lo: float = 0.05, hi: float = 0.4) -> tuple[float, float]:
     """Base knot spacing ``dt_b = factor / f_min`` [s], clipped to ``[lo, hi]``; returns ``(dt_b, f_min)``.
 
-    ``f_min`` [Hz] is the lowest natural frequency of the spring at the model's
-    static equilibrium: eigenvalues ``omega^2`` of ``-dN/dD`` (acceleration per
-    unit deflection with the base held fixed). The base spline must stay
-    slower than the spring's modes so that it cannot absorb the ringing that
-    carries scale (DESIGN.md section 4).
+    ``f_min`` [Hz] is the lowest natural frequency of the camera on the spring
+    (base held fixed) at the model's static equilibrium, from the linearised
+    dynamics ``d^2/dt^2 [dtheta; dv] = M [dtheta; dv]`` with
+    ``M = [[d alpha_c/dD]; [d f_c/dD + [-f_c0]x E_theta]]`` (rows: angular then
+    linear acceleration; the ``[-f_c0]x`` term is gravity rotating with the
+    camera, since ``R_c^T a = f_c + R_c^T g``); ``omega^2 = eig(-M)``. The base
+    spline must stay slower than the spring's modes so that it cannot absorb the
+    ringing that carries scale (DESIGN.md section 4). ``factor`` 0.36 gives
+    0.2 s on the default rig (f_min 1.8 Hz), the spacing measured best on
+    simulated sequences (configs/solve.yaml).
     """
     from springgraph.initialisation import equilibrium_deflection, model_jacobian
+    from springgraph.factors.physics import model_forward
+    from springgraph.lie import hat
 
     D = equilibrium_deflection(model)
-    J = model_jacobian(model, torch.as_tensor(D[None]))[0]
-    ev = np.linalg.eigvals(-J)
-    w2 = np.real(ev)
+    D_t = torch.as_tensor(D[None])
+    J = model_jacobian(model, D_t)[0]
+    with torch.no_grad():
+        f0 = model_forward(model, D_t)[0, :3].numpy()
+    M = np.vstack([J[3:], J[:3]])
+    M[3:, :3] += hat(-f0)
+    w2 = np.real(np.linalg.eigvals(-M))
     w2 = w2[w2 > 1e-6]
     if len(w2) == 0:
         return float(np.clip(0.1, lo, hi)), float("nan")

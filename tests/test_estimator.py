@@ -65,11 +65,6 @@ def test_base_at_rest_warns(rig):
 
 
 @pytest.mark.parametrize("handheld", [0.0, 1.0])
-@pytest.mark.xfail(strict=True, reason=(
-    "known limitation on the coil rig (configs/rig.yaml, modes 1.5-9 Hz), measured: from the truth the "
-    "optimum moves to err_s 8% (smooth base, handheld 0; cost profile minimum at 0.9-0.97 x scale with "
-    "0.1 s base knots) and 56% (handheld 1: footfalls excite the 9 Hz lateral-tilt modes, which a camera "
-    "spline through 30 Hz VO cannot follow, alpha error 57 rad/s^2 RMS); the reported sigma is below 1%"))
 def test_truth_start_is_consistent(rig, handheld):
     """Started at the truth (noise-free VO), the optimum stays within 3 reported sigmas of it."""
     from springgraph.spline import fit_pose_spline
@@ -122,3 +117,20 @@ def test_cli_solve_smoke(rig, tmp_path):
     assert abs(np.linalg.norm(r["gravity_vo"]) - 1) < 1e-9
     m = json.loads((out / "metrics.json").read_text())
     assert {"err_s", "err_G_deg", "ape_base_m"} <= set(m)
+
+
+def test_smooth_motion_recovers_scale_and_gravity_without_the_answer(rig):
+    """Regime where the estimator works today (measured): smooth base motion, noise-free 30 Hz VO,
+    undamped rig (exact spring model), own initialisation: scale within 1.5 %, gravity within 1.5 deg,
+    and the truth inside the reported 3 sigma."""
+    sim = simulate(rig, "C", seconds=10.0, seed=2, handheld=0.0, effects={"damping": 0.0})
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    vo, truth = make_vo(cam, (0.05, 0.005), 0.0, 0.0, np.random.default_rng(1002))
+    res = SpringProblem(vo, ExactSpringModel(rig), SolveConfig()).solve()
+    err_s = abs(res.scale / truth["scale"] - 1)
+    g_err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
+    assert 0.18 <= res.knot_spacing <= 0.22  # chosen from the spring's lowest mode (0.36 / 1.8 Hz)
+    assert err_s < 0.015, (err_s, res.scale_sigma / res.scale)
+    assert g_err < 1.5, (g_err, res.gravity_sigma_deg)
+    assert err_s <= 3 * res.scale_sigma / res.scale and g_err <= 3 * res.gravity_sigma_deg
+    print(f"err_s {err_s:.4f} (sigma {res.scale_sigma / res.scale:.4f}), err_G {g_err:.3f} deg (sigma {res.gravity_sigma_deg:.3f})")

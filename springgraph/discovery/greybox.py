@@ -8,11 +8,22 @@ camera outputs.
 Parameters (mass ``m`` and inertia ``J`` stay at the rig's values, so the
 stiffness parameters are effectively mass-normalised ``K/m``, ``K/J``):
 
-- ``k_rx, k_ry, k_rz, k_tz`` (4): log stiffness scale per deflection axis,
-  ``K6 = D K6_rig D``, ``D = diag(exp(k / 2))`` (keeps K6 SPD and the beam's
-  translation-tilt coupling ratio). The lateral translation axes stay at the
-  rig's values: their force is left out of the metric (:class:`Metric`), so the
-  data cannot determine them (a free scale runs off to zero),
+- ``k_rx, k_ry, k_rz, [k_tx, k_ty,] k_tz`` (4 or 6): log stiffness scale per deflection axis,
+  ``K6 = D K6_rig D``, ``D = diag(exp(k / 2))`` (keeps K6 SPD and the spring's
+  translation-tilt coupling ratio). The lateral translation axes (``k_tx, k_ty``)
+  are fitted only when the model keeps the lateral tip-force subspace in the
+  metric (``lateral=True``; ``None`` decides by :func:`lateral_is_soft`; default
+  ``False``: measured on the coil rig, keeping the subspace raised the base-fit
+  alpha residual scale ~10x (the per-group metric then down-weights every
+  angular channel), and under narrow-band motion a free lateral scale ran off
+  until K6 lost definiteness; the projection stays the default). For a laterally stiff spring (the old short beam,
+  ~1000 N/m) the predicted lateral force is dominated by mocap noise in the
+  deflection (``K_lat sigma_p / m`` ~0.3 m/s^2 at 50 um, far above the measured
+  force noise): that 2-D output subspace is then left out of the metric
+  (:class:`Metric`) and the lateral stiffness stays at the rig's value (a free
+  scale would run off to zero). For the coil spring (30-36 N/m) the same noise
+  is ~0.01 m/s^2, the lateral force carries the swing dynamics, and dropping
+  it both wastes information and biases parameters that act through it,
 - ``e0_rx, e0_ry, e0_rz, e0_tx, e0_ty`` (5): rest-deformation correction [rad, m]
   (the axial rest length stays the rig's geometry: see :mod:`.effects`, preload),
 - the parameters of every effect in the model (:data:`.effects.LIBRARY`).
@@ -45,8 +56,21 @@ from springgraph.simulator import Physics, camera_accelerations, resolve_effects
 BASE_PARAMS: tuple[str, ...] = ("k_rx", "k_ry", "k_rz", "k_tz", "e0_rx", "e0_ry", "e0_rz", "e0_tx", "e0_ty")
 BASE_UNITS: tuple[str, ...] = ("log",) * 4 + ("rad",) * 3 + ("m",) * 2
 BASE_SCALES: tuple[float, ...] = (0.05,) * 4 + (3e-3,) * 3 + (3e-4,) * 2
+#: base parameters when the lateral stiffness is fitted too (laterally soft spring)
+BASE_PARAMS_LATERAL: tuple[str, ...] = ("k_rx", "k_ry", "k_rz", "k_tx", "k_ty", "k_tz",
+                                        "e0_rx", "e0_ry", "e0_rz", "e0_tx", "e0_ty")
+BASE_SCALES_LATERAL: tuple[float, ...] = (0.05,) * 6 + (3e-3,) * 3 + (3e-4,) * 2
 _K_AXES = (0, 1, 2, 5)  # deflection axes whose stiffness scale is fitted (rot x, y, z; axial)
-_N_K = len(_K_AXES)
+_K_AXES_LATERAL = (0, 1, 2, 3, 4, 5)
+#: lateral tip stiffness (N/m) above which the lateral force subspace is left out of the metric (``lateral=None``):
+#: at 200 N/m, 50 um of mocap noise in the deflection is ~0.07 m/s^2 of predicted specific force on a 0.15 kg
+#: camera, the size of the measured-force residual; the coil rig (30-36 N/m) is far below, the old beam (~1000) far above.
+LATERAL_SOFT_MAX = 200.0
+
+
+def lateral_is_soft(rig: Rig) -> bool:
+    """True when the rig's lateral tip stiffness ``max(K6[3,3], K6[4,4])`` is below :data:`LATERAL_SOFT_MAX`."""
+    return bool(max(rig.K6[3, 3], rig.K6[4, 4]) < LATERAL_SOFT_MAX)
 #: parameters bounded below by zero (dissipation cannot be negative; the simulator drops it at <= 0)
 NONNEGATIVE = {"beta", "mu", "c"}
 
@@ -68,6 +92,7 @@ class GreyBoxModel:
 
     rig: Rig
     effects: tuple[str, ...] = ()
+    lateral: bool | None = False
     names: tuple[str, ...] = field(init=False)
     scales: np.ndarray = field(init=False)
     x0: np.ndarray = field(init=False)
@@ -79,7 +104,13 @@ class GreyBoxModel:
             spec(e)
         phys = resolve_effects(self.rig)
         self._phys0 = phys
-        names, scales, x0 = list(BASE_PARAMS), list(BASE_SCALES), [0.0] * len(BASE_PARAMS)
+        if self.lateral is None:
+            self.lateral = lateral_is_soft(self.rig)
+        self.k_axes = _K_AXES_LATERAL if self.lateral else _K_AXES
+        self.n_k = len(self.k_axes)
+        base_names, base_scales = (BASE_PARAMS_LATERAL, BASE_SCALES_LATERAL) if self.lateral else (BASE_PARAMS, BASE_SCALES)
+        self.n_base = len(base_names)
+        names, scales, x0 = list(base_names), list(base_scales), [0.0] * len(base_names)
         start = {
             "beta": phys.beta, "kappa": phys.cubic, "rho": float(self.rig.effects.get("coupling", 0.0)),
             "r_x": phys.r_c[0], "r_y": phys.r_c[1], "r_z": phys.r_c[2], "tau": phys.time_offset,
@@ -110,7 +141,7 @@ class GreyBoxModel:
     def stiffness(self, x: np.ndarray) -> np.ndarray:
         """``D K6_rig D`` (without the coupling effect) (6, 6)."""
         k = np.zeros(6)
-        k[list(_K_AXES)] = np.asarray(x[:_N_K], dtype=float)
+        k[list(self.k_axes)] = np.asarray(x[:self.n_k], dtype=float)
         d = np.exp(0.5 * k)
         K = d[:, None] * self.rig.K6 * d[None, :]
         return 0.5 * (K + K.T)
@@ -123,7 +154,7 @@ class GreyBoxModel:
             k = self.value(x, "rho") * np.sqrt(K[2, 2] * K[5, 5])
             K[2, 5] += k
             K[5, 2] += k
-        e0 = self.rig.e0 + np.concatenate([x[_N_K:_N_K + 5], [0.0]])
+        e0 = self.rig.e0 + np.concatenate([x[self.n_k:self.n_k + 5], [0.0]])
         p = self._phys0
         r_c = np.array([self.value(x, n) for n in ("r_x", "r_y", "r_z")]) if "com_offset" in self.effects else np.zeros(3)
         return Physics(
@@ -136,7 +167,7 @@ class GreyBoxModel:
 
     def extend(self, effect: str) -> "GreyBoxModel":
         """Same rig with ``effect`` added (its parameters start at 0)."""
-        return GreyBoxModel(self.rig, self.effects + (effect,))
+        return GreyBoxModel(self.rig, self.effects + (effect,), self.lateral)
 
     def lift(self, x: np.ndarray, other: "GreyBoxModel") -> np.ndarray:
         """``x`` of this model expressed in ``other`` (a superset model); new parameters at ``other.x0``."""
@@ -225,7 +256,7 @@ class GreyBoxModel:
                 v = max(0.0, float(v))
             effects[e] = v
         return self.rig.replace(
-            K6=K, e0=self.rig.e0 + np.concatenate([x[_N_K:_N_K + 5], [0.0]]), beta=max(beta, 0.0), cubic=max(cubic, 0.0),
+            K6=K, e0=self.rig.e0 + np.concatenate([x[self.n_k:self.n_k + 5], [0.0]]), beta=max(beta, 0.0), cubic=max(cubic, 0.0),
             spring={"model": "matrix", "K6": K.tolist(), "fitted_by": "springgraph discover"},
             effects=effects, name=name or f"{self.rig.name}_discovered", source="",
         )
@@ -275,10 +306,13 @@ def lateral_force_directions(model: GreyBoxModel) -> np.ndarray:
     """``G`` (6, 2): output ``[f_c; alpha_c]`` per newton of lateral tip force (tip x, y axes).
 
     ``f = R_k_tip F / m``, ``alpha = J^-1 (p_k_tip x R_k_tip F)``. The lateral spring
-    directions are stiff, so the *predicted* lateral force is dominated by mocap
+    directions of a stiff beam make the *predicted* lateral force dominated by mocap
     noise in the deflection (``K_lat sigma_p``, ~10x the measured-force noise);
-    the fit and the gates leave this 2-D output subspace out.
+    the fit and the gates then leave this 2-D output subspace out. A model with
+    ``lateral=True`` (soft coil spring) keeps it: ``G`` is (6, 0).
     """
+    if model.lateral:
+        return np.zeros((6, 0))
     p = model._phys0
     R, t = p.T_k_tip[:3, :3], p.T_k_tip[:3, 3]
     Jinv = np.linalg.inv(p.J)
@@ -306,11 +340,15 @@ class Metric:
     @property
     def L(self) -> np.ndarray:
         S = np.diag(1.0 / self.sigma)
+        if self.G.shape[1] == 0:
+            return S
         A = S @ self.G
         U, _, _ = np.linalg.svd(A, full_matrices=True)
         return S @ U[:, A.shape[1]:]
 
     def project(self, r: np.ndarray) -> np.ndarray:
+        if self.G.shape[1] == 0:
+            return np.asarray(r, dtype=float)
         S = np.diag(1.0 / self.sigma)
         A = S @ self.G
         c = (r @ S) @ np.linalg.pinv(A).T

@@ -36,14 +36,18 @@ class WorkflowConfig:
     """Knobs of the loop. ``screen_gain``: relative train-loss drop after the chord refit above which a
     candidate gets a full joint refit (``full_iter`` LM iterations). ``sys_cutoff_factor``: the accepted
     model is refit with the comparison band's edge scaled by this factor; the parameter change is
-    added in quadrature to the statistical sigma of the reported CI (differentiation/band systematics;
-    0 disables)."""
+    added in quadrature to the statistical sigma of the reported CI (band systematics; 0 disables).
+    ``sys_knot_factors``: the accepted model is also refit on the training recordings re-differentiated
+    with the spline knot spacing scaled by each factor; the largest parameter change is added in
+    quadrature too (differentiation systematics; empty disables). The reported CI uses the Student-t
+    quantile with ``G - 1`` degrees of freedom, ``G`` the number of time blocks of the sandwich."""
 
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     gates: GateConfig = field(default_factory=GateConfig)
     library: tuple[str, ...] = DEFAULT_LIBRARY
     max_steps: int = 4
     sys_cutoff_factor: float = 0.5
+    sys_knot_factors: tuple[float, ...] = (0.75, 1.5)
     screen_gain: float = 0.01
     full_iter: int = 5
     base_iter: int = 4
@@ -123,13 +127,47 @@ def f_rms(metric: Metric, residuals: Sequence[np.ndarray]) -> float:
     return float(np.sqrt(np.mean(R[:, :3] ** 2)))
 
 
+_REKNOT_CACHE: dict = {}
+
+
+def _reknotted(rec: Recording, factor: float, g_w: np.ndarray) -> Recording:
+    """``rec`` re-differentiated with the spline knot spacing scaled by ``factor`` (cached per recording)."""
+    from dataclasses import replace as _replace
+
+    from springgraph.discovery.data import prepare_recording
+
+    key = (id(rec), float(factor))
+    hit = _REKNOT_CACHE.get(key)
+    if hit is not None and hit[0] is rec:
+        return hit[1]
+    if len(_REKNOT_CACHE) > 64:
+        _REKNOT_CACHE.clear()
+    cfg = _replace(rec.cfg, knot_dt=rec.cfg.knot_dt * factor)
+    out = prepare_recording(rec.base_traj, rec.camera_traj, g_w, cfg, name=rec.name)
+    _REKNOT_CACHE[key] = (rec, out)
+    return out
+
+
 def systematic_shift(fit: Fit, train: Sequence[Recording], cfg: WorkflowConfig) -> np.ndarray:
-    """|x(band edge * factor) - x| per parameter: refit in a narrower comparison band (same metric)."""
-    if not cfg.sys_cutoff_factor:
-        return np.zeros(len(fit.x))
-    alt = [r.with_cutoff(r.cfg.cutoff_hz * cfg.sys_cutoff_factor) for r in train]
-    f2 = fit_full(fit.model, alt, fit.L, fit.x, n_iter=3, block_s=cfg.gates.block_s)
-    return np.abs(f2.x - fit.x)
+    """Systematic sigma per parameter from refits under other processing choices (same metric).
+
+    ``sqrt(d_band^2 + d_knot^2)``: ``d_band = |x(band edge * sys_cutoff_factor) - x|`` and
+    ``d_knot = max_f |x(knot_dt * f) - x|`` over ``sys_knot_factors``. Two independent
+    sources added in quadrature; each source's shift is one draw of that systematic.
+    On the coil rig the knot spacing moved the off-axis ``com_offset`` components by
+    2-4 um against a 1.5 um statistical sigma, the band edge by < 0.5 um.
+    """
+    total = np.zeros(len(fit.x))
+    if cfg.sys_cutoff_factor:
+        alt = [r.with_cutoff(r.cfg.cutoff_hz * cfg.sys_cutoff_factor) for r in train]
+        f2 = fit_full(fit.model, alt, fit.L, fit.x, n_iter=3, block_s=cfg.gates.block_s)
+        total += (f2.x - fit.x) ** 2
+    knot = np.zeros(len(fit.x))
+    for fac in cfg.sys_knot_factors:
+        alt = [_reknotted(r, fac, fit.model.rig.g_w) for r in train]
+        f2 = fit_full(fit.model, alt, fit.L, fit.x, n_iter=3, block_s=cfg.gates.block_s)
+        knot = np.maximum(knot, np.abs(f2.x - fit.x))
+    return np.sqrt(total + knot**2)
 
 
 def _params_ci(model: GreyBoxModel, fit: Fit, effect: str, z: float, sys: np.ndarray | None = None) -> tuple[dict, dict]:
@@ -187,7 +225,10 @@ def discover(train: Sequence[Recording], test: Sequence[Recording], rig: Rig, cf
     rounds: list[list[dict]] = []
     excluded: set[str] = set()
     history = [f0]
-    z = cfg.gates.z
+    from scipy import stats as _st
+
+    n_blocks = sum(int(np.ceil(r.mask.sum() / max(1, round(cfg.gates.block_s * r.fs)))) for r in train)
+    z = float(_st.t.ppf(1.0 - cfg.gates.alpha / 2.0, max(1, n_blocks - 1)))  # cluster-robust CI: t(G - 1)
     for _ in range(cfg.max_steps):
         cands = [e for e in cfg.library if e not in current.model.effects and e not in excluded]
         scored = [sc.candidate(current, cur_loss, e) for e in cands]
