@@ -1,6 +1,6 @@
 """Simulation benchmark (seed Sec. IV-B protocol) and ground-truth metrics of a solve.
 
-Protocol: simulate the rig (pattern C, handheld motion), take the camera truth
+Protocol: simulate the rig (pattern C; smooth base motion by default, ``handheld`` footfalls optional), take the camera truth
 at 30 Hz, apply an unknown random Sim(3) (rotation uniform, translation
 N(0, 1 m), scale log-uniform in [0.2, 5] VO units per metre), add noise and
 outliers, solve, compare.
@@ -137,14 +137,15 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
 
 
 def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, seconds: float = 30.0,
-             config=None, vo_rate_hz: float = 30.0) -> tuple[BenchRow, dict]:
-    """Simulate (seeded), make VO, solve, score one case."""
+             config=None, vo_rate_hz: float = 30.0, handheld: float = 0.0,
+             effects: dict | None = None) -> tuple[BenchRow, dict]:
+    """Simulate (seeded; ``handheld`` footfall knob, rig ``effects``), make VO, solve, score one case."""
     import time
 
     from springgraph.estimator import SpringProblem
     from springgraph.simulator import simulate
 
-    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
+    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=handheld, effects=effects)
     step = int(round(360.0 / vo_rate_hz))
     idx = np.arange(0, len(sim.camera), step)
     e = np.asarray(sim.arrays["e"])

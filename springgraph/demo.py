@@ -25,7 +25,7 @@ class DemoSettings:
     pattern: str = "C"
     seconds: float = 12.0
     seed: int = 1
-    handheld: float = 1.0
+    handheld: float = 0.0  # smooth base: the regime the estimator handles today (README, issue notes)
     width: int = 320
     height: int = 240
     focal_px: float = 250.0

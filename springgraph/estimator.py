@@ -64,7 +64,7 @@ from springgraph.spline import SplitPoseSpline, fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 __all__ = ["Formulation", "SolveConfig", "SolveResult", "SpringProblem", "solve", "fit_camera_spline",
-           "choose_base_knot_spacing"]
+           "choose_base_knot_spacing", "choose_camera_smoothing"]
 
 
 class Formulation(str, Enum):
@@ -83,6 +83,8 @@ class SolveConfig:
     base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
     base_knot_factor: float = 0.36  # dt_b = factor / f_mode_min when chosen from data (0.2 s on the default rig)
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
+    camera_smoothing: float | str | None = "auto"  # lambda (VO-units^0 ratio); "auto": GCV (choose_camera_smoothing); None/0: off
+    camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
     huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
     vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
     vo_sigma_trans: float | None = None  # VO units; None: estimated
@@ -273,9 +275,105 @@ def _vo_residuals(spline: SplitPoseSpline, vo: Trajectory) -> np.ndarray:
     return np.concatenate([r_rot, T[:, :3, 3] - vo.positions], 1)
 
 
+def _diff3_sigma(x: np.ndarray) -> float:
+    """White-noise sigma per component from third differences (var = 20 sigma^2), robust (MAD)."""
+    if len(x) < 8:
+        return 1e-9
+    return _robust_sigma(np.diff(x, 3, axis=0)) / np.sqrt(20.0)
+
+
+def _unwrapped_rotvec(R: np.ndarray) -> np.ndarray:
+    """(N, 3) rad: cumulative sum of the body-frame increments ``Log(R_i^T R_{i+1})`` (for smoothing selection)."""
+    inc = so3_log(np.swapaxes(R[:-1], -1, -2) @ R[1:])
+    return np.concatenate([np.zeros((1, 3)), np.cumsum(inc, 0)], 0)
+
+
+def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.ndarray | None = None,
+                            max_samples: int = 600) -> tuple[float, dict]:
+    """Smoothing weight ``lambda`` of the camera spline by generalized cross-validation (GCV).
+
+    The camera spline minimises ``sum |B P - y|^2 + lambda |D2 P|^2`` (positions, VO
+    units; rotations alike on the rotation increments, see
+    :func:`springgraph.spline.fit_pose_spline`): a smoothing spline whose
+    penalty is a discrete acceleration prior, i.e. the MMSE estimate of the
+    trajectory under that prior with ``lambda = sigma_noise^2 / sigma_prior^2``. GCV
+    estimates that ratio from the data (no noise level needed); the MMSE
+    estimate of a linear functional is the functional of the MMSE estimate, so
+    the same ``lambda`` serves the accelerations that stage two uses. Scored on
+    the positions and on the unwrapped rotation vectors (coarse outliers
+    replaced by neighbours), ``GCV = N RSS / (N - tr H)^2`` each, normalised by
+    its minimum and summed; one ``lambda`` for both keeps their frequency
+    responses equal (the spring couples rotation and translation). At most
+    ``max_samples`` central VO poses are used. Returns ``(lambda, info)``.
+    """
+    from springgraph.spline import _basis_matrix, _second_difference, cumulative_basis, segment_index
+
+    grid = np.logspace(-4, 3, 29) if grid is None else np.asarray(grid, float)
+    v = _cleaned(vo, _coarse_inliers(vo))
+    n = len(v)
+    if n > max_samples:
+        a = (n - max_samples) // 2
+        v = v.subset(np.arange(a, a + max_samples))
+    t = v.t
+    t0 = float(t[0])
+    K = max(1, int(np.ceil((t[-1] - t0) / dt - 1e-9))) + order - 1
+    i, u = segment_index(t, t0, dt, K, order)
+    lam_b = cumulative_basis(u, order, dt)[0]
+    B = _basis_matrix(i, lam_b, K).toarray()
+    D2 = _second_difference(K).toarray()
+    BtB, DtD = B.T @ B, D2.T @ D2
+    N = len(t)
+    ys = dict(pos=v.positions - v.positions.mean(0), rot=_unwrapped_rotvec(v.rotations))
+    scores = {k: np.full(len(grid), np.inf) for k in ys}
+    for g, lam in enumerate(grid):
+        M = BtB + lam * DtD + 1e-10 * np.eye(K)
+        try:
+            S = np.linalg.solve(M, B.T)  # (K, N)
+        except np.linalg.LinAlgError:
+            continue
+        H = B @ S
+        edf = float(np.trace(H))
+        if N - edf < 1.0:
+            continue
+        for key, y in ys.items():
+            y = y - y.mean(0)
+            rss = float(np.sum((y - H @ y) ** 2))
+            scores[key][g] = N * rss / (N - edf) ** 2
+    total = np.zeros(len(grid))
+    for key in ys:
+        s = scores[key]
+        m = np.min(s[np.isfinite(s) & (s > 0)]) if np.any(np.isfinite(s) & (s > 0)) else 1.0
+        total += s / m
+    best = int(np.argmin(total))
+    per = {key: float(grid[int(np.argmin(scores[key]))]) for key in ys}
+    return float(grid[best]), dict(lambda_gcv=float(grid[best]), lambda_pos=per["pos"], lambda_rot=per["rot"],
+                                   gcv_samples=N)
+
+
+def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: int, lam: float,
+                          huber_k: float | None, s_rot: float, s_tr: float) -> SplitPoseSpline:
+    """Huber smoothing spline through the VO poses (``keep`` only; the rest replaced by neighbours).
+
+    Same ``lambda`` (unweighted units) for rotation and position: with data weights
+    ``1/sigma`` the penalty is ``lambda / sigma^2`` (see :func:`choose_camera_smoothing`).
+    """
+    from springgraph.spline import _basis_matrix, _fit_positions, cumulative_basis, segment_index
+
+    v = _cleaned(vo, keep)
+    rot = fit_pose_spline(v, dt, order, huber=huber_k, smoothness=lam / s_rot ** 2, rot_weight=1.0 / s_rot,
+                          pos_weight=1.0 / s_tr, max_nfev=50)
+    t0 = float(v.t[0])
+    K = rot.num_knots
+    i, u = segment_index(v.t, t0, dt, K, order)
+    B = _basis_matrix(i, cumulative_basis(u, order, dt)[0], K)
+    P = _fit_positions(B, v.positions, 1.0 / s_tr, lam / s_tr ** 2, huber_k, K)
+    return SplitPoseSpline(t0, dt, rot.R_ctrl, P, order)
+
+
 def fit_camera_spline(
     vo: Trajectory, dt: float, order: int = 4, huber_k: float | None = 1.345,
     sigma_rot: float | None = None, sigma_trans: float | None = None, lm: LMParams | None = None,
+    smoothness: float | None = None,
 ) -> tuple[SplitPoseSpline, dict]:
     """Stage one: camera spline ``T_vo_c(t)`` through the VO poses with Huber VO factors.
 
@@ -284,9 +382,33 @@ def fit_camera_spline(
     replaced by neighbours; sigmas (if not given) by the median absolute residual.
     With Huber, poses whose whitened residual norm exceeds ``50 sqrt(6)`` (and the
     coarse outliers) are dropped and the fit repeated (at most three rounds).
+    ``smoothness`` (``lambda`` of :func:`choose_camera_smoothing`, unweighted units)
+    > 0: a Huber smoothing spline instead (:func:`_fit_smoothing_spline`; sigmas
+    re-estimated from its residuals, same outlier rounds, no GTSAM refinement).
     Returns the spline and ``info`` (sigmas, LM report, inlier fraction).
     """
     mask = _coarse_inliers(vo)
+    if smoothness is not None and smoothness > 0:
+        keep = mask.copy() if huber_k is not None else np.ones(len(vo), bool)
+        init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10)
+        r0 = _vo_residuals(init, vo)[mask]
+        # an interpolating fit leaves ~ no residual: start the sigmas from third differences instead
+        s_rot = sigma_rot or max(_robust_sigma(r0[:, :3]), _diff3_sigma(_unwrapped_rotvec(vo.rotations[mask])))
+        s_tr = sigma_trans or max(_robust_sigma(r0[:, 3:]), _diff3_sigma(vo.positions[mask]))
+        for round_ in range(4):
+            spline = _fit_smoothing_spline(vo, keep, dt, order, smoothness, huber_k, s_rot, s_tr)
+            r = _vo_residuals(spline, vo)
+            s_rot_new = sigma_rot or _robust_sigma(r[keep, :3])
+            s_tr_new = sigma_trans or _robust_sigma(r[keep, 3:])
+            change = max(abs(np.log(s_rot_new / s_rot)), abs(np.log(s_tr_new / s_tr)))
+            s_rot, s_tr = s_rot_new, s_tr_new
+            w = np.sqrt(((r[:, :3] / s_rot) ** 2).sum(1) + ((r[:, 3:] / s_tr) ** 2).sum(1))
+            new_keep = mask & (w < 50 * np.sqrt(6)) if huber_k is not None else keep
+            if change < 0.1 and np.array_equal(new_keep, keep):
+                break
+            keep = new_keep
+        return spline, dict(sigma_rot=s_rot, sigma_trans=s_tr, lm_iterations=0, lm_seconds=0.0, smoothness=smoothness,
+                            outlier_fraction=float(np.mean(~keep)), coarse_outliers=int((~mask).sum()))
     init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10)
     r0 = _vo_residuals(init, vo)[mask]
     s_rot = sigma_rot or _robust_sigma(r0[:, :3])
@@ -410,8 +532,18 @@ class SpringProblem:
         t_start = time.perf_counter()
         # 1. camera spline (stage one)
         self._progress("fitting the camera spline to VO")
+        lam = cfg.camera_smoothing
+        if isinstance(lam, str):
+            if lam != "auto":
+                raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {lam!r}")
+            lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, k)
+            self.info["camera_smoothing_gcv"] = gcv_info
+            if lam <= 1e-3:  # GCV finds ~no noise: the interpolating fit (knots at the frame interval) as before
+                lam = None
+        lam = float(lam) * cfg.camera_smoothing_factor if lam else None
+        self.camera_smoothing = lam or 0.0
         self.camera_spline, cam_info = fit_camera_spline(
-            vo, self.camera_dt, k, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans)
+            vo, self.camera_dt, k, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
         self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
         self.info["camera_fit"] = cam_info
         self.timings["camera_fit"] = time.perf_counter() - t_start

@@ -17,6 +17,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--quick", action="store_true", help="2 seeds, 10 s, rows 0%% and 3%% noise and 5%% outliers")
     s.add_argument("--config", help="solve.yaml")
     s.add_argument("--out", default="bench_sim", help="folder for table.md, rows.csv, rows.json")
+    s.add_argument("--handheld", type=float, default=0.0,
+                   help="footfall excitation knob of the simulated base (default 0: smooth; see README for why)")
+    s.add_argument("--model", default="exact", metavar="exact|MODEL.pt",
+                   help="spring model: the rig's analytic model (default) or a DFN file")
+    s.add_argument("--undamped", action="store_true", help="switch the rig's damping off (the analytic model is then exact)")
     t = sub.add_parser("timing", help="solve time vs sequence length")
     t.add_argument("--rig", default="configs/rig.yaml")
     t.add_argument("--lengths", default="10,30,90", help="seconds, comma separated")
@@ -24,14 +29,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--out", default="bench_timing")
 
 
-def _table(rows, seeds, seconds) -> str:
+def _table(rows, seeds, seconds, setting: str = "") -> str:
     import numpy as np
 
     from springgraph.bench_sim import SEED_TABLE
 
     lines = [
-        f"springgraph bench sim: pattern C handheld, {seconds:g} s, VO 30 Hz from camera truth with a random Sim(3), "
-        f"{seeds} seeds per row.",
+        f"springgraph bench sim: pattern C ({setting}), {seconds:g} s, VO 30 Hz from camera truth with a random "
+        f"Sim(3), {seeds} seeds per row.",
         "Noise unit: level p = per-axis Gaussian noise whose RMS norm is p% of the RMS spring swing "
         "(rotation and translation separately). Outliers: random poses.",
         "",
@@ -75,7 +80,13 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     rig = load_rig(args.rig)
-    model = ExactSpringModel(rig)
+    model_name = getattr(args, "model", "exact")
+    if model_name == "exact":
+        model = ExactSpringModel(rig)
+    else:
+        from springgraph.training import load_model
+
+        model = load_model(model_name, expected_rig_fingerprint=rig.fingerprint(), dtype=torch.float64)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     if args.bench == "timing":
         from springgraph.bench_sim import timing_case
@@ -102,10 +113,13 @@ def run(args: argparse.Namespace) -> int:
         rows, details = [], []
         for (p, o) in tqdm(cases, desc="bench sim"):
             for seed in range(1, seeds + 1):
-                row, det = run_case(rig, model, p, o, seed, seconds, cfg)
+                row, det = run_case(rig, model, p, o, seed, seconds, cfg, handheld=args.handheld,
+                                    effects={"damping": 0.0} if args.undamped else None)
                 rows.append(row)
                 details.append(dict(row=row.to_dict(), **det))
-        table = _table(rows, seeds, seconds)
+        setting = (f"handheld {args.handheld:g}, {'undamped' if args.undamped else 'damped'} rig {rig.name}, "
+                   f"spring model {model_name}")
+        table = _table(rows, seeds, seconds, setting)
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=list(rows[0].to_dict()))
         w.writeheader()
