@@ -4,6 +4,12 @@ order: 4                      # cubic B-splines
 base_knot_spacing: null       # s; null: chosen from the spring's lowest mode (base_knot_factor / f_min)
 base_knot_factor: 0.36           # measured: 0.1 s knots -> err_s 5-8 %, 0.15 s -> 1.2 %, 0.2 s -> 0.03-0.4 %, 0.3 s -> gravity 1.8-3.9 deg (smooth base, noise-free VO)
 camera_knot_spacing: null     # s, camera spline; null: the VO frame interval (resolves ringing up to ~VO rate/4)
+camera_smoothing: auto        # camera-spline acceleration penalty lambda (rot. and pos. alike); auto: GCV on the VO
+                              # (choose_camera_smoothing; lambda <= 1e-3 -> plain interpolating fit); null: off.
+                              # measured (10 s, pattern C, undamped, smooth base, own init): 3 % VO noise err_s
+                              # -93..-99 % without -> -9.5 % (seed 3), +/-, 10 %: -14 %; gravity 3.7-14 deg; the
+                              # reported sigmas do NOT cover these errors yet (see report).
+camera_smoothing_factor: 1.0  # multiplies lambda; 10 flips the scale bias (+5.6..+7.6 % at 3 %) and worsens gravity
 huber_k: 1.345                # VO Huber threshold (whitened units); null = plain Gaussian
 vo_sigma_rot: null            # rad; null: estimated from the VO fit (median absolute residual)
 vo_sigma_trans: null          # VO units; null: estimated

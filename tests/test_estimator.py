@@ -134,3 +134,26 @@ def test_smooth_motion_recovers_scale_and_gravity_without_the_answer(rig):
     assert g_err < 1.5, (g_err, res.gravity_sigma_deg)
     assert err_s <= 3 * res.scale_sigma / res.scale and g_err <= 3 * res.gravity_sigma_deg
     print(f"err_s {err_s:.4f} (sigma {res.scale_sigma / res.scale:.4f}), err_G {g_err:.3f} deg (sigma {res.gravity_sigma_deg:.3f})")
+
+
+def test_camera_smoothing_keeps_scale_under_vo_noise(rig):
+    """3 % VO noise (unit: % of the RMS spring swing, bench_sim), smooth base, undamped rig, own init.
+
+    Without camera smoothing the interpolating camera spline's accelerations are noise-dominated and the
+    scale collapses (err_s -93..-99 %, measured). With GCV-chosen smoothing (camera_smoothing: auto) the
+    measured result on this case is err_s -9.5 %, err_G 3.7 deg: the scale no longer collapses, but it is
+    NOT yet accurate, and the reported sigmas (1.5 %, 2.5 deg) do not cover it, so coverage is not asserted.
+    """
+    sim = simulate(rig, "C", seconds=10.0, seed=3, handheld=0.0, effects={"damping": 0.0})
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    e = np.asarray(sim.arrays["e"])
+    e = e - e.mean(0)
+    swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+    vo, truth = make_vo(cam, swing, 3.0, 0.0, np.random.default_rng(1003))
+    prob = SpringProblem(vo, ExactSpringModel(rig), SolveConfig())
+    assert prob.camera_smoothing > 0  # GCV saw the noise
+    res = prob.solve()
+    err_s = abs(res.scale / truth["scale"] - 1)
+    g_err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
+    assert err_s < 0.15, err_s
+    assert g_err < 6.0, g_err
