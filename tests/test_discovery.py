@@ -273,29 +273,37 @@ def test_cli_discover_writes_report(tmp_path):
     assert back.effects["time_offset"] == pytest.approx(0.005, abs=5e-4)
 
 
-def _narrowband_recording(rig, effects, seconds, seed, f0=1.2, amp=0.03):
-    """Base moving as one sinusoid at ``f0`` Hz (x translation + pitch), ramped in over 2 s; camera simulated."""
+#: narrow-band drive: every base axis on one sinusoid (one common phase, so the rotation axis is fixed and
+#: omega = d(theta)/dt exactly); all axes are excited so every stiffness is identifiable
+NARROW_F0 = 0.7  # Hz, well below the 1.51 Hz swing mode
+NARROW_AMPS = (0.03, 0.03, 0.02, 0.12, 0.15, 0.15)  # x, y, z [m], rotation vector [rad] (base frame)
+
+
+def _narrowband_recording(rig, effects, seconds, seed, f0=NARROW_F0, amps=NARROW_AMPS, pre=16.0, ramp=6.0):
+    """Base moving as one sinusoid at ``f0`` Hz on all six axes, smoothly ramped in over ``ramp`` s starting
+    ``pre`` s before the recording: with zeta = 0.05 the swing ring-down time is ~2 s, so the ramp's
+    transient has decayed by > 4 ring-down times (e^-4.7) when the recording starts; camera simulated."""
     from springgraph.discovery.data import KinematicsConfig, prepare_recording
     from springgraph.lie import make_T, so3_exp
     from springgraph.simulator import simulate_camera
     from springgraph.trajectory import Trajectory
 
     rng = np.random.default_rng(seed)
-    ph = rng.uniform(0, 2 * np.pi, 2)
+    ph = rng.uniform(0, 2 * np.pi)
     w = 2 * np.pi * f0
+    A = np.asarray(amps, float)
 
     def base(t):
         t = np.asarray(t, float)
-        s = np.clip(t / 2.0, 0, 1)
+        s = np.clip((t + pre) / ramp, 0, 1)
         r = s * s * (3 - 2 * s)
-        dr = np.where((t > 0) & (t < 2), 3 * s * (1 - s), 0.0)
-        z = np.zeros_like(t)
-        x, dx = amp * r * np.sin(w * t + ph[0]), amp * (dr * np.sin(w * t + ph[0]) + r * w * np.cos(w * t + ph[0]))
-        th, dth = 0.15 * r * np.sin(w * t + ph[1]), 0.15 * (dr * np.sin(w * t + ph[1]) + r * w * np.cos(w * t + ph[1]))
-        T = make_T(so3_exp(np.stack([z, th, z], -1)), np.stack([x, z, 1.2 + z], -1))
-        return T, np.stack([z, dth, z], -1), np.stack([dx, z, z], -1)
+        dr = np.where((s > 0) & (s < 1), 6 * s * (1 - s) / ramp, 0.0)
+        sn, cs = np.sin(w * t + ph), np.cos(w * t + ph)
+        q, dq = (r * sn)[:, None] * A, (dr * sn + r * w * cs)[:, None] * A
+        T = make_T(so3_exp(q[:, 3:]), q[:, :3] + np.array([0.0, 0.0, 1.2]))
+        return T, dq[:, 3:], dq[:, :3]
 
-    t = np.arange(-1.0, seconds, 1 / 360)
+    t = np.arange(-pre, seconds, 1 / 360)
     sim = simulate_camera(rig, base, t, effects=effects)
     keep = t >= 0
 
@@ -310,20 +318,42 @@ def _narrowband_recording(rig, effects, seconds, seed, f0=1.2, amp=0.03):
     return prepare_recording(b, c, rig.g_w, KinematicsConfig(), name=f"narrow{seed}")
 
 
-@pytest.mark.slow
-def test_damping_vs_time_offset_confounding():
-    """Narrow-band motion: time_offset alone also explains hidden damping (both pass the gates on their own);
-    the workflow keeps damping and rejects time_offset once damping is in (or reports them ambiguous).
-    Broad-band motion: time_offset does not pass on its own."""
-    from springgraph.discovery.workflow import discover
+def _drive_power_fraction(rec, f0, half_width=0.25):
+    """Fraction of the camera output's power ([f_c; alpha_c], mean removed, all channels) within ``f0`` +- half_width."""
+    y = rec.measured_at(0.0)[rec.mask]
+    y = (y - y.mean(0)) * np.hanning(len(y))[:, None]
+    F = np.fft.rfftfreq(len(y), 1 / rec.fs)
+    P = np.abs(np.fft.rfft(y, axis=0)) ** 2
+    return float(P[np.abs(F - f0) < half_width].sum() / P.sum())
 
-    rig = _rig()
-    recs = [_narrowband_recording(rig, {"damping": 0.05}, SECONDS, s) for s in (1, 2, 3)]
-    res = discover(recs[:2], recs[2:], rig.replace(beta=0.0))
-    first = {c["effect"]: c for c in res.rounds[0]}
-    assert first["damping"]["passed"] and first["time_offset"]["passed"]
-    assert res.named == ["damping"] or ["damping", "time_offset"] in res.ambiguous
-    assert "time_offset" not in res.named
+
+@pytest.mark.slow
+def test_damping_vs_time_offset_broadband_resolves():
+    """Broad-band motion: hidden damping is named alone; time_offset does not pass on its own."""
     broad = _discover({"damping": TRUTH["damping"]})
     assert not {c["effect"]: c for c in broad.rounds[0]}["time_offset"]["passed"]
     assert broad.named == ["damping"] and broad.ambiguous == []
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "not confounded on the 6-DOF coil rig even with a single-frequency camera response (0.7 Hz drive on all "
+    "six base axes, 16 s pre-roll; >95% of the camera output power within 0.25 Hz of the drive): a shared "
+    "time offset shifts every mode's phase by w*tau while damping lags each mode by its own "
+    "~2 zeta_i (w/w_i)^3 - so hidden damping (zeta 0.05) is explained 99.4% by damping and only 14.9% by "
+    "time_offset (< 15% minimum, BIC -5), named ['damping'], no ambiguity. Single-axis vertical drive "
+    "(axial mode only, 2 Hz): both pass alone (57% vs 56%) but the response's harmonics separate them "
+    "(held-out f RMS 0.007 vs 0.032 m/s^2) and the unexcited axes' stiffnesses are unidentifiable"))
+def test_damping_vs_time_offset_narrowband_ambiguous():
+    """Narrow-band motion: time_offset alone also explains hidden damping (both pass the gates on their own)
+    and the workflow reports them as ambiguous (or keeps damping and rejects time_offset once damping is in)."""
+    from springgraph.discovery.workflow import discover
+
+    rig = _rig()
+    recs = [_narrowband_recording(rig, {"damping": TRUTH["damping"]}, SECONDS, s) for s in (1, 2, 3)]
+    assert _drive_power_fraction(recs[0], NARROW_F0) > 0.9  # the camera response is truly narrow-band
+    res = discover(recs[:2], recs[2:], rig.replace(beta=0.0))
+    first = {c["effect"]: c for c in res.rounds[0]}
+    assert first["damping"]["passed"] and first["time_offset"]["passed"], (first["damping"], first["time_offset"])
+    assert res.named == ["damping"] or ["damping", "time_offset"] in res.ambiguous
+    assert "time_offset" not in res.named

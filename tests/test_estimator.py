@@ -108,7 +108,7 @@ def test_cli_solve_smoke(rig, tmp_path):
                "--out", str(tmp_path / "out"), "--config", str(tmp_path / "solve.yaml"), "--gt", str(gt)])
     assert rc == 0
     out = tmp_path / "out"
-    for f in ("base.tum", "camera.tum", "result.json", "metrics.json", "trajectories_xz.png", "residuals.png"):
+    for f in ("base.tum", "camera.tum", "result.json", "metrics.json", "trajectories.png", "residuals.png"):
         assert (out / f).exists(), f
     r = json.loads((out / "result.json").read_text())
     for k in ("scale", "scale_sigma", "R_w_vo", "gravity_vo", "gravity_sigma_deg", "cost", "iterations", "converged",

@@ -46,9 +46,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from springgraph.discovery import stats
 from springgraph.discovery.data import Recording, lowpass
-from springgraph.discovery.effects import LIBRARY, spec
+from springgraph.discovery.effects import spec
 from springgraph.lie import make_T
 from springgraph.rig import Rig
 from springgraph.simulator import Physics, camera_accelerations, resolve_effects, rig_modes
