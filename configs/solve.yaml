@@ -2,7 +2,7 @@
 formulation: two_stage        # two_stage (seed: camera spline fitted to VO, then physics) | joint
 order: 4                      # cubic B-splines
 base_knot_spacing: null       # s; null: chosen from the spring's lowest mode (base_knot_factor / f_min)
-base_knot_factor: 0.36           # measured: 0.1 s knots -> err_s 5-8 %, 0.15 s -> 1.2 %, 0.2 s -> 0.03-0.4 %, 0.3 s -> gravity 1.8-3.9 deg (smooth base, noise-free VO)
+base_knot_factor: 0.30           # f_min at the upright equilibrium (1.514 Hz default rig) -> 0.198 s; measured: 0.1 s knots -> err_s 5-8 %, 0.15 s -> 1.2 %, 0.2 s -> 0.03-0.4 %, 0.3 s -> gravity 1.8-3.9 deg (smooth base, noise-free VO); 10 s: 0.236 s -> gravity 18-24 deg
 camera_knot_spacing: null     # s, camera spline; null: the VO frame interval (resolves ringing up to ~VO rate/4)
 camera_smoothing: auto        # camera-spline acceleration penalty lambda (rot. and pos. alike); auto: GCV on the VO
                               # (choose_camera_smoothing; lambda <= 1e-3 -> plain interpolating fit); null: off.

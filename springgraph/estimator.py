@@ -81,7 +81,7 @@ class SolveConfig:
     formulation: str = Formulation.TWO_STAGE.value
     order: int = 4
     base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
-    base_knot_factor: float = 0.36  # dt_b = factor / f_mode_min when chosen from data (0.2 s on the default rig)
+    base_knot_factor: float = 0.30  # dt_b = factor / f_mode_min (upright equilibrium) when chosen from data (0.2 s on the default rig)
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (VO-units^0 ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
@@ -442,26 +442,44 @@ def fit_camera_spline(
     return spline, info
 
 
-def choose_base_knot_spacing(model: nn.Module, factor: float = 0.36, lo: float = 0.05, hi: float = 0.4) -> tuple[float, float]:
+def choose_base_knot_spacing(model: nn.Module, factor: float = 0.30, lo: float = 0.05, hi: float = 0.4) -> tuple[float, float]:
     """Base knot spacing ``dt_b = factor / f_min`` [s], clipped to ``[lo, hi]``; returns ``(dt_b, f_min)``.
 
     ``f_min`` [Hz] is the lowest natural frequency of the camera on the spring
-    (base held fixed) at the model's static equilibrium, from the linearised
+    (base held fixed, upright) at the model's static equilibrium, from the linearised
     dynamics ``d^2/dt^2 [dtheta; dv] = M [dtheta; dv]`` with
     ``M = [[d alpha_c/dD]; [d f_c/dD + [-f_c0]x E_theta]]`` (rows: angular then
     linear acceleration; the ``[-f_c0]x`` term is gravity rotating with the
     camera, since ``R_c^T a = f_c + R_c^T g``); ``omega^2 = eig(-M)``. The base
     spline must stay slower than the spring's modes so that it cannot absorb the
-    ringing that carries scale (DESIGN.md section 4). ``factor`` 0.36 gives
-    0.2 s on the default rig (f_min 1.8 Hz), the spacing measured best on
-    simulated sequences (configs/solve.yaml).
+    ringing that carries scale (DESIGN.md section 4).
+
+    The equilibrium is that of a base at rest upright (``up_b = [0, 0, 1]``,
+    :func:`~springgraph.initialisation.equilibrium_deflection`), a unique point:
+    ``f_min`` then equals :func:`springgraph.simulator.rig_modes` (1.514 Hz on the
+    default rig, exact model; 1.516 Hz with the shipped DFN). The earlier
+    min-norm equilibrium (``|f_c| = |g|`` only) depended on the nominal start:
+    the exact model landed on a near-sideways equilibrium (1.81 Hz), the DFN
+    (nominal = its input mean) on a 4-deg tilted one (1.52 Hz), so the same rig
+    got 0.198 s vs 0.236 s knots and the DFN 18-24 deg gravity error on 10 s
+    pattern-C runs (exact model with 0.236 s knots: the same 18-24 deg).
+    ``factor`` 0.30 keeps the measured-best 0.198 s on the default rig
+    (configs/solve.yaml). Falls back to the min-norm equilibrium if the upright
+    solve does not converge (a model that cannot hang upright).
     """
     from springgraph.initialisation import equilibrium_deflection, model_jacobian
-    from springgraph.factors.physics import model_forward
+    from springgraph.factors.physics import G_W, model_forward
     from springgraph.lie import hat
 
-    D = equilibrium_deflection(model)
+    up_b = np.array([0.0, 0.0, 1.0])
+    D = equilibrium_deflection(model, up_b=up_b)
     D_t = torch.as_tensor(D[None])
+    with torch.no_grad():
+        y0 = model_forward(model, D_t)[0].numpy()
+    res = np.r_[(y0[:3] - D[:3, :3].T @ up_b * float(-G_W[2])) / float(-G_W[2]), y0[3:] / 10.0]
+    if not np.all(np.isfinite(res)) or np.linalg.norm(res) > 1e-4:
+        D = equilibrium_deflection(model)
+        D_t = torch.as_tensor(D[None])
     J = model_jacobian(model, D_t)[0]
     with torch.no_grad():
         f0 = model_forward(model, D_t)[0, :3].numpy()

@@ -108,16 +108,32 @@ def invert_model(model: nn.Module, y_target: np.ndarray, D_init: np.ndarray, ite
     return D.numpy(), r.numpy()
 
 
-def equilibrium_deflection(model: nn.Module, iterations: int = 30) -> np.ndarray:
-    """Deflection closest to :func:`nominal_deflection` with ``alpha_c = 0`` and ``|f_c| = |g|`` (min-norm Gauss-Newton)."""
+def equilibrium_deflection(model: nn.Module, iterations: int = 30, up_b: np.ndarray | None = None) -> np.ndarray:
+    """Static-equilibrium deflection ``D`` (4, 4) of ``model`` (Gauss-Newton from :func:`nominal_deflection`).
+
+    ``up_b`` None: the deflection closest to the nominal one with ``alpha_c = 0``
+    and ``|f_c| = |g|`` (4 equations, min-norm steps: any equilibrium, the base's
+    tilt is left free). ``up_b`` (3,) the world's up in the base frame (``[0, 0, 1]``
+    for a base at rest upright): the equilibrium of that base pose,
+    ``f_c = R_b_c^T up_b |g|`` and ``alpha_c = 0`` (6 equations in 6 unknowns, a
+    unique point, independent of the nominal start within its basin).
+    """
     D = torch.as_tensor(nominal_deflection(model)[None], dtype=torch.float64)
+    up = None if up_b is None else torch.as_tensor(np.asarray(up_b, float) / np.linalg.norm(up_b), dtype=torch.float64)
     for _ in range(iterations):
         J, y = _jac_and_value(model, D)
         f = y[0, :3]
-        nf = f.norm()
-        r = torch.cat([(nf - GRAVITY)[None] / GRAVITY, y[0, 3:] / 10.0])
-        df = (f / (nf + 1e-12)) @ J[0, :3] if nf > 1e-9 else J[0, 2]
-        A = torch.cat([df[None] / GRAVITY, J[0, 3:] / 10.0], 0)  # (4, 6)
+        if up is None:
+            nf = f.norm()
+            r = torch.cat([(nf - GRAVITY)[None] / GRAVITY, y[0, 3:] / 10.0])
+            df = (f / (nf + 1e-12)) @ J[0, :3] if nf > 1e-9 else J[0, 2]
+            A = torch.cat([df[None] / GRAVITY, J[0, 3:] / 10.0], 0)  # (4, 6)
+        else:
+            u = D[0, :3, :3].T @ up * GRAVITY  # specific force at rest, camera frame; d(R^T v)/d omega = [R^T v]x
+            r = torch.cat([(f - u) / GRAVITY, y[0, 3:] / 10.0])
+            Jf = J[0, :3].clone()
+            Jf[:, :3] = Jf[:, :3] - LT.hat(u)
+            A = torch.cat([Jf / GRAVITY, J[0, 3:] / 10.0], 0)  # (6, 6)
         step = -torch.linalg.pinv(A) @ r
         n = step.norm()
         if n > 0.2:

@@ -54,3 +54,41 @@ def test_vo_losing_track_says_fraction_and_writes_nothing(tmp_path, capsys, clip
                       "--vo-cache", str(tmp_path / "cache")], capsys)
     assert rc == 2 and "registered" in err and "%" in err
     assert not out.exists()
+
+
+def test_solve_video_end_to_end_writes_everything(tmp_path, capsys):
+    """Simulated rig -> rendered clip -> ``solve --video`` (KLT VO) -> all outputs, metrics against the truth.
+
+    Accuracy from video is not asserted here: see the issue notes (VO noise biases the estimate today).
+    """
+    import json
+
+    from springgraph.formats import read_tum
+    from springgraph.rig import load_rig
+    from springgraph.simulator import simulate, write_simulation
+
+    rig = load_rig(RIG)
+    sim = simulate(rig, "C", seconds=4.0, seed=4, handheld=0.0)
+    fast = tmp_path / "fast.yaml"  # a small initialisation grid: this test checks the pipeline, not accuracy
+    fast.write_text("gravity_candidates: 8\nscale_grid: 7\nn_starts: 1\nstart_iterations: 3\nmax_iterations: 15\n")
+    write_simulation(sim, tmp_path / "sim")
+    intr = CameraIntrinsics(fx=250.0, fy=250.0, cx=160.0, cy=120.0, width=320, height=240)
+    clip = render_video(sim.camera, intr, tmp_path / "video", fps=20, seed=4, progress=False)
+    out = tmp_path / "out"
+    rc = main(["solve", "--video", str(clip.video_path), "--intrinsics", str(clip.intrinsics_path),
+               "--exact-rig", RIG, "--vo", "klt", "--out", str(out), "--gt", str(tmp_path / "sim"),
+               "--vo-cache", str(tmp_path / "cache"), "--config", str(fast)])
+    assert rc == 0, capsys.readouterr().err
+    for name in ("base.tum", "camera.tum", "vo.tum", "result.json", "metrics.json", "trajectories.png",
+                 "residuals.png", "residuals.npz"):
+        assert (out / name).is_file(), name
+    result = json.loads((out / "result.json").read_text())
+    for key in ("scale", "scale_sigma", "R_w_vo", "gravity_vo", "gravity_sigma_deg", "cost", "iterations",
+                "converged", "warnings", "vo"):
+        assert key in result, key
+    assert abs(np.linalg.norm(result["gravity_vo"]) - 1) < 1e-9 and result["scale"] > 0
+    assert result["vo"]["registered_fraction"] >= 0.8
+    vo = read_tum(out / "vo.tum")
+    assert len(read_tum(out / "base.tum")) == len(vo) == len(read_tum(out / "camera.tum"))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["scale_gt"] > 0 and np.isfinite(metrics["err_s"]) and np.isfinite(metrics["err_G_deg"])
