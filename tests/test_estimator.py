@@ -129,7 +129,7 @@ def test_smooth_motion_recovers_scale_and_gravity_without_the_answer(rig):
     res = SpringProblem(vo, ExactSpringModel(rig), SolveConfig()).solve()
     err_s = abs(res.scale / truth["scale"] - 1)
     g_err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
-    assert 0.18 <= res.knot_spacing <= 0.22  # chosen from the spring's lowest mode (0.36 / 1.8 Hz)
+    assert 0.18 <= res.knot_spacing <= 0.22  # chosen from the spring's lowest mode (0.30 / 1.51 Hz)
     assert err_s < 0.015, (err_s, res.scale_sigma / res.scale)
     assert g_err < 1.5, (g_err, res.gravity_sigma_deg)
     assert err_s <= 3 * res.scale_sigma / res.scale and g_err <= 3 * res.gravity_sigma_deg
