@@ -274,15 +274,24 @@ def test_cli_discover_writes_report(tmp_path):
 
 
 #: narrow-band drive: every base axis on one sinusoid (one common phase, so the rotation axis is fixed and
-#: omega = d(theta)/dt exactly); all axes are excited so every stiffness is identifiable
+#: omega = d(theta)/dt exactly)
 NARROW_F0 = 0.7  # Hz, well below the 1.51 Hz swing mode
 NARROW_AMPS = (0.03, 0.03, 0.02, 0.12, 0.15, 0.15)  # x, y, z [m], rotation vector [rad] (base frame)
+#: single-mode narrow-band drive for the confounding test: vertical only, 2 Hz (below the 2.52 Hz axial mode):
+#: only the axial mode responds, so damping's phase lag is one number, like a time offset's
+AXIAL_F0 = 2.0
+AXIAL_AMPS = (0.0, 0.0, 0.02, 0.0, 0.0, 0.0)
+#: realistic mocap noise (0.3 mm, 0.1 deg) as in the default training set: it hides the ~0.02 m/s^2
+#: geometric-nonlinearity harmonics that separate damping from a time offset at 0.05 mm / 0.02 deg
+REALISTIC_NOISE = (3e-4, 0.1)
 
 
-def _narrowband_recording(rig, effects, seconds, seed, f0=NARROW_F0, amps=NARROW_AMPS, pre=16.0, ramp=6.0):
-    """Base moving as one sinusoid at ``f0`` Hz on all six axes, smoothly ramped in over ``ramp`` s starting
+def _narrowband_recording(rig, effects, seconds, seed, f0=NARROW_F0, amps=NARROW_AMPS, pre=16.0, ramp=6.0,
+                          noise=NOISE):
+    """Base moving as one sinusoid at ``f0`` Hz (per-axis amplitudes ``amps``), smoothly ramped in over ``ramp`` s starting
     ``pre`` s before the recording: with zeta = 0.05 the swing ring-down time is ~2 s, so the ramp's
-    transient has decayed by > 4 ring-down times (e^-4.7) when the recording starts; camera simulated."""
+    transient has decayed by > 4 ring-down times (e^-4.7) when the recording starts; camera simulated;
+    ``noise`` = mocap (position [m], rotation [deg]) sigma."""
     from springgraph.discovery.data import KinematicsConfig, prepare_recording
     from springgraph.lie import make_T, so3_exp
     from springgraph.simulator import simulate_camera
@@ -309,8 +318,8 @@ def _narrowband_recording(rig, effects, seconds, seed, f0=NARROW_F0, amps=NARROW
 
     def noisy(T):
         out = T.copy()
-        out[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0, np.radians(NOISE[1]), (len(T), 3)))
-        out[:, :3, 3] += rng.normal(0, NOISE[0], (len(T), 3))
+        out[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0, np.radians(noise[1]), (len(T), 3)))
+        out[:, :3, 3] += rng.normal(0, noise[0], (len(T), 3))
         return out
 
     b = Trajectory(t[keep], noisy(base(t[keep])[0]), "base")
@@ -336,24 +345,20 @@ def test_damping_vs_time_offset_broadband_resolves():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "not confounded on the 6-DOF coil rig even with a single-frequency camera response (0.7 Hz drive on all "
-    "six base axes, 16 s pre-roll; >95% of the camera output power within 0.25 Hz of the drive): a shared "
-    "time offset shifts every mode's phase by w*tau while damping lags each mode by its own "
-    "~2 zeta_i (w/w_i)^3 - so hidden damping (zeta 0.05) is explained 99.4% by damping and only 14.9% by "
-    "time_offset (< 15% minimum, BIC -5), named ['damping'], no ambiguity. Single-axis vertical drive "
-    "(axial mode only, 2 Hz): both pass alone (57% vs 56%) but the response's harmonics separate them "
-    "(held-out f RMS 0.007 vs 0.032 m/s^2) and the unexcited axes' stiffnesses are unidentifiable"))
 def test_damping_vs_time_offset_narrowband_ambiguous():
-    """Narrow-band motion: time_offset alone also explains hidden damping (both pass the gates on their own)
-    and the workflow reports them as ambiguous (or keeps damping and rejects time_offset once damping is in)."""
+    """Narrow-band motion exciting one mode (vertical-only 2 Hz drive after ring-down, realistic mocap noise):
+    hidden damping is explained as well by a time offset (both pass the gates on their own) and the workflow
+    reports them as ambiguous, naming neither. Also covers the unexcited axes: their stiffness scales are
+    held by the weak prior (no overflow, no indefinite K6)."""
     from springgraph.discovery.workflow import discover
 
     rig = _rig()
-    recs = [_narrowband_recording(rig, {"damping": TRUTH["damping"]}, SECONDS, s) for s in (1, 2, 3)]
-    assert _drive_power_fraction(recs[0], NARROW_F0) > 0.9  # the camera response is truly narrow-band
+    recs = [_narrowband_recording(rig, {"damping": TRUTH["damping"]}, SECONDS, s, f0=AXIAL_F0, amps=AXIAL_AMPS,
+                                  noise=REALISTIC_NOISE) for s in (1, 2, 3)]
+    assert _drive_power_fraction(recs[0], AXIAL_F0) > 0.9  # the camera response is truly narrow-band
     res = discover(recs[:2], recs[2:], rig.replace(beta=0.0))
+    assert np.all(np.isfinite(res.base_fit.x)) and np.all(np.abs(res.base_fit.x[:res.base_fit.model.n_k]) < 1.5)
     first = {c["effect"]: c for c in res.rounds[0]}
     assert first["damping"]["passed"] and first["time_offset"]["passed"], (first["damping"], first["time_offset"])
-    assert res.named == ["damping"] or ["damping", "time_offset"] in res.ambiguous
-    assert "time_offset" not in res.named
+    assert any({"damping", "time_offset"} <= set(g) for g in res.ambiguous), (res.named, res.ambiguous)
+    assert "damping" not in res.named and "time_offset" not in res.named

@@ -65,6 +65,15 @@ _K_AXES_LATERAL = (0, 1, 2, 3, 4, 5)
 #: at 200 N/m, 50 um of mocap noise in the deflection is ~0.07 m/s^2 of predicted specific force on a 0.15 kg
 #: camera, the size of the measured-force residual; the coil rig (30-36 N/m) is far below, the old beam (~1000) far above.
 LATERAL_SOFT_MAX = 200.0
+#: weak Gaussian prior on every log stiffness scale ``k_*`` (sigma, log units), centred on the rig's value
+#: (``k = 0``). Rule: a stiffness axis the motion does not excite (e.g. the rotation axes under a vertical-only
+#: drive) has a Jacobian column made of mocap noise alone (``K e_noise``, no signal): equation error then pulls
+#: its scale towards zero stiffness without bound (errors in variables) and the unpenalised fit ran off to
+#: ``exp`` overflow / a singular K6. The prior adds ``(k / K_PRIOR_SIGMA)^2`` to the LM cost and
+#: ``1 / K_PRIOR_SIGMA^2`` to the information of each ``k``: an excited axis carries ~1e5-1e7 times more
+#: information (data sigma ~1e-3 .. 1e-4 in log), so its estimate is unchanged; an unexcited one stays within
+#: ~a prior sigma of the rig's stiffness (+-40 %, the tolerance of a datasheet/static-deflection stiffness).
+K_PRIOR_SIGMA = 0.35
 
 
 def lateral_is_soft(rig: Rig) -> bool:
@@ -123,6 +132,9 @@ class GreyBoxModel:
         self.names = tuple(names)
         self.scales = np.asarray(scales, dtype=float)
         self.x0 = np.asarray(x0, dtype=float)
+        # prior precision per parameter (1 / sigma^2 in x units; 0 = no prior): the stiffness scales only
+        self.prior_prec = np.zeros(len(self.names))
+        self.prior_prec[:self.n_k] = 1.0 / K_PRIOR_SIGMA**2
 
     # ------------------------------------------------------------------ mapping
     def index(self, name: str) -> int:

@@ -71,15 +71,23 @@ def jacobian_columns(
     return J
 
 
+def _prior_cost(model: GreyBoxModel, x: np.ndarray) -> float:
+    """Penalty of the weak stiffness prior (:data:`greybox.K_PRIOR_SIGMA`): ``sum prec (x - x0)^2``."""
+    return float(np.sum(model.prior_prec * (x - model.x0) ** 2))
+
+
 def _lm(model, recs, x, L, J, r, free: np.ndarray, n_iter: int, refresh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """LM iterations on parameters ``free`` (bool mask); ``refresh(x, r, J) -> J`` updates Jacobian columns."""
-    cost = float(r @ r)
+    """LM iterations on parameters ``free`` (bool mask); ``refresh(x, r, J) -> J`` updates Jacobian columns.
+
+    Minimises ``|r|^2 + sum prec (x - x0)^2`` (``model.prior_prec``: the weak stiffness prior)."""
+    cost = float(r @ r) + _prior_cost(model, x)
     lam = 1e-3
     s = model.scales
     for _ in range(n_iter):
         Jz = J[:, free] * s[free][None, :]
-        H = Jz.T @ Jz
-        g = Jz.T @ r
+        pz = model.prior_prec[free] * s[free] ** 2  # prior precision in scaled units
+        H = Jz.T @ Jz + np.diag(pz)
+        g = Jz.T @ r + pz * (x[free] - model.x0[free]) / s[free]
         improved = False
         for _ in range(6):
             dz = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
@@ -87,7 +95,7 @@ def _lm(model, recs, x, L, J, r, free: np.ndarray, n_iter: int, refresh) -> tupl
             xn[free] += dz * s[free]
             xn = _clip(model, xn)
             rn = _resid(model, recs, xn, L)
-            cn = float(rn @ rn)
+            cn = float(rn @ rn) + _prior_cost(model, xn)
             if cn < cost:
                 improved = True
                 rel = (cost - cn) / max(cost, 1e-300)
@@ -103,7 +111,7 @@ def _lm(model, recs, x, L, J, r, free: np.ndarray, n_iter: int, refresh) -> tupl
 
 def _finish(model, recs, x, L, r, J, block_s: float) -> Fit:
     groups = time_groups(recs, block_s, L.shape[1])
-    cov = stats.block_sandwich_cov(J, r, groups)
+    cov = stats.block_sandwich_cov(J, r, groups, model.prior_prec)
     return Fit(model, x, cov, L, model.residuals(recs, x), J, float(r @ r))
 
 

@@ -190,18 +190,23 @@ def bootstrap_lower_bound(
     return float(np.quantile(block_bootstrap_means(series, block, n_boot, seed), alpha))
 
 
-def block_sandwich_cov(jac: np.ndarray, resid: np.ndarray, groups: np.ndarray) -> np.ndarray:
+def block_sandwich_cov(jac: np.ndarray, resid: np.ndarray, groups: np.ndarray,
+                       prior_prec: np.ndarray | None = None) -> np.ndarray:
     """Cluster-robust (block sandwich) covariance of least-squares parameters.
 
     ``cov = (J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g) (J^T J)^-1`` with rows grouped
     by time block ``groups`` (int per row): honest under residual correlation
     within a block and heteroscedasticity. ``jac`` (M, P), ``resid`` (M,).
-    Scaled by ``G / (G - 1)`` for G blocks.
+    Scaled by ``G / (G - 1)`` for G blocks. ``prior_prec`` (P,): diagonal Gaussian prior
+    precision added to the bread (``(J^T J + diag(prior_prec))^-1``, the MAP estimate's sandwich).
     """
     jac = np.asarray(jac, dtype=float)
     resid = np.asarray(resid, dtype=float)
     groups = np.asarray(groups)
-    h_inv = np.linalg.pinv(jac.T @ jac)
+    H = jac.T @ jac
+    if prior_prec is not None:
+        H = H + np.diag(np.asarray(prior_prec, dtype=float))
+    h_inv = np.linalg.pinv(H)
     score = jac * resid[:, None]
     uniq, inv = np.unique(groups, return_inverse=True)
     gsum = np.zeros((len(uniq), jac.shape[1]))
