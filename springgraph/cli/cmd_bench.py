@@ -11,7 +11,7 @@ HELP = "run benchmarks (simulation protocol, timing)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="bench", required=True)
     s = sub.add_parser("sim", help="simulation protocol: noise {0,3,5,10}%%, outliers {1,3,5}%% at 3%% noise")
-    s.add_argument("--rig", default="configs/rig.yaml")
+    s.add_argument("--rig", default=None, help="rig YAML (default: the shipped configs/rig.yaml)")
     s.add_argument("--seeds", type=int, default=6)
     s.add_argument("--seconds", type=float, default=30.0)
     s.add_argument("--quick", action="store_true", help="2 seeds, 10 s, rows 0%% and 3%% noise and 5%% outliers")
@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="spring model: the rig's analytic model (default) or a DFN file")
     s.add_argument("--undamped", action="store_true", help="switch the rig's damping off (the analytic model is then exact)")
     t = sub.add_parser("timing", help="solve time vs sequence length")
-    t.add_argument("--rig", default="configs/rig.yaml")
+    t.add_argument("--rig", default=None, help="rig YAML (default: the shipped configs/rig.yaml)")
     t.add_argument("--lengths", default="10,30,90", help="seconds, comma separated")
     t.add_argument("--config", help="solve.yaml")
     t.add_argument("--out", default="bench_timing")
