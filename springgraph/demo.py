@@ -85,6 +85,7 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
     paths = write_solve_outputs(out / "solve", solved.result, metrics=metrics, vo_trajectory=solved.vo.trajectory,
                                 extra_json={"vo": {"method": s.vo_method,
                                                    "registered_fraction": solved.vo.registered_fraction,
-                                                   "num_frames": solved.vo.num_frames}})
+                                                   "num_frames": solved.vo.num_frames,
+                                           "segments": len(solved.vo.segments)}})
     paths.update(sim=str(out / "sim"), video=str(rendered.video_path))
     return DemoReport(metrics=metrics, result=solved.result.to_dict(), paths=paths, timings=timings)

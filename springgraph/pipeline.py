@@ -36,8 +36,8 @@ def solve_video(video_path, intrinsics, model, config=None, vo_method: str = "co
 
     Raises :class:`~springgraph.errors.VOError` for an unreadable video, missing
     intrinsics, or when VO registers less than ``min_registered_fraction`` of
-    the frames (the message says what fraction registered) or splits into
-    several models with a main one too short.
+    the frames (the message says what fraction registered); other VO models
+    (segments) are reported, the main one is solved.
     """
     from springgraph.estimator import SpringProblem
     from springgraph.vo import run_vo
@@ -46,10 +46,8 @@ def solve_video(video_path, intrinsics, model, config=None, vo_method: str = "co
         raise VOError("solve --video needs camera intrinsics (--intrinsics: OpenCV YAML, Kalibr camchain or plain text)")
     vo = run_vo(video_path, intrinsics, method=vo_method, stride=stride, resize=resize, cache_dir=cache_dir,
                 progress=progress, min_registered_fraction=min_registered_fraction)
-    if vo.segments:
-        kept = len(vo.trajectory)
-        raise VOError(f"VO split into {1 + len(vo.segments)} models (largest holds {kept} of {vo.num_frames} frames, "
-                      f"{vo.registered_fraction:.0%}); the estimator needs one continuous trajectory")
+    # run_vo already refused a main model below min_registered_fraction; other models (segments) are
+    # reported in the outputs, the estimator uses the main one.
     result = SpringProblem(vo.trajectory, model, config).solve()
     return VideoSolve(vo=vo, result=result)
 

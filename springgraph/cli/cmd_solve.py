@@ -51,7 +51,8 @@ def run_video(args: argparse.Namespace) -> int:
     write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
                         vo_trajectory=solved.vo.trajectory,
                         extra_json={"vo": {"method": args.vo, "registered_fraction": solved.vo.registered_fraction,
-                                           "num_frames": solved.vo.num_frames}})
+                                           "num_frames": solved.vo.num_frames,
+                                           "segments": len(solved.vo.segments)}})
     print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
     for line in summary_lines(solved.result, metrics):
         print(line)
