@@ -370,6 +370,20 @@ def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: in
     return SplitPoseSpline(t0, dt, rot.R_ctrl, P, order)
 
 
+def _reweight(spline: SplitPoseSpline, vo: Trajectory, keep: np.ndarray, mask: np.ndarray, s_rot: float, s_tr: float,
+              sigma_rot: float | None, sigma_trans: float | None, huber_k: float | None):
+    """One outlier/sigma round of the camera fit: re-estimated sigmas (unless given), the poses kept, and the
+    log-change of the sigmas. Gross outliers (whitened norm > 50 sqrt(6), far beyond Huber's linear zone)
+    leave the fit."""
+    r = _vo_residuals(spline, vo)
+    s_rot_new = sigma_rot or _robust_sigma(r[keep, :3])
+    s_tr_new = sigma_trans or _robust_sigma(r[keep, 3:])
+    change = max(abs(np.log(s_rot_new / s_rot)), abs(np.log(s_tr_new / s_tr)))
+    w = np.sqrt(((r[:, :3] / s_rot_new) ** 2).sum(1) + ((r[:, 3:] / s_tr_new) ** 2).sum(1))
+    new_keep = mask & (w < 50 * np.sqrt(6)) if huber_k is not None else keep
+    return s_rot_new, s_tr_new, new_keep, change
+
+
 def fit_camera_spline(
     vo: Trajectory, dt: float, order: int = 4, huber_k: float | None = 1.345,
     sigma_rot: float | None = None, sigma_trans: float | None = None, lm: LMParams | None = None,
@@ -397,13 +411,8 @@ def fit_camera_spline(
         s_tr = sigma_trans or max(_robust_sigma(r0[:, 3:]), _diff3_sigma(vo.positions[mask]))
         for round_ in range(4):
             spline = _fit_smoothing_spline(vo, keep, dt, order, smoothness, huber_k, s_rot, s_tr)
-            r = _vo_residuals(spline, vo)
-            s_rot_new = sigma_rot or _robust_sigma(r[keep, :3])
-            s_tr_new = sigma_trans or _robust_sigma(r[keep, 3:])
-            change = max(abs(np.log(s_rot_new / s_rot)), abs(np.log(s_tr_new / s_tr)))
-            s_rot, s_tr = s_rot_new, s_tr_new
-            w = np.sqrt(((r[:, :3] / s_rot) ** 2).sum(1) + ((r[:, 3:] / s_tr) ** 2).sum(1))
-            new_keep = mask & (w < 50 * np.sqrt(6)) if huber_k is not None else keep
+            s_rot, s_tr, new_keep, change = _reweight(spline, vo, keep, mask, s_rot, s_tr, sigma_rot, sigma_trans,
+                                                      huber_k)
             if change < 0.1 and np.array_equal(new_keep, keep):
                 break
             keep = new_keep
@@ -426,14 +435,7 @@ def fit_camera_spline(
         values, rep = levenberg_marquardt(graph, _spline_values(spline, C),
                                           lm or LMParams(max_iterations=30, diagonal_damping=True))
         spline = _spline_from_values(values, C, K, init.t0, dt, order)
-        r = _vo_residuals(spline, vo)
-        s_rot_new = sigma_rot or _robust_sigma(r[keep, :3])
-        s_tr_new = sigma_trans or _robust_sigma(r[keep, 3:])
-        change = max(abs(np.log(s_rot_new / s_rot)), abs(np.log(s_tr_new / s_tr)))
-        s_rot, s_tr = s_rot_new, s_tr_new
-        w = np.sqrt(((r[:, :3] / s_rot) ** 2).sum(1) + ((r[:, 3:] / s_tr) ** 2).sum(1))
-        # gross outliers (whitened norm > 50 sqrt(6), far beyond Huber's linear zone) leave the graph
-        new_keep = mask & (w < 50 * np.sqrt(6)) if huber_k is not None else keep
+        s_rot, s_tr, new_keep, change = _reweight(spline, vo, keep, mask, s_rot, s_tr, sigma_rot, sigma_trans, huber_k)
         if change < 0.2 and np.array_equal(new_keep, keep):
             break
         keep = new_keep
