@@ -77,7 +77,8 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
     t0 = time.perf_counter()
     solved = solve_video(rendered.video_path, rendered.intrinsics_path, model, vo_method=s.vo_method,
                          cache_dir=out / "vo_cache", progress=progress)
-    timings["vo"] = float(sum(solved.vo.timings.values()))
+    # a cached VO result carries the timings of the run that made it: count it as free here
+    timings["vo"] = 0.0 if solved.vo.from_cache else float(sum(solved.vo.timings.values()))
     timings["solve"] = time.perf_counter() - t0 - timings["vo"]
 
     metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, out / "sim",
