@@ -52,6 +52,7 @@ from springgraph.factors.physics import (
 )
 from springgraph.factors.priors import jerk_prior_batch, jerk_sigma, scale_prior, yaw_prior
 from springgraph.factors.vo import vo_batch, vo_noise_model
+from springgraph.jsonable import to_jsonable
 from springgraph.lie import so3_exp, so3_log
 from springgraph.lm import LMParams, LMReport, levenberg_marquardt
 from springgraph.observability import (
@@ -188,23 +189,10 @@ class SolveResult:
             knot_spacing=float(self.knot_spacing), camera_knot_spacing=float(self.camera_knot_spacing),
             formulation=self.formulation, sigma_inflation=float(self.sigma_inflation),
             physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],
-            timings={k: float(v) for k, v in self.timings.items()}, info=_jsonable(self.info),
+            timings={k: float(v) for k, v in self.timings.items()}, info=to_jsonable(self.info),
         )
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return x
-
-
-# ----------------------------------------------------------------------------- helpers
 def _robust_sigma(x: np.ndarray, floor: float = 1e-9) -> float:
     """1.4826 * median absolute value (zero-mean residuals), at least ``floor``."""
     return max(1.4826 * float(np.median(np.abs(x))), floor)

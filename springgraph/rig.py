@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 
 from springgraph.errors import ConfigError
+from springgraph.jsonable import to_jsonable
 from springgraph.lie import make_T, so3_exp
 
 __all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "coil_stiffness", "DEFAULT_RIG_PATH", "DECOUPLED_RIG_PATH"]
@@ -223,12 +224,12 @@ class Rig:
             "gravity": self.gravity,
             "T_b_root": {"R": self.T_b_root[:3, :3].tolist(), "p": self.T_b_root[:3, 3].tolist()},
             "T_c_tip": {"R": self.T_c_tip[:3, :3].tolist(), "p": self.T_c_tip[:3, 3].tolist()},
-            "spring": _jsonable(self.spring),
+            "spring": to_jsonable(self.spring),
             "K6": self.K6.tolist(),
             "e0": self.e0.tolist(),
             "cubic": self.cubic,
             "beta": self.beta,
-            "effects": _jsonable(self.effects),
+            "effects": to_jsonable(self.effects),
         }
 
     def fingerprint(self) -> str:
@@ -246,18 +247,6 @@ class Rig:
 
         with atomic_output_file(path) as tmp:
             tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False), encoding="utf-8")
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
 
 
 def _rounded(x: Any) -> Any:

@@ -23,6 +23,7 @@ from springgraph.atomic import atomic_output_dir
 from springgraph.discovery import diagnostics, stats
 from springgraph.discovery.greybox import forward_simulate
 from springgraph.discovery.workflow import DiscoveryResult
+from springgraph.jsonable import to_jsonable
 from springgraph.lie import inv_T, so3_log
 from springgraph.plots import render_png
 
@@ -51,21 +52,7 @@ def report_dict(result: DiscoveryResult) -> dict:
         "gates": {k: v for k, v in result.config.gates.__dict__.items()},
         "kinematics": dict(result.config.kinematics.__dict__),
     })
-    return _jsonable(d)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
+    return to_jsonable(d, nonfinite_as_null=True)
 
 
 def _fmt(v) -> str:
