@@ -12,7 +12,13 @@ with the spring wrench of :mod:`springgraph.simulator` gives, in the camera fram
 so ``y = [f_c; alpha_c]`` depends on ``D`` alone when damping, friction and air drag
 are off, the optical centre is at the COM (no ``com_offset``) and ``J`` is isotropic
 (``omega x J omega = 0``) or ``omega_c`` is passed. Conservative effects of the rig
-(``cubic_stiffness``, ``coupling``, ``preload``) are included; the others are ignored.
+(``cubic_stiffness``, ``coupling``, ``preload``) are included.
+
+``damping=True`` adds the rig's viscous term ``dU/de += C6 de/dt`` with
+``de/dt = J_r(xi)^-1 V_rel`` and ``V_rel = Ad(T_c_tip^-1) xi_D``, the tip's body
+twist relative to the root, from the deformation rate ``xi_D = vee(D^-1 dD/dt)``
+(:mod:`springgraph.deformation`); the model then needs ``xi_D``
+(``uses_deformation_rate``). Friction and air drag are always ignored.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import torch
 from torch import nn
 
 from springgraph import lie_torch as LT
+from springgraph.lie import se3_adjoint
 from springgraph.rig import Rig
 
 __all__ = ["ExactSpringModel"]
@@ -30,37 +37,44 @@ _IGNORED = ("damping", "coulomb_friction", "air_drag", "com_offset", "time_offse
 
 
 class ExactSpringModel(nn.Module):
-    """``forward(D (N,4,4) float64[, omega_c (N,3)]) -> (N,6) [f_c (m/s^2); alpha_c (rad/s^2)]``."""
+    """``forward(D (N,4,4) float64[, xi_D (N,6)][, omega_c (N,3)]) -> (N,6) [f_c (m/s^2); alpha_c (rad/s^2)]``."""
 
-    def __init__(self, rig: Rig) -> None:
+    def __init__(self, rig: Rig, damping: bool = False) -> None:
         super().__init__()
         from springgraph.simulator import resolve_effects
 
-        phys = resolve_effects(rig.replace(beta=0.0), {})
+        self.uses_deformation_rate = bool(damping and rig.beta > 0)
+        phys = resolve_effects(rig if self.uses_deformation_rate else rig.replace(beta=0.0), {})
         dt = torch.float64
         self.register_buffer("T_root_b", torch.tensor(np.linalg.inv(phys.T_b_root), dtype=dt))
         self.register_buffer("T_c_tip", torch.tensor(phys.T_k_tip, dtype=dt))
         self.register_buffer("e0", torch.tensor(phys.e0, dtype=dt))
         self.register_buffer("K6", torch.tensor(phys.K6, dtype=dt))
         self.register_buffer("kd", torch.tensor(phys.cubic * np.diag(phys.K6)[:3], dtype=dt))
+        self.register_buffer("C6", torch.tensor(phys.C6, dtype=dt))
+        self.register_buffer("Ad_tip_c", torch.tensor(se3_adjoint(np.linalg.inv(phys.T_k_tip)), dtype=dt))
         self.register_buffer("J", torch.tensor(phys.J, dtype=dt))
         self.register_buffer("J_inv", torch.tensor(np.linalg.inv(phys.J), dtype=dt))
         self.mass = float(phys.mass)
         self.preload = float(phys.preload)
         self.isotropic_J = bool(np.allclose(phys.J, phys.J[0, 0] * np.eye(3), rtol=1e-9, atol=0))
         self.rig_fingerprint = rig.fingerprint()
-        self.ignored_effects = sorted(k for k in rig.effects if k in _IGNORED) + (["damping (rig beta)"] if rig.beta else [])
+        damped_ignored = ["damping (rig beta)"] if rig.beta and not self.uses_deformation_rate else []
+        self.ignored_effects = sorted(k for k in rig.effects if k in _IGNORED) + damped_ignored
         self.metadata = {
             "kind": "exact",
-            "inputs": "D = T_w_b^-1 T_w_c (N,4,4)",
+            "inputs": "D = T_w_b^-1 T_w_c (N,4,4)" + (", xi_D = vee(D^-1 dD/dt) (N,6)" if self.uses_deformation_rate else ""),
             "outputs": "[f_c (m/s^2), alpha_c (rad/s^2)] camera frame",
             "gravity": float(rig.gravity),
             "rig_fingerprint": self.rig_fingerprint,
             "ignored": self.ignored_effects,
         }
 
-    def forward(self, D: torch.Tensor, omega_c: torch.Tensor | None = None) -> torch.Tensor:
-        """``y = [f_c; alpha_c]`` (N,6) for deformations ``D`` (N,4,4) (differentiable)."""
+    def forward(self, D: torch.Tensor, xi_D: torch.Tensor | None = None,
+                omega_c: torch.Tensor | None = None) -> torch.Tensor:
+        """``y = [f_c; alpha_c]`` (N,6) for deformations ``D`` (N,4,4) and rates ``xi_D`` (N,6) (differentiable)."""
+        if self.uses_deformation_rate and xi_D is None:
+            raise ValueError("this damped spring model needs the deformation rate xi_D")
         D = D.to(self.K6.dtype)
         T_rt = self.T_root_b @ D @ self.T_c_tip
         xi = LT.se3_log(T_rt)
@@ -71,6 +85,10 @@ class ExactSpringModel(nn.Module):
         pre[..., 5] = self.preload
         g = g + cubic - pre
         Jri = LT.se3_right_jacobian_inv(xi)
+        if self.uses_deformation_rate:
+            V_rel = xi_D.to(self.K6.dtype) @ self.Ad_tip_c.T
+            e_dot = (Jri @ V_rel[..., None])[..., 0]
+            g = g + e_dot @ self.C6.T
         W = -(Jri.transpose(-1, -2) @ g[..., None])[..., 0]
         R, p = self.T_c_tip[:3, :3], self.T_c_tip[:3, 3]
         F = W[..., 3:] @ R.T
@@ -80,12 +98,16 @@ class ExactSpringModel(nn.Module):
             tau = tau - torch.linalg.cross(omega_c, omega_c @ self.J.T, dim=-1)
         return torch.cat([F / self.mass, tau @ self.J_inv.T], -1)
 
-    def predict(self, D, omega_c=None) -> np.ndarray:
+    def predict(self, D, xi_D=None, omega_c=None) -> np.ndarray:
         """Numpy (or torch) in, numpy out: ``(N,6)`` float64, no gradient."""
+        def _t(x):
+            if x is None:
+                return None
+            x = torch.as_tensor(np.asarray(x) if not torch.is_tensor(x) else x, dtype=torch.float64)
+            return x[None] if squeeze else x
+
         with torch.no_grad():
-            Dt = torch.as_tensor(np.asarray(D) if not torch.is_tensor(D) else D, dtype=torch.float64)
-            w = None if omega_c is None else torch.as_tensor(np.asarray(omega_c) if not torch.is_tensor(omega_c) else omega_c, dtype=torch.float64)
-            squeeze = Dt.ndim == 2
-            y = self(Dt[None] if squeeze else Dt, None if w is None else (w[None] if squeeze else w))
+            squeeze = np.ndim(D) == 2
+            y = self(_t(D), _t(xi_D), _t(omega_c))
         y = y.numpy()
         return y[0] if squeeze else y

@@ -186,11 +186,31 @@ def test_exact_spring_model_matches_undamped_simulation(rig):
     assert model.rig_fingerprint == rig.fingerprint()
 
 
+def test_damped_exact_spring_model_matches_damped_simulation(rig, run_c):
+    """With the deformation rate xi_D the exact model reproduces the damped rig; without it, it cannot."""
+    from springgraph.deformation import deformation_twist_np
+
+    assert rig.beta > 0
+    bs = make_base_motion("C", 10.0, 1).evaluate(run_c.t)
+    a = run_c.arrays
+    xi_D = deformation_twist_np(bs.T_w_b, bs.omega_b, bs.v_w, a["T_w_c"], a["omega_c"], a["v_w_c"])
+    D = inv_T(a["T_w_b"]) @ a["T_w_c"]
+    damped = ExactSpringModel(rig, damping=True)
+    assert damped.uses_deformation_rate and not ExactSpringModel(rig).uses_deformation_rate
+    y = damped.predict(D, xi_D)
+    np.testing.assert_allclose(y[:, :3], run_c.f_c, atol=1e-8)
+    np.testing.assert_allclose(y[:, 3:], run_c.alpha_c, atol=1e-6)
+    y0 = ExactSpringModel(rig).predict(D)
+    assert np.sqrt(np.mean((y0[:, 3:] - run_c.alpha_c) ** 2)) > 0.5  # the damping term matters on this rig
+    with pytest.raises(ValueError, match="deformation rate"):
+        damped.predict(D)
+
+
 def test_exact_spring_model_with_anisotropic_inertia_takes_omega(rig):
     aniso = rig.replace(J=np.diag([2.0e-4, 2.5e-4, 3.2e-4]))
     res = simulate(aniso, "B", seconds=2.0, seed=3, effects={"damping": 0.0})
     D = inv_T(res.arrays["T_w_b"]) @ res.arrays["T_w_c"]
-    y = ExactSpringModel(aniso).predict(D, res.omega_c)
+    y = ExactSpringModel(aniso).predict(D, omega_c=res.omega_c)
     np.testing.assert_allclose(y[:, 3:], res.alpha_c, atol=1e-7)
 
 
