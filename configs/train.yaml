@@ -5,6 +5,7 @@ model:
   hidden: 128               # MLP width
   depth: 3                  # hidden layers
   activation: silu          # smooth (the estimator differentiates N(D)): silu | tanh | gelu | softplus
+  inputs: D+rate            # D: N(D) (9 features); D+rate: N(D, xi_D), xi_D = vee(D^-1 dD/dt) [rad/s; m/s] (viscous spring; code default D)
 dataset:
   knot_spacing_s: 0.03      # spline knots (33 Hz knot rate): resolves the coil rig's 9 Hz lateral-tilt modes (0.04 s: 2x alpha_x,z label error)
   sample_rate_hz: 120       # samples per second taken from the splines (every 3rd 360 Hz stamp)

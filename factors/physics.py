@@ -28,6 +28,12 @@ Frames and variables:
   origin is the world origin: the world translation gauge);
 - ``a_vo = d^2 p_vo_c / dt^2`` [VO units/s^2], ``alpha_vo = R_vo_c alpha_c``,
   ``alpha_c`` the camera spline's body angular acceleration [rad/s^2].
+
+Damping-aware spring models (``model.uses_deformation_rate``, a viscous spring)
+take ``N(D, xi_D)`` with the deformation rate ``xi_D = vee(D^-1 dD/dt)``
+(:mod:`springgraph.deformation`) from the base spline's body rate and world
+velocity and the camera spline's, ``v_w_c = s R_w_vo v_vo``; it is part of
+the same torch function, so its Jacobians come from autograd as well.
 """
 
 from __future__ import annotations
@@ -41,18 +47,36 @@ from springgraph.spline import segment_index
 from springgraph.spline_torch import split_spline_eval
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 
-__all__ = ["G_W", "model_forward", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms", "deflection_whitening"]
+__all__ = ["G_W", "model_forward", "elastic_forward", "uses_rate", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms", "deflection_whitening"]
 
 G_W = (0.0, 0.0, -9.81)
 
 
-def model_forward(model: nn.Module, D: torch.Tensor) -> torch.Tensor:
-    """``N(D)`` (N, 6) float64 for float64 ``D`` (N, 4, 4), running in the model's own dtype."""
+def uses_rate(model: nn.Module) -> bool:
+    """True for damping-aware models ``N(D, xi_D)``."""
+    return bool(getattr(model, "uses_deformation_rate", False))
+
+
+def model_forward(model: nn.Module, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
+    """``N(D[, xi_D])`` (N, 6) float64 for float64 ``D`` (N, 4, 4), in the model's own dtype.
+
+    ``xi_D`` (N, 6) [rad/s; m/s] is required by damping-aware models and ignored by the others.
+    """
     dtype = getattr(model, "dtype", None)
     if not isinstance(dtype, torch.dtype):
         p = next(iter(model.parameters()), None) if hasattr(model, "parameters") else None
         dtype = p.dtype if p is not None else torch.float64
+    if uses_rate(model):
+        if xi_D is None:
+            raise ValueError("this spring model needs the deformation rate xi_D (use elastic_forward for the at-rest response)")
+        return model(D.to(dtype), xi_D.to(dtype)).to(torch.float64)
     return model(D.to(dtype)).to(torch.float64)
+
+
+def elastic_forward(model: nn.Module, D: torch.Tensor) -> torch.Tensor:
+    """The at-rest response ``N(D, xi_D = 0)`` (statics, modes, initialisation); ``N(D)`` for D-only models."""
+    xi0 = torch.zeros(D.shape[:-2] + (6,), dtype=torch.float64) if uses_rate(model) else None
+    return model_forward(model, D, xi0)
 
 
 def compose_controls(Bk: torch.Tensor, anchors: torch.Tensor, log_s: torch.Tensor, R_w_vo: torch.Tensor) -> torch.Tensor:
@@ -88,17 +112,27 @@ def physics_terms(
     R_w_b: torch.Tensor, p_w_b: torch.Tensor,
     R_vo_c: torch.Tensor, p_vo_c: torch.Tensor, alpha_c: torch.Tensor, a_vo: torch.Tensor,
     log_s: torch.Tensor, R_w_vo: torch.Tensor,
+    rates: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """The seed residual (N, 6) from base pose, camera-spline quantities, log-scale and ``R_w_vo``.
 
     Units: rows 0-2 m/s^2, rows 3-5 rad/s^2, world frame (module docstring).
+    ``rates = (omega_b, v_w_b, omega_c, v_vo)`` (body rad/s, world m/s, body rad/s,
+    VO units/s) for damping-aware models.
     """
+    from springgraph.deformation import deformation, deformation_twist
+
     s = torch.exp(log_s)  # (N, 1)
     R_w_c = R_w_vo @ R_vo_c
     p_w_c = s * (R_w_vo @ p_vo_c[..., None])[..., 0]
-    R_b_w = R_w_b.transpose(-1, -2)
-    D = LT.make_T(R_b_w @ R_w_c, (R_b_w @ (p_w_c - p_w_b)[..., None])[..., 0])
-    y = model_forward(model, D)
+    D = deformation(R_w_b, p_w_b, R_w_c, p_w_c)
+    xi_D = None
+    if uses_rate(model):
+        if rates is None:
+            raise ValueError("a damping-aware spring model needs the base and camera velocities")
+        omega_b, v_w_b, omega_c, v_vo = rates
+        xi_D = deformation_twist(D, R_w_c, omega_b, v_w_b, omega_c, s * (R_w_vo @ v_vo[..., None])[..., 0])
+    y = model_forward(model, D, xi_D)
     g = torch.tensor(G_W, dtype=torch.float64)
     a_model = (R_w_c @ y[:, :3, None])[..., 0] + g
     a_vo_w = s * (R_w_vo @ a_vo[..., None])[..., 0]
@@ -132,14 +166,18 @@ def physics_batch_two_stage(
     T = camera_sample.T_w_x
     data = dict(u=u, R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3], alpha_c=camera_sample.alpha_x,
                 a_vo=camera_sample.a_w, anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
+    rate = uses_rate(model)
+    if rate:
+        data.update(omega_c=camera_sample.omega_x, v_vo=camera_sample.v_w)
     if whiten is not None:
         data["W"] = np.asarray(whiten, float).reshape(len(t), 6, 6)
 
     def fn(X, d):
         R_c, p_c = _controls(X[:order], d["anc"], X[order], X[order + 1])
-        R_w_b, p_w_b = split_spline_eval(R_c, p_c, d["u"], base_dt, order)[:2]
+        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, d["u"], base_dt, order)
+        rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
         r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
-                          X[order], X[order + 1])
+                          X[order], X[order + 1], rates)
         if "W" in d:
             r = (d["W"] @ r[..., None])[..., 0]
         return r
@@ -199,12 +237,12 @@ def physics_batch_joint(
 
     def fn(X, d):
         Rb, pb = _controls(X[:order], d["anc"], X[2 * order], X[2 * order + 1])
-        R_w_b, p_w_b = split_spline_eval(Rb, pb, d["ub"], base_dt, order)[:2]
+        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(Rb, pb, d["ub"], base_dt, order)
         Tc = torch.stack(X[order: 2 * order], -3)
         Rc, pc = Tc[..., :3, :3], Tc[..., :3, 3]
-        R_vo_c, p_vo_c, _, alpha_c, _, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, order)
+        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, order)
         return physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
-                             X[2 * order], X[2 * order + 1])
+                             X[2 * order], X[2 * order + 1], (omega_b, v_w_b, omega_c, v_vo))
 
     kinds = [VarKind.POSE3] * (2 * order) + [VarKind.VECTOR, VarKind.ROT3]
     anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]

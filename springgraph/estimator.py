@@ -458,21 +458,21 @@ def choose_base_knot_spacing(model: nn.Module, factor: float = 0.30, lo: float =
     solve does not converge (a model that cannot hang upright).
     """
     from springgraph.initialisation import equilibrium_deflection, model_jacobian
-    from springgraph.factors.physics import G_W, model_forward
+    from springgraph.factors.physics import G_W, elastic_forward
     from springgraph.lie import hat
 
     up_b = np.array([0.0, 0.0, 1.0])
     D = equilibrium_deflection(model, up_b=up_b)
     D_t = torch.as_tensor(D[None])
     with torch.no_grad():
-        y0 = model_forward(model, D_t)[0].numpy()
+        y0 = elastic_forward(model, D_t)[0].numpy()
     res = np.r_[(y0[:3] - D[:3, :3].T @ up_b * float(-G_W[2])) / float(-G_W[2]), y0[3:] / 10.0]
     if not np.all(np.isfinite(res)) or np.linalg.norm(res) > 1e-4:
         D = equilibrium_deflection(model)
         D_t = torch.as_tensor(D[None])
     J = model_jacobian(model, D_t)[0]
     with torch.no_grad():
-        f0 = model_forward(model, D_t)[0, :3].numpy()
+        f0 = elastic_forward(model, D_t)[0, :3].numpy()
     M = np.vstack([J[3:], J[:3]])
     M[3:, :3] += hat(-f0)
     w2 = np.real(np.linalg.eigvals(-M))

@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from springgraph import lie_torch as LT
-from springgraph.factors.physics import G_W, model_forward
+from springgraph.factors.physics import G_W, elastic_forward
 from springgraph.lie import inv_T, make_T, se3_exp, so3_exp, so3_log
 from springgraph.spline import fit_pose_spline
 from springgraph.trajectory import Trajectory
@@ -54,8 +54,8 @@ def nominal_deflection(model: nn.Module) -> np.ndarray:
         T_b_root = inv_T(model.T_root_b.detach().cpu().numpy().astype(float))
         return T_b_root @ se3_exp(e0) @ inv_T(model.T_c_tip.detach().cpu().numpy().astype(float))
     mean = getattr(model, "input_mean", None)
-    if mean is not None and int(np.prod(mean.shape)) == 9:
-        m = mean.detach().cpu().numpy().astype(float).reshape(9)
+    if mean is not None and int(np.prod(mean.shape)) in (9, 15):  # D features first (D-only or D+rate DFN)
+        m = mean.detach().cpu().numpy().astype(float).reshape(-1)[:9]
         a, b = m[3:6], m[6:9]
         x = a / np.linalg.norm(a)
         y = b - x * (x @ b)
@@ -65,7 +65,7 @@ def nominal_deflection(model: nn.Module) -> np.ndarray:
 
 
 def model_jacobian(model: nn.Module, D: torch.Tensor) -> np.ndarray:
-    """``d N(D Exp(delta)) / d delta`` at 0, (N, 6, 6), tangent ``[omega, v]``."""
+    """``d N(D Exp(delta)) / d delta`` at 0, (N, 6, 6), tangent ``[omega, v]`` (at-rest response, ``xi_D = 0``)."""
     J, _ = _jac_and_value(model, D)
     return J.numpy()
 
@@ -73,7 +73,7 @@ def model_jacobian(model: nn.Module, D: torch.Tensor) -> np.ndarray:
 def _jac_and_value(model: nn.Module, D: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     D = D.to(torch.float64)
     delta = torch.zeros(D.shape[0], 6, dtype=torch.float64, requires_grad=True)
-    y = model_forward(model, D @ LT.se3_exp(delta))
+    y = elastic_forward(model, D @ LT.se3_exp(delta))
     eye = torch.eye(6, dtype=torch.float64)[:, None, :].expand(6, D.shape[0], 6)
     try:
         (g,) = torch.autograd.grad(y, delta, grad_outputs=eye, is_grads_batched=True)
@@ -104,7 +104,7 @@ def invert_model(model: nn.Module, y_target: np.ndarray, D_init: np.ndarray, ite
         step = step * torch.clamp(max_step / (n + 1e-300), max=1.0)
         D = D @ LT.se3_exp(step)
     with torch.no_grad():
-        r = ((model_forward(model, D) - y_t) * w).norm(dim=-1)
+        r = ((elastic_forward(model, D) - y_t) * w).norm(dim=-1)
     return D.numpy(), r.numpy()
 
 

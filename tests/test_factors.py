@@ -73,6 +73,23 @@ class SmoothModel(nn.Module):
         return torch.tanh(x @ self.W1) @ self.W2 + torch.tensor([0, 0, 9.81, 0, 0, 0], dtype=D.dtype)
 
 
+class SmoothRateModel(SmoothModel):
+    """Stand-in damping-aware model ``N(D, xi_D)``: the smooth map plus a nonlinear rate term."""
+
+    uses_deformation_rate = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        g = torch.Generator().manual_seed(1)
+        self.W3 = nn.Parameter(torch.randn(6, 6, generator=g, dtype=torch.float64) * 0.3, requires_grad=False)
+
+    def forward(self, D, xi_D):
+        return super().forward(D) + torch.tanh(xi_D @ self.W3) * 2.0 + 0.1 * xi_D * D[..., :1, 3]
+
+
+MODELS = {"D": SmoothModel, "D+rate": SmoothRateModel}
+
+
 def random_pose(rng, scale=1.0):
     return make_T(so3_exp(rng.normal(size=3) * 0.5), rng.normal(size=3) * scale)
 
@@ -99,9 +116,10 @@ def setup():
 
 
 # ----------------------------------------------------------------------------- tests
-def test_physics_two_stage_jacobians(setup):
+@pytest.mark.parametrize("inputs", sorted(MODELS))
+def test_physics_two_stage_jacobians(setup, inputs):
     rng, values, Kb, Kc = setup
-    model = SmoothModel()
+    model = MODELS[inputs]()
     Tc = np.stack([values.atPose3(C(j)).matrix() for j in range(Kc)])
     cam = SplitPoseSpline(0.0, 0.1, Tc[:, :3, :3], Tc[:, :3, 3])
     t = np.linspace(0.0, 0.3 * 0.999, 7)  # base dt 0.1, 3 segments
@@ -115,11 +133,12 @@ def test_physics_two_stage_jacobians(setup):
         check_jacobians(f, values)
 
 
-def test_physics_joint_jacobians(setup):
+@pytest.mark.parametrize("inputs", sorted(MODELS))
+def test_physics_joint_jacobians(setup, inputs):
     rng, values, Kb, Kc = setup
     t = np.linspace(0.0, 0.3 * 0.999, 9)
     anchors = np.stack([random_pose(rng, 0.3) for _ in range(Kb)])
-    batch = physics_batch_joint(SmoothModel(), t, 0.0, 0.1, np.array([B(k) for k in range(Kb)]), anchors,
+    batch = physics_batch_joint(MODELS[inputs](), t, 0.0, 0.1, np.array([B(k) for k in range(Kb)]), anchors,
                                 0.0, 0.05, np.array([C(j) for j in range(Kc)]), S(0), G(0))
     for f in batch.factors(lambda n: gtsam.noiseModel.Isotropic.Sigma(6 * n, 0.5)):
         check_jacobians(f, values)

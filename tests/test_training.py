@@ -258,3 +258,8 @@ def test_shipped_default_model_loads_for_the_default_rig():
     # the shipped metrics are the seed-table layout
     t = m.meta["metrics"]["variants"]["normalised"]["test"]["targets"]
     assert all(t[p][a]["mean"] > 0 for p in ("linear", "angular") for a in "xyz")
+    # the model file's inputs ("D" or the damping-aware "D+rate") are the ones it was trained with
+    assert m.meta["metrics"]["config"]["model"].get("inputs", "D") == m.inputs
+    if m.uses_deformation_rate:
+        D = np.tile(np.eye(4), (3, 1, 1))
+        assert m.predict(D, np.zeros((3, 6))).shape == (3, 6)

@@ -1,6 +1,8 @@
 """Spring-model (DFN) datasets, model and training (installed as ``springgraph.training``).
 
-- :class:`SpringModel` (``forward(D (N,4,4)) -> (N,6) [f_c; alpha_c]``, ``predict``)
+- :class:`SpringModel` (``forward(D (N,4,4)[, xi_D (N,6)]) -> (N,6) [f_c; alpha_c]``, ``predict``;
+  ``uses_deformation_rate`` for ``inputs == "D+rate"`` models, which need the
+  deformation rate ``xi_D`` of :mod:`springgraph.deformation`)
 - :func:`load_model` / :func:`save_model` (one torch file, ``weights_only`` loadable)
 - :func:`default_model_path` / :func:`load_default_model`: the shipped default-rig model
 - :func:`build_dataset`, :func:`train_model`, :func:`train_from_recordings`
@@ -11,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from springgraph.training.config import TrainConfig, load_config
-from springgraph.training.model import Architecture, SpringModel, TargetFrame, deformation_features
+from springgraph.training.model import Architecture, Inputs, SpringModel, TargetFrame, deformation_features
 from springgraph.training.model_file import FORMAT_VERSION, load_model, save_model
 
 
@@ -48,6 +50,7 @@ def __getattr__(name: str):
 __all__ = [
     "Architecture",
     "FORMAT_VERSION",
+    "Inputs",
     "SpringModel",
     "TargetFrame",
     "TrainConfig",

@@ -2,6 +2,7 @@
 
     python -m springgraph.training.ablation normalisation REC_DIR ... [--config C] [--seed 0] [--max-time 60]
     python -m springgraph.training.ablation patterns      REC_DIR ... [--config C] [--seed 0] [--max-time 60]
+    python -m springgraph.training.ablation inputs        REC_DIR ... [--config C] [--seed 0] [--max-time 60]
 
 ``normalisation``: the same split and network trained on camera-frame
 targets ``[f_c; alpha_c]`` (normalised) and on world-frame targets
@@ -11,6 +12,10 @@ frame with the true (spline) ``R_w_c`` of each test sample, so both rows are
 errors of the same camera-frame vectors (a favourable setting for the
 direct model: the estimator would not know ``R_w_c``).
 
+``inputs``: the same split and network fed ``D`` alone and ``D`` plus the
+deformation rate ``xi_D`` (``"D+rate"``, a damping-aware model), both with
+the configured target frame.
+
 ``patterns``: held-out test = one whole recording per pattern (the last of
 each pattern among the inputs); the rest is cut into train/val blocks. One
 model per pattern trained on that pattern's recordings alone, one on all;
@@ -18,12 +23,14 @@ all evaluated on the same held-out recordings of all patterns.
 
 Errors: per-axis mean absolute error, camera frame, linear m/s^2, angular
 rad/s^2; against simulator truth where the recordings carry it, else against
-the spline targets.
+the spline targets. Models are fed the spline-derived ``D`` (and, for
+``"D+rate"`` models, the spline-derived ``xi_D``) of the test samples.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 import numpy as np
@@ -47,6 +54,18 @@ def normalisation_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) 
     for frame, name in (("camera", "normalised"), ("world", "direct")):
         res = train_model(train, val, cfg.model, cfg.optim, frame, seed=seed)
         rows[name] = error_table(res.model, test, _against(test))
+    return rows
+
+
+def inputs_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dict[str, dict]:
+    """Rows ``D`` and ``D+rate``: test errors (camera frame) on one shared split."""
+    split = make_split(samples, cfg, seed)
+    train, val, test = samples.subset(split.train), samples.subset(split.val), samples.subset(split.test)
+    rows = {}
+    for inputs in ("D", "D+rate"):
+        arch = dataclasses.replace(cfg.model, inputs=inputs)
+        res = train_model(train, val, arch, cfg.optim, cfg.target_frame, seed=seed)
+        rows[inputs] = error_table(res.model, test, _against(test))
     return rows
 
 
@@ -82,7 +101,7 @@ def pattern_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dic
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m springgraph.training.ablation", description=__doc__.splitlines()[0])
-    ap.add_argument("which", choices=["normalisation", "patterns"])
+    ap.add_argument("which", choices=["normalisation", "patterns", "inputs"])
     ap.add_argument("recordings", nargs="+", metavar="REC_DIR")
     ap.add_argument("--config", default=None)
     ap.add_argument("--seed", type=int, default=0)
@@ -95,10 +114,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.hidden is not None:
         cfg = cfg.replace(model={"hidden": args.hidden})
     samples, _ = build_dataset(args.recordings, cfg.dataset)
-    rows = normalisation_ablation(samples, cfg, args.seed) if args.which == "normalisation" else pattern_ablation(samples, cfg, args.seed)
+    run = {"normalisation": normalisation_ablation, "patterns": pattern_ablation, "inputs": inputs_ablation}[args.which]
+    rows = run(samples, cfg, args.seed)
     against = _against(samples)
+    fed = "" if args.which == "inputs" else f", model inputs {cfg.model.inputs}"
     print(f"{args.which} ablation: test mean absolute error vs {against}, camera frame "
-          f"(linear m/s^2, angular rad/s^2); {len(args.recordings)} recordings, seed {args.seed}")
+          f"(linear m/s^2, angular rad/s^2); {len(args.recordings)} recordings, seed {args.seed}{fed}")
     print(markdown_table(rows))
     return 0
 

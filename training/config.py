@@ -67,6 +67,10 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """``model`` (:class:`Architecture`: hidden, depth, activation, ``inputs`` "D" | "D+rate"),
+    ``dataset``, ``split``, ``optim`` and ``target_frame``. Code defaults: ``inputs = "D"``
+    (backward compatible); ``configs/train.yaml`` sets ``"D+rate"``."""
+
     model: Architecture = field(default_factory=Architecture)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
@@ -94,10 +98,17 @@ def _section(cls, raw: Any, name: str):
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ConfigError(f"train config: unknown keys {unknown} in section {name!r} (known: {sorted(known)})")
+    # fields that follow from others (Architecture.n_in from inputs) may be given only if they agree
+    derived = {f.name: raw[f.name] for f in dataclasses.fields(cls) if not f.init and f.name in raw}
     try:
-        return cls(**raw)
-    except TypeError as exc:
+        obj = cls(**{k: v for k, v in raw.items() if k not in derived})
+    except (TypeError, ValueError) as exc:
         raise ConfigError(f"train config: section {name!r}: {exc}") from None
+    for k, v in derived.items():
+        if v != getattr(obj, k):
+            raise ConfigError(f"train config: section {name!r}: {k} {v!r} does not follow from the other keys "
+                              f"(it is {getattr(obj, k)!r}; leave it out)")
+    return obj
 
 
 def config_from_dict(raw: dict | None) -> TrainConfig:

@@ -1,4 +1,4 @@
-"""Spring-model samples ``(D, y)`` from motion-capture recordings (base + camera).
+"""Spring-model samples ``(D, xi_D, y)`` from motion-capture recordings (base + camera).
 
 A recording is a folder with ``base.tum`` and ``camera.tum`` (TUM, float
 seconds) or ``base.csv`` and ``camera.csv`` (EuRoC ground truth, ns), both
@@ -12,12 +12,24 @@ stamps inside both valid ranges (minus ``trim_s`` at the ends, where a
 least-squares spline is poorly constrained), every ``round(rate / sample_rate_hz)``-th
 stamp, and build
 
-    D   = T_w_b(t)^-1 T_w_c(t)                                   (camera in base frame)
-    y_c = [R_w_c^T (a_w_c - g_w); alpha_c]                        (seed normalisation, camera frame)
-    y_w = [a_w_c - g_w; R_w_c alpha_c]                            (direct variant, world frame)
+    D    = T_w_b(t)^-1 T_w_c(t)                                  (camera in base frame)
+    xi_D = vee(D^-1 dD/dt) = [omega_D; v_D]                       (deformation rate, camera frame)
+    y_c  = [R_w_c^T (a_w_c - g_w); alpha_c]                       (seed normalisation, camera frame)
+    y_w  = [a_w_c - g_w; R_w_c alpha_c]                           (direct variant, world frame)
 
 with ``g_w = [0, 0, -9.81]`` m/s^2, ``a_w_c`` the position spline's second
 derivative and ``alpha_c`` the rotation spline's body angular acceleration.
+``xi_D`` [rad/s; m/s] is :func:`springgraph.deformation.deformation_twist_np`
+of the two splines' poses, body angular velocities and world velocities (the
+input of a damping-aware ``"D+rate"`` DFN; the rig's spring is viscous).
+
+Truth (simulated recordings): ``y_true_c = [f_c; alpha_c]`` and ``D_true`` from
+``truth.npz`` at the sample stamps. ``truth.npz`` holds the camera's velocities
+but not the base's, so ``xi_D_true`` comes from replaying the base motion that
+``truth.json["motion"]`` records (:func:`springgraph.motion.make_base_motion`,
+analytic pose and velocity), used only if the replay reproduces the stored
+noise-free ``T_w_b`` (to 1e-9 m / rad); otherwise ``xi_D_true`` is None.
+As ``D_true``, it pairs base and camera at the same stamp.
 
 Knot spacing (default 0.03 s, ``configs/train.yaml``): on the default coil
 rig (swing 1.5-2 Hz, torsion 2.5 Hz, axial 4.1 Hz, lateral-tilt 8.9-9.5 Hz,
@@ -41,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from springgraph.deformation import deformation_twist_np
 from springgraph.errors import FormatError, SpringgraphError
 from springgraph.lie import inv_T
 from springgraph.trajectory import Trajectory
@@ -102,20 +115,52 @@ def load_recording(path: str | os.PathLike, name: str | None = None) -> Recordin
 
 
 def spline_targets(base_spline, camera_spline, t: np.ndarray) -> dict[str, np.ndarray]:
-    """``D``, ``y_c``, ``y_w``, ``R_w_c`` at times ``t`` from base and camera pose splines (module docstring)."""
-    sb = base_spline.pose(t)
+    """``D``, ``xi_D``, ``y_c``, ``y_w``, ``R_w_c`` at times ``t`` from base and camera pose splines (module docstring)."""
+    sb = base_spline.evaluate(t)
     sc = camera_spline.evaluate(t)
     R_w_c = sc.T_w_x[:, :3, :3]
-    D = inv_T(sb) @ sc.T_w_x
+    D = inv_T(sb.T_w_x) @ sc.T_w_x
+    xi_D = deformation_twist_np(sb.T_w_x, sb.omega_x, sb.v_w, sc.T_w_x, sc.omega_x, sc.v_w)
     a_minus_g = sc.a_w - G_W
     f_c = np.einsum("nji,nj->ni", R_w_c, a_minus_g)
     alpha_w = np.einsum("nij,nj->ni", R_w_c, sc.alpha_x)
     return {
         "D": D,
+        "xi_D": xi_D,
         "y_c": np.concatenate([f_c, sc.alpha_x], 1),
         "y_w": np.concatenate([a_minus_g, alpha_w], 1),
         "R_w_c": R_w_c,
     }
+
+
+_MOTION_KEYS = ("pattern", "seconds", "seed", "orientation", "intensity", "handheld", "preroll_s", "p0")
+
+
+def truth_deformation_rate(rec: Recording, j: np.ndarray) -> np.ndarray | None:
+    """Noise-free ``xi_D`` (len(j), 6) at truth rows ``j``, or None (module docstring).
+
+    The base velocities come from replaying ``truth.json["motion"]``; the
+    replay must reproduce ``truth.npz["T_w_b"]`` at those rows.
+    """
+    ta, motion = rec.truth_arrays or {}, (rec.truth or {}).get("motion")
+    if not {"t", "T_w_b", "T_w_c", "omega_c", "v_w_c"} <= set(ta) or not isinstance(motion, dict):
+        return None
+    if not all(k in motion for k in _MOTION_KEYS):
+        return None
+    try:
+        from springgraph.motion import make_base_motion
+
+        base = make_base_motion(
+            motion["pattern"], float(motion["seconds"]), int(motion["seed"]), motion["orientation"],
+            float(motion["intensity"]), float(motion["handheld"]), preroll=float(motion["preroll_s"]),
+            p0=tuple(float(x) for x in motion["p0"]),
+        ).evaluate(ta["t"][j])
+    except (SpringgraphError, TypeError, ValueError, KeyError):
+        return None
+    T_w_b = ta["T_w_b"][j]
+    if base.T_w_b.shape != T_w_b.shape or not np.allclose(base.T_w_b, T_w_b, rtol=0.0, atol=1e-9):
+        return None
+    return deformation_twist_np(T_w_b, base.omega_b, base.v_w, ta["T_w_c"][j], ta["omega_c"][j], ta["v_w_c"][j])
 
 
 def recording_samples(rec: Recording, cfg: DatasetConfig | None = None) -> SampleSet:
@@ -140,7 +185,7 @@ def recording_samples(rec: Recording, cfg: DatasetConfig | None = None) -> Sampl
         raise DatasetError(f"{rec.path}: fewer than 10 samples after trimming ({hi - lo:.2f} s of overlap)")
     t = t_cam[idx]
     arr = spline_targets(sp_b, sp_c, t)
-    y_true = D_true = None
+    y_true = D_true = xi_true = None
     ta = rec.truth_arrays
     if ta is not None and {"t", "f_c", "alpha_c"} <= set(ta):
         j1 = np.clip(np.searchsorted(ta["t"], t), 0, len(ta["t"]) - 1)
@@ -150,6 +195,7 @@ def recording_samples(rec: Recording, cfg: DatasetConfig | None = None) -> Sampl
             y_true = np.concatenate([ta["f_c"][j], ta["alpha_c"][j]], 1)
             if {"T_w_b", "T_w_c"} <= set(ta):
                 D_true = inv_T(ta["T_w_b"][j]) @ ta["T_w_c"][j]
+                xi_true = truth_deformation_rate(rec, j)
     return SampleSet(
         t=t,
         D=arr["D"],
@@ -160,6 +206,8 @@ def recording_samples(rec: Recording, cfg: DatasetConfig | None = None) -> Sampl
         names=(rec.name,),
         y_true_c=y_true,
         D_true=D_true,
+        xi_D=arr["xi_D"],
+        xi_D_true=xi_true,
         info=(rec.info,),
     )
 

@@ -1,9 +1,22 @@
-"""The deformation-force network (DFN): an MLP ``y = N(D)`` in torch.
+"""The deformation-force network (DFN): an MLP ``y = N(D)`` or ``y = N(D, xi_D)`` in torch.
 
-Input: the deformation ``D = T_w_b^-1 T_w_c`` (camera pose in the base frame),
-(..., 4, 4). Features: translation ``p_b_c`` (m) and the continuous 6-D
-representation of ``R_b_c`` (first two columns, Zhou et al. 2019), 9 numbers,
-standardised with stored training statistics. Output: 6 numbers
+Inputs (``Architecture.inputs``):
+
+- ``"D"`` (9 features, the default and the layout of every version-1 model
+  file): the deformation ``D = T_w_b^-1 T_w_c`` (camera pose in the base
+  frame), (..., 4, 4) -> translation ``p_b_c`` (m) and the continuous 6-D
+  representation of ``R_b_c`` (first two columns, Zhou et al. 2019).
+- ``"D+rate"`` (15 features): the same 9, then the deformation rate
+  ``xi_D = vee(D^-1 dD/dt) = [omega_D (rad/s); v_D (m/s)]`` (..., 6), camera
+  frame, tangent order ``[omega, v]``, as defined and computed (numpy and torch)
+  by :mod:`springgraph.deformation` (``deformation_twist_np`` /
+  ``deformation_twist``). A viscous spring's wrench depends on ``xi_D`` as well
+  as on ``D`` (the simulator's ``C6 de/dt`` term), which a D-only network
+  cannot represent; ``uses_deformation_rate`` is True for these models and
+  ``forward(D)`` without ``xi_D`` raises ``ValueError``. A D-only model ignores
+  an ``xi_D`` it is given.
+
+Features are standardised with stored training statistics. Output: 6 numbers
 de-standardised with stored statistics into physical units:
 
 - ``target_frame == "camera"`` (the seed's normalisation, the default):
@@ -13,14 +26,15 @@ de-standardised with stored statistics into physical units:
   the ablation): ``y = [a_w_c - g_w; alpha_w]`` in the world frame. It needs
   ``R_w_c`` to be compared with (or used as) a camera-frame quantity.
 
-``forward`` is a pure function of ``D`` (no in-place ops on inputs, no
-``.item()``), so ``torch.func.vmap(torch.func.jacrev(model))`` works; it runs
-in the module's dtype (``model.double()`` for float64).
+``forward(D, xi_D=None)`` is a pure function of its inputs (no in-place ops,
+no ``.item()``), so ``torch.func.vmap(torch.func.jacrev(model, argnums=(0, 1)))``
+gives ``dN/dD`` and ``dN/dxi_D``; it runs in the module's dtype
+(``model.double()`` for float64).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from enum import Enum
 
 import numpy as np
@@ -29,9 +43,11 @@ from torch import nn
 
 from springgraph.lie_torch import rotation_6d
 
-N_FEATURES = 9
+N_FEATURES = 9  # features of D
+N_RATE_FEATURES = 6  # xi_D [rad/s; m/s]
 N_OUTPUTS = 6
 INPUT_REPRESENTATION = "translation_m+rotation_6d"
+RATE_REPRESENTATION = "translation_m+rotation_6d+deformation_twist"
 GRAVITY_W = (0.0, 0.0, -9.81)
 
 
@@ -59,16 +75,47 @@ _ACTIVATIONS = {
 }
 
 
+class Inputs(str, Enum):
+    """What the network is fed (module docstring)."""
+
+    D = "D"  # deformation only: 9 features
+    D_RATE = "D+rate"  # deformation and its rate xi_D: 9 + 6 features
+
+
+_N_IN = {Inputs.D: N_FEATURES, Inputs.D_RATE: N_FEATURES + N_RATE_FEATURES}
+_REPRESENTATION = {Inputs.D: INPUT_REPRESENTATION, Inputs.D_RATE: RATE_REPRESENTATION}
+
+
 @dataclass(frozen=True)
 class Architecture:
-    """MLP shape: ``n_in -> hidden x depth -> n_out`` with a smooth activation."""
+    """MLP shape: ``n_in -> hidden x depth -> n_out`` with a smooth activation.
+
+    ``inputs``: ``"D"`` (9 features) or ``"D+rate"`` (15: D's, then ``xi_D``);
+    ``n_in`` and ``input_representation`` follow from it (not set directly).
+    """
 
     hidden: int = 128
     depth: int = 3
     activation: str = Activation.SILU.value
-    n_in: int = N_FEATURES
     n_out: int = N_OUTPUTS
-    input_representation: str = INPUT_REPRESENTATION
+    inputs: str = Inputs.D.value
+    n_in: int = field(init=False)
+    input_representation: str = field(init=False)
+
+    def __post_init__(self) -> None:
+        try:
+            kind = Inputs(self.inputs)
+        except ValueError:
+            raise ValueError(
+                f"inputs must be one of {[i.value for i in Inputs]}, got {self.inputs!r}"
+            ) from None
+        object.__setattr__(self, "inputs", kind.value)
+        object.__setattr__(self, "n_in", _N_IN[kind])
+        object.__setattr__(self, "input_representation", _REPRESENTATION[kind])
+
+    @property
+    def uses_deformation_rate(self) -> bool:
+        return self.inputs == Inputs.D_RATE.value
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,8 +132,41 @@ def deformation_features_np(D: np.ndarray) -> np.ndarray:
     return np.concatenate([D[..., :3, 3], D[..., :3, 0], D[..., :3, 1]], -1)
 
 
+_NEEDS_RATE = "this spring model (inputs 'D+rate') needs the deformation rate xi_D (..., 6) [rad/s; m/s]"
+
+
+def _check_rate_shape(D_shape, xi_shape) -> None:
+    if tuple(xi_shape[-1:]) != (N_RATE_FEATURES,) or tuple(xi_shape[:-1]) != tuple(D_shape[:-2]):
+        raise ValueError(
+            f"xi_D must have shape D.shape[:-2] + (6,) = {tuple(D_shape[:-2]) + (6,)}, got {tuple(xi_shape)}"
+        )
+
+
+def input_features(D: torch.Tensor, xi_D: torch.Tensor | None, inputs: str) -> torch.Tensor:
+    """Network features (un-standardised) for ``inputs`` "D" (..., 9) or "D+rate" (..., 15)."""
+    f = deformation_features(D)
+    if Inputs(inputs) is Inputs.D:
+        return f
+    if xi_D is None:
+        raise ValueError(_NEEDS_RATE)
+    _check_rate_shape(D.shape, xi_D.shape)
+    return torch.cat([f, xi_D], -1)
+
+
+def input_features_np(D: np.ndarray, xi_D: np.ndarray | None, inputs: str) -> np.ndarray:
+    """Numpy twin of :func:`input_features` (for statistics and training arrays)."""
+    f = deformation_features_np(D)
+    if Inputs(inputs) is Inputs.D:
+        return f
+    if xi_D is None:
+        raise ValueError(_NEEDS_RATE)
+    xi_D = np.asarray(xi_D, dtype=np.float64)
+    _check_rate_shape(np.shape(D), xi_D.shape)
+    return np.concatenate([f, xi_D], -1)
+
+
 class SpringModel(nn.Module):
-    """DFN ``N(D)``: standardise features, MLP, de-standardise outputs.
+    """DFN ``N(D)`` or ``N(D, xi_D)``: standardise features, MLP, de-standardise outputs.
 
     Attributes besides the weights: ``architecture``, ``target_frame``,
     ``gravity_w`` (m/s^2), ``meta`` (free dict: rig fingerprint, recordings,
@@ -132,28 +212,50 @@ class SpringModel(nn.Module):
     def dtype(self) -> torch.dtype:
         return self.input_mean.dtype
 
-    def forward_normalised(self, D: torch.Tensor) -> torch.Tensor:
+    @property
+    def inputs(self) -> str:
+        """``"D"`` or ``"D+rate"`` (module docstring)."""
+        return self.architecture.inputs
+
+    @property
+    def uses_deformation_rate(self) -> bool:
+        """True if the model takes ``xi_D`` (``inputs == "D+rate"``): call ``model(D, xi_D)``."""
+        return self.architecture.uses_deformation_rate
+
+    def forward_normalised(self, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
         """Standardised output (what the loss sees), (..., 6)."""
-        x = (deformation_features(D) - self.input_mean) / self.input_std
+        x = (input_features(D, xi_D, self.architecture.inputs) - self.input_mean) / self.input_std
         return self.mlp(x)
 
-    def forward(self, D: torch.Tensor) -> torch.Tensor:
-        """``N(D)``: (..., 4, 4) in the module dtype -> (..., 6) physical units.
+    def forward(self, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
+        """``N(D[, xi_D])``: (..., 4, 4) [and (..., 6) rad/s; m/s] in the module dtype -> (..., 6) physical units.
 
         Camera model: ``[f_c (m/s^2); alpha_c (rad/s^2)]``, camera frame.
+        ``xi_D`` is required for ``"D+rate"`` models (``ValueError`` without
+        it) and ignored by D-only models.
         """
-        return self.forward_normalised(D) * self.output_std + self.output_mean
+        return self.forward_normalised(D, xi_D) * self.output_std + self.output_mean
 
-    def predict(self, D: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
-        """``N(D)`` for (N, 4, 4) or (4, 4) numpy or torch poses.
+    def predict(
+        self, D: np.ndarray | torch.Tensor, xi_D: np.ndarray | torch.Tensor | None = None
+    ) -> np.ndarray | torch.Tensor:
+        """``N(D[, xi_D])`` for (N, 4, 4) or (4, 4) numpy or torch poses [and (N, 6) or (6,) rates].
 
         Numpy in -> float64 numpy out (no graph). Torch in -> torch out in the
-        module dtype, differentiable with respect to ``D``.
+        module dtype, differentiable with respect to ``D`` and ``xi_D``.
         """
+        if not self.uses_deformation_rate:
+            xi_D = None
         if isinstance(D, torch.Tensor):
-            return self.forward(D.to(self.dtype))
+            xi_t = None if xi_D is None else torch.as_tensor(xi_D).to(self.dtype)
+            return self.forward(D.to(self.dtype), xi_t)
         with torch.no_grad():
-            y = self.forward(torch.as_tensor(np.asarray(D, dtype=np.float64), dtype=self.dtype))
+            D_t = torch.as_tensor(np.asarray(D, dtype=np.float64), dtype=self.dtype)
+            xi_t = None
+            if xi_D is not None:
+                xi_np = xi_D.detach().cpu().numpy() if isinstance(xi_D, torch.Tensor) else xi_D
+                xi_t = torch.as_tensor(np.asarray(xi_np, dtype=np.float64), dtype=self.dtype)
+            y = self.forward(D_t, xi_t)
         return y.detach().cpu().numpy().astype(np.float64)
 
     def to_camera_frame(self, y: np.ndarray, R_w_c: np.ndarray) -> np.ndarray:

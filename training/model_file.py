@@ -1,15 +1,17 @@
 """The DFN model file: one ``torch.save`` of a plain dict, loadable with ``weights_only=True``.
 
-Layout (``FORMAT_VERSION`` 1)::
+Layout (``FORMAT_VERSION`` 2)::
 
     format           "springgraph-dfn"
-    format_version   1
-    architecture     {hidden, depth, activation, n_in, n_out, input_representation}
+    format_version   2 (version-1 files, which lack ``architecture.inputs``, load as ``inputs = "D"``)
+    architecture     {hidden, depth, activation, inputs, n_in, n_out, input_representation}
+                     inputs "D" (n_in 9) or "D+rate" (n_in 15: D's features, then
+                     xi_D = vee(D^-1 dD/dt) [rad/s; m/s], springgraph.deformation)
     target_frame     "camera" (normalised [f_c; alpha_c]) or "world" (direct)
     gravity_w        [0, 0, -9.81]  (m/s^2, world frame, z up)
     units            {input: ..., output: [...]} (strings)
     weights          {name: tensor} of the MLP
-    normalisation    {input_mean (9,), input_std (9,), output_mean (6,), output_std (6,)}
+    normalisation    {input_mean (n_in,), input_std (n_in,), output_mean (6,), output_std (6,)}
     rig              {fingerprint: str or None, ...}
     recordings       [str, ...] the recordings it was trained on
     metrics          dict (metrics.json content)
@@ -40,11 +42,17 @@ from springgraph.errors import ModelFileError
 from springgraph.training.model import GRAVITY_W, Architecture, SpringModel, TargetFrame
 
 FORMAT = "springgraph-dfn"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 UNITS = {
     "input": "D = T_w_b^-1 T_w_c (4x4, translation m); features [p_b_c m; rot6d(R_b_c)]",
     "output": ["m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2"],
 }
+UNITS_RATE = {
+    "input": UNITS["input"] + "; then xi_D = vee(D^-1 dD/dt) [omega_D rad/s; v_D m/s], camera frame",
+    "output": UNITS["output"],
+}
+_DERIVED = ("n_in", "input_representation")  # follow from architecture.inputs
 _REQUIRED = ("format", "format_version", "architecture", "target_frame", "gravity_w", "weights", "normalisation", "checksum")
 
 
@@ -90,7 +98,7 @@ def model_to_dict(model: SpringModel) -> dict:
         "architecture": model.architecture.to_dict(),
         "target_frame": model.target_frame,
         "gravity_w": list(model.gravity_w),
-        "units": dict(UNITS),
+        "units": dict(UNITS_RATE if model.uses_deformation_rate else UNITS),
         "weights": {k: v.detach().cpu().clone() for k, v in model.mlp.state_dict().items()},
         "normalisation": {
             k: getattr(model, k).detach().cpu().clone()
@@ -117,6 +125,24 @@ def _fail(path: str, msg: str) -> ModelFileError:
     return ModelFileError(f"{path}: {msg}")
 
 
+def _architecture(raw: Any, version: int) -> Architecture:
+    """The :class:`Architecture` of a file's ``architecture`` dict; ``n_in`` and
+    ``input_representation`` must agree with ``inputs`` (absent in version 1: ``"D"``)."""
+    if not isinstance(raw, dict):
+        raise TypeError(f"architecture must be a dict, got {type(raw).__name__}")
+    raw = dict(raw)
+    if "inputs" not in raw:
+        if version >= 2:
+            raise ValueError("architecture lacks 'inputs' (\"D\" or \"D+rate\")")
+        raw["inputs"] = "D"
+    derived = {k: raw.pop(k) for k in _DERIVED if k in raw}
+    arch = Architecture(**raw)
+    for k, v in derived.items():
+        if v != getattr(arch, k):
+            raise ValueError(f"architecture {k} {v!r} does not match inputs {arch.inputs!r} (needs {getattr(arch, k)!r})")
+    return arch
+
+
 def model_from_dict(content: Any, source: str = "<dict>") -> SpringModel:
     """Rebuild a :class:`SpringModel` from a file dict, checking every field."""
     if not isinstance(content, dict):
@@ -124,13 +150,13 @@ def model_from_dict(content: Any, source: str = "<dict>") -> SpringModel:
     if content.get("format") != FORMAT:
         raise _fail(source, f"not a springgraph DFN file (format {content.get('format')!r}, expected {FORMAT!r})")
     version = content.get("format_version")
-    if version != FORMAT_VERSION:
-        raise _fail(source, f"model file format version {version!r}; this springgraph reads version {FORMAT_VERSION}")
+    if version not in READABLE_VERSIONS:
+        raise _fail(source, f"model file format version {version!r}; this springgraph reads versions {list(READABLE_VERSIONS)}")
     missing = [k for k in _REQUIRED if k not in content]
     if missing:
         raise _fail(source, f"model file lacks fields {missing}")
     try:
-        arch = Architecture(**content["architecture"])
+        arch = _architecture(content["architecture"], version)
         if arch.hidden < 1 or arch.depth < 0 or arch.n_in < 1 or arch.n_out < 1:
             raise ValueError("non-positive sizes")
         target = TargetFrame(content["target_frame"]).value
@@ -180,7 +206,7 @@ def model_from_dict(content: Any, source: str = "<dict>") -> SpringModel:
         "recordings": content.get("recordings") or [],
         "metrics": content.get("metrics") or {},
         "training": content.get("training") or {},
-        "units": content.get("units") or dict(UNITS),
+        "units": content.get("units") or dict(UNITS_RATE if model.uses_deformation_rate else UNITS),
     }
     model.eval()
     return model

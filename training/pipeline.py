@@ -9,6 +9,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
@@ -47,15 +49,26 @@ def evaluate_variant(model: SpringModel, train: SampleSet, test: SampleSet) -> d
     """Test errors of ``model`` (camera frame) against spline targets and, where present, simulator truth.
 
     ``targets``: against the test split's spline-derived targets (the real-data protocol);
-    ``truth``: against the simulator's exact ``[f_c; alpha_c]``, model fed the spline ``D``;
-    ``truth_clean_D``: same, model fed the noise-free ``D`` (the learned function's own error).
+    ``truth``: against the simulator's exact ``[f_c; alpha_c]``, model fed the spline ``D`` (and ``xi_D``);
+    ``truth_clean_D``: same, model fed the noise-free ``D`` (the learned function's own error);
+    a ``"D+rate"`` model is fed the noise-free ``xi_D_true`` there, or the spline
+    ``xi_D`` where the recordings give no true rate, as the table's ``xi_D``
+    entry says (``"truth"`` / ``"spline (no true rate in the recordings)"``).
     """
     out = {"targets": error_table(model, test, "targets")}
     if test.y_true_c is not None:
         out["truth"] = error_table(model, test, "truth")
         if test.D_true is not None:
-            clean = SampleSet(test.t, test.D_true, test.y_c, test.y_w, test.R_w_c, test.recording, test.names, test.y_true_c)
+            clean = replace(test, D=test.D_true)
+            rate_source = None
+            if model.uses_deformation_rate:
+                if test.xi_D_true is not None:
+                    clean, rate_source = replace(clean, xi_D=test.xi_D_true), "truth"
+                else:
+                    rate_source = "spline (no true rate in the recordings)"
             out["truth_clean_D"] = error_table(model, clean, "truth")
+            if rate_source is not None:
+                out["truth_clean_D"]["xi_D"] = rate_source
     out["constant_predictor"] = constant_error_table(train, test, "truth" if test.y_true_c is not None else "targets")
     return out
 
@@ -84,6 +97,7 @@ def train_on_samples(
         models[frame] = res.model
         metrics["variants"][name] = {
             "target_frame": frame,
+            "inputs": res.model.inputs,
             "test": evaluate_variant(res.model, train, test),
             "training": {
                 "time_s": res.time_s,

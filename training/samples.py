@@ -1,4 +1,4 @@
-"""Sample arrays ``(D, y)`` of the spring model and their split into train/val/test."""
+"""Sample arrays ``(D, xi_D, y)`` of the spring model and their split into train/val/test."""
 
 from __future__ import annotations
 
@@ -18,6 +18,10 @@ class SampleSet:
     world frame. ``R_w_c`` (N, 3, 3). ``y_true_c`` (N, 6) or None: the
     simulator's exact ``[f_c; alpha_c]`` where the recording has truth;
     ``D_true`` (N, 4, 4) or None: the noise-free deformation there.
+    ``xi_D`` (N, 6) or None: the deformation rate ``vee(D^-1 dD/dt) =
+    [omega_D (rad/s); v_D (m/s)]`` from the same splines as ``D``
+    (:mod:`springgraph.deformation`); ``xi_D_true`` (N, 6) or None: the
+    noise-free rate where the truth allows it.
     """
 
     t: np.ndarray
@@ -29,6 +33,8 @@ class SampleSet:
     names: tuple[str, ...] = ()
     y_true_c: np.ndarray | None = None
     D_true: np.ndarray | None = None
+    xi_D: np.ndarray | None = None
+    xi_D_true: np.ndarray | None = None
     info: tuple[dict, ...] = field(default=(), compare=False)
 
     def __len__(self) -> int:
@@ -50,6 +56,8 @@ class SampleSet:
             recording=self.recording[idx],
             y_true_c=None if self.y_true_c is None else self.y_true_c[idx],
             D_true=None if self.D_true is None else self.D_true[idx],
+            xi_D=None if self.xi_D is None else self.xi_D[idx],
+            xi_D_true=None if self.xi_D_true is None else self.xi_D_true[idx],
         )
 
     def of_recordings(self, names: list[str] | tuple[str, ...]) -> "SampleSet":
@@ -59,7 +67,7 @@ class SampleSet:
 
     @staticmethod
     def concatenate(sets: list["SampleSet"]) -> "SampleSet":
-        """Join sets, renumbering recordings; truth kept only if all sets have it."""
+        """Join sets, renumbering recordings; truth and rates (``None`` fields) kept only if all sets have them."""
         names: list[str] = []
         info: list[dict] = []
         rec = []
@@ -67,7 +75,12 @@ class SampleSet:
             rec.append(s.recording + len(names))
             names += list(s.names)
             info += list(s.info) if s.info else [{} for _ in s.names]
-        has_truth = all(s.y_true_c is not None for s in sets)
+
+        def _join(name: str) -> np.ndarray | None:
+            if any(getattr(s, name) is None for s in sets):
+                return None
+            return np.concatenate([getattr(s, name) for s in sets])
+
         return SampleSet(
             t=np.concatenate([s.t for s in sets]),
             D=np.concatenate([s.D for s in sets]),
@@ -76,8 +89,10 @@ class SampleSet:
             R_w_c=np.concatenate([s.R_w_c for s in sets]),
             recording=np.concatenate(rec).astype(np.int64),
             names=tuple(names),
-            y_true_c=np.concatenate([s.y_true_c for s in sets]) if has_truth else None,
-            D_true=np.concatenate([s.D_true for s in sets]) if all(s.D_true is not None for s in sets) else None,
+            y_true_c=_join("y_true_c"),
+            D_true=_join("D_true"),
+            xi_D=_join("xi_D"),
+            xi_D_true=_join("xi_D_true"),
             info=tuple(info),
         )
 

@@ -5,7 +5,8 @@
 stopping on the validation loss, best weights restored, seeded).
 ``error_table`` gives per-axis mean/median/std of absolute errors in the
 camera frame (linear m/s^2, angular rad/s^2); world-frame (direct) models are
-rotated into the camera frame with the true ``R_w_c`` first.
+rotated into the camera frame with the true ``R_w_c`` first. Damping-aware
+(``inputs == "D+rate"``) models are fed the samples' ``xi_D`` along with ``D``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 
 from springgraph.training.config import OptimConfig
-from springgraph.training.model import Architecture, SpringModel, deformation_features_np
+from springgraph.training.model import Architecture, SpringModel, input_features_np
 from springgraph.training.samples import SampleSet
 
 AXES = ("x", "y", "z")
@@ -41,12 +42,19 @@ def _std(x: np.ndarray, floor: float) -> np.ndarray:
     return np.maximum(s, floor + 1e-3 * s.max())
 
 
+def sample_features(samples: SampleSet, architecture: Architecture) -> np.ndarray:
+    """Un-standardised network features of ``samples`` for ``architecture.inputs`` (N, n_in)."""
+    if architecture.uses_deformation_rate and samples.xi_D is None:
+        raise ValueError("a 'D+rate' spring model needs the deformation rate xi_D of the samples (SampleSet.xi_D is None)")
+    return input_features_np(samples.D, samples.xi_D, architecture.inputs)
+
+
 def build_model(
     train: SampleSet, architecture: Architecture, target_frame: str, dtype: torch.dtype, seed: int
 ) -> SpringModel:
     """A fresh model with normalisation statistics of ``train`` (seeded initialisation)."""
     torch.manual_seed(seed)
-    feats = deformation_features_np(train.D)
+    feats = sample_features(train, architecture)
     y = train.targets(target_frame)
     model = SpringModel(
         architecture,
@@ -76,7 +84,7 @@ def train_model(
     model = build_model(train, architecture, target_frame, dtype, seed)
 
     def _arrays(s: SampleSet) -> tuple[torch.Tensor, torch.Tensor]:
-        X = torch.as_tensor(deformation_features_np(s.D), dtype=dtype)
+        X = torch.as_tensor(sample_features(s, architecture), dtype=dtype)
         Y = torch.as_tensor(s.targets(target_frame), dtype=dtype)
         with torch.no_grad():
             X = (X - model.input_mean) / model.input_std
@@ -146,8 +154,19 @@ def train_model(
 
 
 def predict_camera_frame(model: SpringModel, samples: SampleSet, batch: int = 65536) -> np.ndarray:
-    """Predictions as ``[f_c; alpha_c]`` (N, 6); world-frame models rotated with the true ``R_w_c``."""
-    parts = [model.predict(samples.D[i : i + batch]) for i in range(0, len(samples), batch)]
+    """Predictions as ``[f_c; alpha_c]`` (N, 6); world-frame models rotated with the true ``R_w_c``.
+
+    ``"D+rate"`` models get ``samples.xi_D`` (``ValueError`` if it is None).
+    """
+    xi = None
+    if model.uses_deformation_rate:
+        if samples.xi_D is None:
+            raise ValueError("a 'D+rate' spring model needs the deformation rate xi_D of the samples (SampleSet.xi_D is None)")
+        xi = samples.xi_D
+    parts = [
+        model.predict(samples.D[i : i + batch], None if xi is None else xi[i : i + batch])
+        for i in range(0, len(samples), batch)
+    ]
     y = np.concatenate(parts) if parts else np.zeros((0, 6))
     return model.to_camera_frame(y, samples.R_w_c)
 

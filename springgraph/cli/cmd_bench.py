@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="footfall excitation knob of the simulated base (default 0: smooth; see README for why)")
     s.add_argument("--model", default="exact", metavar="exact|MODEL.pt",
                    help="spring model: the rig's analytic model (default) or a DFN file")
-    s.add_argument("--undamped", action="store_true", help="switch the rig's damping off (the analytic model is then exact)")
+    s.add_argument("--undamped", action="store_true", help="switch the rig's damping off (the analytic model is then D-only)")
     t = sub.add_parser("timing", help="solve time vs sequence length")
     t.add_argument("--rig", default=None, help="rig YAML (default: the shipped configs/rig.yaml)")
     t.add_argument("--lengths", default="10,30,90", help="seconds, comma separated")
@@ -81,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     rig = load_rig(args.rig)
     model_name = getattr(args, "model", "exact")
-    if model_name == "exact":
-        model = ExactSpringModel(rig)
+    if model_name == "exact":  # the rig's analytic model, with its damping unless the sims are undamped
+        model = ExactSpringModel(rig, damping=not getattr(args, "undamped", False))
     else:
         from springgraph.training import load_model
 

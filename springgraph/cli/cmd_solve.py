@@ -17,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vo-cache", metavar="DIR", default=None, help="VO cache folder (default ~/.cache/springgraph/vo)")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", metavar="MODEL.pt", help="learned spring model (DFN) file")
-    src.add_argument("--exact-rig", metavar="RIG.yaml", help="use the analytic spring model of this rig instead of a DFN")
+    src.add_argument("--exact-rig", metavar="RIG.yaml", help="use the analytic spring model of this rig (with its damping) instead of a DFN")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (written atomically)")
     parser.add_argument("--config", metavar="SOLVE.yaml", help="estimator settings (default: built-in, see configs/solve.yaml)")
     parser.add_argument("--gt", metavar="DIR", help="ground-truth folder with base.tum and camera.tum (simulator/mocap): write metrics")
@@ -30,7 +30,7 @@ def load_spring_model(model_path: str | None, exact_rig: str | None):
         from springgraph.rig import load_rig
         from springgraph.spring_model import ExactSpringModel
 
-        return ExactSpringModel(load_rig(exact_rig))
+        return ExactSpringModel(load_rig(exact_rig), damping=True)  # damped rigs: N(D, xi_D)
     from springgraph.training import load_model
 
     return load_model(model_path)
