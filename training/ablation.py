@@ -3,6 +3,7 @@
     python -m springgraph.training.ablation normalisation REC_DIR ... [--config C] [--seed 0] [--max-time 60]
     python -m springgraph.training.ablation patterns      REC_DIR ... [--config C] [--seed 0] [--max-time 60]
     python -m springgraph.training.ablation inputs        REC_DIR ... [--config C] [--seed 0] [--max-time 60]
+    python -m springgraph.training.ablation floor         REC_DIR ... [--config C] [--rig R] [--model M]
 
 ``normalisation``: the same split and network trained on camera-frame
 targets ``[f_c; alpha_c]`` (normalised) and on world-frame targets
@@ -15,6 +16,15 @@ direct model: the estimator would not know ``R_w_c``).
 ``inputs``: the same split and network fed ``D`` alone and ``D`` plus the
 deformation rate ``xi_D`` (``"D+rate"``, a damping-aware model), both with
 the configured target frame.
+
+``floor``: no training. The rig's exact damped physics
+(:class:`springgraph.spring_model.ExactSpringModel` with ``damping=True``)
+fed what any learned model is fed: the spline-derived ``D`` and ``xi_D`` of
+the mocap (all samples), against the simulator truth and against the spline
+targets; with the true inputs (0 by construction, a check); the label noise
+(targets vs truth); the constant predictor; and a DFN file (``--model``,
+default the shipped one) on the same inputs. No model can beat the first row
+on average: it is the noise floor the mocap puts on the errors.
 
 ``patterns``: held-out test = one whole recording per pattern (the last of
 each pattern among the inputs); the rest is cut into train/val blocks. One
@@ -99,21 +109,65 @@ def pattern_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dic
     return rows
 
 
+def floor_rows(samples: SampleSet, rig, model=None) -> dict[str, dict]:
+    """The ``floor`` table (module docstring): rows of per-axis absolute-error statistics."""
+    from springgraph.spring_model import ExactSpringModel
+    from springgraph.training.train import axis_stats
+
+    if samples.y_true_c is None or samples.D_true is None:
+        raise ValueError("the floor table needs simulated recordings (truth.npz with the true f_c, alpha_c and poses)")
+    exact = ExactSpringModel(rig, damping=True)
+    xi = samples.xi_D
+    y_in = exact.predict(samples.D, xi if exact.uses_deformation_rate else None)
+    rows = {
+        "exact physics, mocap inputs, vs truth": axis_stats(np.abs(y_in - samples.y_true_c)),
+        "exact physics, mocap inputs, vs targets": axis_stats(np.abs(y_in - samples.y_c)),
+        "targets vs truth (label noise)": axis_stats(np.abs(samples.y_c - samples.y_true_c)),
+        "constant predictor vs truth": axis_stats(np.abs(samples.y_true_c - samples.y_true_c.mean(0))),
+    }
+    if samples.xi_D_true is not None:
+        y_true_in = exact.predict(samples.D_true, samples.xi_D_true if exact.uses_deformation_rate else None)
+        rows["exact physics, true inputs, vs truth (check: 0)"] = axis_stats(np.abs(y_true_in - samples.y_true_c))
+    if model is not None:
+        from springgraph.training.train import predict_camera_frame
+
+        y_m = predict_camera_frame(model, samples)
+        rows[f"DFN ({model.architecture.inputs}), mocap inputs, vs truth"] = axis_stats(np.abs(y_m - samples.y_true_c))
+        rows[f"DFN ({model.architecture.inputs}), mocap inputs, vs targets"] = axis_stats(np.abs(y_m - samples.y_c))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m springgraph.training.ablation", description=__doc__.splitlines()[0])
-    ap.add_argument("which", choices=["normalisation", "patterns", "inputs"])
+    ap.add_argument("which", choices=["normalisation", "patterns", "inputs", "floor"])
     ap.add_argument("recordings", nargs="+", metavar="REC_DIR")
     ap.add_argument("--config", default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-time", type=float, default=None, help="training budget per model (s)")
     ap.add_argument("--hidden", type=int, default=None, help="override the MLP width (reduced-size runs)")
+    ap.add_argument("--rig", default=None, help="floor: rig YAML of the recordings (default: the shipped rig)")
+    ap.add_argument("--model", default=None, help="floor: DFN file to score beside the physics (default: the shipped one)")
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
     if args.max_time is not None:
         cfg = cfg.replace(optim={"max_time_s": args.max_time})
     if args.hidden is not None:
         cfg = cfg.replace(model={"hidden": args.hidden})
-    samples, _ = build_dataset(args.recordings, cfg.dataset)
+    samples, recs = build_dataset(args.recordings, cfg.dataset)
+    if args.which == "floor":
+        from springgraph.rig import DEFAULT_RIG_PATH, load_rig
+        from springgraph.training import default_model_path, load_model
+        from springgraph.training.dataset import rig_fingerprint_of
+
+        rig = load_rig(args.rig or DEFAULT_RIG_PATH)
+        fp = rig_fingerprint_of(recs)
+        if fp is not None and fp != rig.fingerprint():
+            raise SystemExit(f"the recordings come from rig {fp}, not {rig.name} ({rig.fingerprint()}): pass --rig")
+        model = load_model(args.model or default_model_path(), expected_rig_fingerprint=fp)
+        print(f"floor: mean absolute error, camera frame (linear m/s^2, angular rad/s^2); "
+              f"{len(args.recordings)} recordings, {len(samples)} samples, spline knots {cfg.dataset.knot_spacing_s} s")
+        print(markdown_table(floor_rows(samples, rig, model)))
+        return 0
     run = {"normalisation": normalisation_ablation, "patterns": pattern_ablation, "inputs": inputs_ablation}[args.which]
     rows = run(samples, cfg, args.seed)
     against = _against(samples)

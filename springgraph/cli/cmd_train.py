@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recordings", nargs="+", metavar="REC_DIR",
                         help="recording folders with base.tum + camera.tum (or base.csv + camera.csv, EuRoC)")
     parser.add_argument("--out", required=True, help="model file to write (e.g. model.pt)")
-    parser.add_argument("--config", default=None, help="training config YAML (default: built-in = configs/train.yaml)")
+    parser.add_argument("--config", default=None, help="training config YAML (default: built-in, as configs/train.yaml but with D-only inputs; pass configs/train.yaml for the shipped model's D+rate)")
     parser.add_argument("--seed", type=int, default=0, help="seed of split, initialisation and batches (default 0)")
     parser.add_argument("--metrics", default=None, help="metrics JSON path (default: metrics.json next to --out)")
     parser.add_argument("--rig", default=None, help="rig YAML whose fingerprint the model records "
