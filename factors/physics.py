@@ -222,28 +222,32 @@ def physics_batch_joint(
     scale_key: int, rot_key: int,
     order: int = 4,
     group: str = "run",
+    camera_order: int | None = None,
 ) -> TorchFactorBatch:
     """Physics residuals at ``t`` (N,) [s] with camera controls ``C(j)`` as variables (joint variant).
 
-    Slots: ``B(i..i+k-1), C(j..j+k-1), S(0), G(0)``.
+    ``order``: base spline order ``k``; ``camera_order`` (default ``order``): camera spline order ``kc``.
+    Slots: ``B(i..i+k-1), C(j..j+kc-1), S(0), G(0)``.
     """
+    kc = order if camera_order is None else int(camera_order)
     t = np.asarray(t, float)
     ib, ub = segment_index(t, base_t0, base_dt, len(base_keys), order)
-    ic, uc = segment_index(t, cam_t0, cam_dt, len(cam_keys), order)
+    ic, uc = segment_index(t, cam_t0, cam_dt, len(cam_keys), kc)
     n = len(t)
     keys = np.concatenate([np.asarray(base_keys)[ib[:, None] + np.arange(order)],
-                           np.asarray(cam_keys)[ic[:, None] + np.arange(order)],
+                           np.asarray(cam_keys)[ic[:, None] + np.arange(kc)],
                            np.full((n, 1), scale_key), np.full((n, 1), rot_key)], 1)
 
     def fn(X, d):
-        Rb, pb = _controls(X[:order], d["anc"], X[2 * order], X[2 * order + 1])
+        ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
+        Rb, pb = _controls(X[:order], d["anc"], X[ns], X[nr])
         R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(Rb, pb, d["ub"], base_dt, order)
-        Tc = torch.stack(X[order: 2 * order], -3)
+        Tc = torch.stack(X[order: order + kc], -3)
         Rc, pc = Tc[..., :3, :3], Tc[..., :3, 3]
-        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, order)
+        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, kc)
         return physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
-                             X[2 * order], X[2 * order + 1], (omega_b, v_w_b, omega_c, v_vo))
+                             X[ns], X[nr], (omega_b, v_w_b, omega_c, v_vo))
 
-    kinds = [VarKind.POSE3] * (2 * order) + [VarKind.VECTOR, VarKind.ROT3]
+    kinds = [VarKind.POSE3] * (order + kc) + [VarKind.VECTOR, VarKind.ROT3]
     anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]
     return TorchFactorBatch(fn, kinds, keys, dict(ub=ub, uc=uc, anc=anc), 6, group=group)

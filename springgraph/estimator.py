@@ -80,7 +80,8 @@ class SolveConfig:
     """Estimator settings (``configs/solve.yaml``); units in the comments."""
 
     formulation: str = Formulation.TWO_STAGE.value
-    order: int = 4
+    order: int = 4  # base spline order (4 cubic, 6 quintic); see configs/solve.yaml for the measured effect
+    camera_order: int = 4  # camera spline order (fitted to VO)
     base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
     base_knot_factor: float = 0.30  # dt_b = factor / f_mode_min (upright equilibrium) when chosen from data (0.2 s on the default rig)
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
@@ -537,6 +538,7 @@ class SpringProblem:
         if duration < 4 * max(self.camera_dt, 0.1):
             raise EstimationError(f"VO trajectory too short ({duration:.2f} s)")
         k = cfg.order
+        kc = cfg.camera_order
         t_start = time.perf_counter()
         # 1. camera spline (stage one)
         self._progress("fitting the camera spline to VO")
@@ -544,14 +546,14 @@ class SpringProblem:
         if isinstance(lam, str):
             if lam != "auto":
                 raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {lam!r}")
-            lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, k)
+            lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, kc)
             self.info["camera_smoothing_gcv"] = gcv_info
             if lam <= 1e-3:  # GCV finds ~no noise: the interpolating fit (knots at the frame interval) as before
                 lam = None
         lam = float(lam) * cfg.camera_smoothing_factor if lam else None
         self.camera_smoothing = lam or 0.0
         self.camera_spline, cam_info = fit_camera_spline(
-            vo, self.camera_dt, k, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
+            vo, self.camera_dt, kc, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
         self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
         self.info["camera_fit"] = cam_info
         self.timings["camera_fit"] = time.perf_counter() - t_start
@@ -588,8 +590,9 @@ class SpringProblem:
         if cfg.formulation == Formulation.JOINT.value:
             cs = self.camera_spline
             self.physics = physics_batch_joint(self.model, self.t_samples, self.base_t0, self.base_dt, self.base_keys,
-                                               self.anchors, cs.t0, cs.dt, self.cam_keys, S(0), G(0), k, cfg.factor_grouping)
-            self.vo_batch = vo_batch(self.vo, cs.t0, cs.dt, self.cam_keys, k)
+                                               self.anchors, cs.t0, cs.dt, self.cam_keys, S(0), G(0), k, cfg.factor_grouping,
+                                               camera_order=cs.order)
+            self.vo_batch = vo_batch(self.vo, cs.t0, cs.dt, self.cam_keys, cs.order)
         else:
             sample = self.camera_spline.evaluate(self.t_samples)
             self.physics = physics_batch_two_stage(self.model, self.t_samples, self.base_t0, self.base_dt,
@@ -675,7 +678,7 @@ class SpringProblem:
         if self.vo_batch is None:
             return self.camera_spline
         cs = self.camera_spline
-        return _spline_from_values(values, C, cs.num_knots, cs.t0, cs.dt, self.config.order)
+        return _spline_from_values(values, C, cs.num_knots, cs.t0, cs.dt, cs.order)
 
     # ------------------------------------------------------------------ solve
     def _lm(self, values: gtsam.Values, max_iterations: int) -> tuple[gtsam.Values, LMReport]:

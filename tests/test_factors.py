@@ -190,3 +190,16 @@ def test_cache_never_stale(setup):
     g.add(f1)
     A, b = g.linearize(v2).jacobian()
     np.testing.assert_allclose(A.ravel(), [2.0, 3.0])
+
+
+def test_physics_joint_jacobians_mixed_orders(setup):
+    """Base and camera splines of different orders (quintic base, cubic camera) in one joint factor."""
+    rng, values, Kb, Kc = setup
+    t = np.linspace(0.0, 0.2 * 0.999, 7)  # base order 5, dt 0.1, 6 controls -> 2 segments
+    anchors = np.stack([random_pose(rng, 0.3) for _ in range(Kb)])
+    batch = physics_batch_joint(SmoothRateModel(), t, 0.0, 0.1, np.array([B(k) for k in range(Kb)]), anchors,
+                                0.0, 0.05, np.array([C(j) for j in range(Kc)]), S(0), G(0), order=5, camera_order=4)
+    factors = batch.factors(lambda n: gtsam.noiseModel.Isotropic.Sigma(6 * n, 0.5))
+    assert len(factors[0].keys()) == 5 + 4 + 2
+    for f in factors:
+        check_jacobians(f, values)
