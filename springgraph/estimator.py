@@ -80,10 +80,13 @@ class SolveConfig:
     """Estimator settings (``configs/solve.yaml``); units in the comments."""
 
     formulation: str = Formulation.TWO_STAGE.value
-    order: int = 4  # base spline order (4 cubic, 6 quintic); see configs/solve.yaml for the measured effect
+    order: int = 6  # base spline order (6 quintic; 4 cubic); measured in configs/solve.yaml
     camera_order: int = 4  # camera spline order (fitted to VO)
     base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
     base_knot_factor: float = 0.30  # dt_b = factor / f_mode_min (upright equilibrium) when chosen from data (0.2 s on the default rig)
+    base_knot_factor_noisy: float = 0.45  # the same when the VO is visibly noisy (GCV smooths the camera spline): 0.3 s
+    knot_systematic: bool = True  # re-solve at knot_systematic_ratio x the spacing; the change is a systematic sigma
+    knot_systematic_ratio: float = 1.25
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (VO-units^0 ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
@@ -559,9 +562,11 @@ class SpringProblem:
         self.timings["camera_fit"] = time.perf_counter() - t_start
         # 2. knots and samples
         if cfg.base_knot_spacing is None:
-            self.base_dt, f_min = choose_base_knot_spacing(model, cfg.base_knot_factor)
+            factor = cfg.base_knot_factor_noisy if self.camera_smoothing > 0 else cfg.base_knot_factor
+            self.base_dt, f_min = choose_base_knot_spacing(model, factor)
             self.info["spring_f_min_hz"] = f_min
-            self.info["knot_spacing_source"] = f"{cfg.base_knot_factor:g} / f_min"
+            self.info["knot_spacing_source"] = (f"{factor:g} / f_min ("
+                                                f"{'noisy VO: camera spline smoothed' if self.camera_smoothing > 0 else 'clean VO'})")
         else:
             self.base_dt = float(cfg.base_knot_spacing)
             self.info["knot_spacing_source"] = "config"
@@ -747,7 +752,60 @@ class SpringProblem:
                 if change < 0.1:
                     break
         self.timings["solve"] = time.perf_counter() - t0
-        return self._result(values, reports, time.perf_counter() - t_all)
+        result = self._result(values, reports, time.perf_counter() - t_all)
+        if cfg.knot_systematic:
+            self._add_knot_systematic(result)
+        return result
+
+    def _add_knot_systematic(self, result: "SolveResult") -> None:
+        """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
+
+        The base knot spacing is a modelling choice (DESIGN.md section 4): measured on the
+        damped default rig, scale and gravity move by about as much as their errors when it
+        changes by 25 %, far beyond the statistical (marginal) sigmas. The problem is solved
+        again at ``knot_systematic_ratio`` x the spacing, warm-started from this solution
+        (no new initialisation), and the changes ``|ds|`` and ``angle(g, g')`` enter as
+        systematic terms: ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature
+        sum of a statistical and a systematic uncertainty). Skipped, and said so in
+        ``info``, when user factors reference base controls (their meaning changes with
+        the spacing).
+        """
+        from dataclasses import replace as dc_replace
+
+        cfg = self.config
+        t0 = time.perf_counter()
+        info = dict(scale_sigma_stat=result.scale_sigma, gravity_sigma_stat_deg=result.gravity_sigma_deg)
+        b_chr = gtsam.Symbol(B(0)).chr()
+        if any(gtsam.Symbol(k).chr() == b_chr for f in self.user_factors for k in f.keys()):
+            info["skipped"] = "user factors on base controls"
+            result.info["knot_systematic"] = info
+            return
+        dt_alt = self.base_dt * cfg.knot_systematic_ratio
+        alt = SpringProblem(self.vo, self.model, dc_replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False))
+        for f in self.user_factors:
+            alt.add_factor(f)
+        if self.user_values.size() > 0:
+            alt.user_values.insert(self.user_values)
+        base = result.base
+        sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
+        sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.base_dt, cfg.order, max_nfev=5)
+        alt._assemble_yaw(result.R_w_vo)
+        r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl))
+        d_s = abs(r_alt.scale - result.scale)
+        d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
+        old_obs = set(observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                             cfg.scale_rel_warn, cfg.gravity_warn_deg))
+        result.scale_sigma = float(np.hypot(result.scale_sigma, d_s))
+        result.gravity_sigma_deg = float(np.hypot(result.gravity_sigma_deg, d_g))
+        rest = [w for w in result.warnings if w not in old_obs]
+        result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                                 cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
+        info.update(alt_knot_spacing=dt_alt, alt_scale=r_alt.scale, scale_delta=d_s, gravity_delta_deg=d_g,
+                    alt_converged=r_alt.converged)
+        result.info["knot_systematic"] = info
+        self.timings["knot_systematic"] = time.perf_counter() - t0
+        result.timings["knot_systematic"] = self.timings["knot_systematic"]
+        result.timings["total"] = result.timings.get("total", 0.0) + self.timings["knot_systematic"]
 
     def physics_residuals(self, values: gtsam.Values) -> np.ndarray:
         """Unwhitened physics residuals (N, 6) [m/s^2, rad/s^2] at ``values``."""
