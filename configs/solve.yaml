@@ -1,8 +1,18 @@
 # springgraph solve: estimator settings (springgraph.estimator.SolveConfig). Units: s, m, rad.
 formulation: two_stage        # two_stage (seed: camera spline fitted to VO, then physics) | joint
-order: 4                      # cubic B-splines
+order: 6                      # base spline order: 6 quintic (default), 4 cubic. Measured (damped default rig, exact
+                              # damped model, 10 s pattern C, seeds 1-3, 0.198 s knots, noise-free VO): cubic err_s
+                              # -3.5..-5.8 %, err_G 0.8-2.1 deg; quintic +0.2..+1.7 %, 0.24-0.40 deg. A cubic base
+                              # misfits the true base by ~0.1 mm, which this rig turns into ~0.4 rad/s^2 of
+                              # systematic angular residual, and the angular rows carry the scale.
+camera_order: 4               # camera spline order (VO fit)
 base_knot_spacing: null       # s; null: chosen from the spring's lowest mode (base_knot_factor / f_min)
 base_knot_factor: 0.30           # f_min at the upright equilibrium (1.514 Hz default rig) -> 0.198 s; measured: 0.1 s knots -> err_s 5-8 %, 0.15 s -> 1.2 %, 0.2 s -> 0.03-0.4 %, 0.3 s -> gravity 1.8-3.9 deg (smooth base, noise-free VO); 10 s: 0.236 s -> gravity 18-24 deg
+base_knot_factor_noisy: 0.45  # used instead when GCV finds VO noise (camera spline smoothed): 0.297 s on the default rig.
+                              # measured (quintic, 3 seeds): 3 % VO noise err_s 0.198 s -32..-50 %, 0.25 s -5.5..-9.8 %,
+                              # 0.3 s -1.1..-5.2 %; 5 % -1.9..-5.6 %; 10 % -2.2..-7.3 % (gravity 2.6-20 deg: not solved)
+knot_systematic: true         # re-solve at knot_systematic_ratio x the knot spacing (warm start) and add the change of
+knot_systematic_ratio: 1.25   # scale and gravity to their sigmas in quadrature (the spacing is a modelling choice)
 camera_knot_spacing: null     # s, camera spline; null: the VO frame interval (resolves ringing up to ~VO rate/4)
 camera_smoothing: auto        # camera-spline acceleration penalty lambda (rot. and pos. alike); auto: GCV on the VO
                               # (choose_camera_smoothing; lambda <= 1e-3 -> plain interpolating fit); null: off.

@@ -521,7 +521,8 @@ class SpringProblem:
     """
 
     def __init__(self, vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
-                 progress: Callable[[str], None] | None = None) -> None:
+                 progress: Callable[[str], None] | None = None, camera_fit: "SpringProblem | None" = None) -> None:
+        """``camera_fit``: another problem on the same VO and camera settings whose stage-one fit is reused."""
         self.config = cfg = config or SolveConfig()
         self.vo = vo
         self.model = model
@@ -546,19 +547,28 @@ class SpringProblem:
         # 1. camera spline (stage one)
         self._progress("fitting the camera spline to VO")
         lam = cfg.camera_smoothing
-        if isinstance(lam, str):
+        if camera_fit is not None:
+            lam = camera_fit.camera_smoothing or None
+            for key in ("camera_smoothing_gcv", "camera_fit"):
+                if key in camera_fit.info:
+                    self.info[key] = camera_fit.info[key]
+        elif isinstance(lam, str):
             if lam != "auto":
                 raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {lam!r}")
             lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, kc)
             self.info["camera_smoothing_gcv"] = gcv_info
             if lam <= 1e-3:  # GCV finds ~no noise: the interpolating fit (knots at the frame interval) as before
                 lam = None
-        lam = float(lam) * cfg.camera_smoothing_factor if lam else None
-        self.camera_smoothing = lam or 0.0
-        self.camera_spline, cam_info = fit_camera_spline(
-            vo, self.camera_dt, kc, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
-        self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
-        self.info["camera_fit"] = cam_info
+        if camera_fit is not None:
+            self.camera_smoothing = camera_fit.camera_smoothing
+            self.camera_spline, self.vo_sigmas = camera_fit.camera_spline, camera_fit.vo_sigmas
+        else:
+            lam = float(lam) * cfg.camera_smoothing_factor if lam else None
+            self.camera_smoothing = lam or 0.0
+            self.camera_spline, cam_info = fit_camera_spline(
+                vo, self.camera_dt, kc, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
+            self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
+            self.info["camera_fit"] = cam_info
         self.timings["camera_fit"] = time.perf_counter() - t_start
         # 2. knots and samples
         if cfg.base_knot_spacing is None:
@@ -781,7 +791,10 @@ class SpringProblem:
             result.info["knot_systematic"] = info
             return
         dt_alt = self.base_dt * cfg.knot_systematic_ratio
-        alt = SpringProblem(self.vo, self.model, dc_replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False))
+        # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
+        alt_cfg = dc_replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False,
+                             physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+        alt = SpringProblem(self.vo, self.model, alt_cfg, camera_fit=self)
         for f in self.user_factors:
             alt.add_factor(f)
         if self.user_values.size() > 0:

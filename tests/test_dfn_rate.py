@@ -295,3 +295,25 @@ def test_pipeline_trains_rate_models_both_frames(sim_recording, tmp_path):
         assert v["test"]["truth_clean_D"]["xi_D"] == "truth"
         assert v["test"]["truth"]["angular"]["x"]["mean"] > 0
     assert rep.metrics["config"]["model"]["inputs"] == "D+rate"
+
+
+def test_floor_table_exact_physics_is_exact_on_true_inputs(tmp_path):
+    """The floor table: the exact damped physics is exact on the true inputs, not on mocap-derived ones."""
+    from springgraph import simulator
+    from springgraph.rig import load_rig
+    from springgraph.training.ablation import floor_rows
+    from springgraph.training.config import DatasetConfig
+    from springgraph.training.dataset import build_dataset
+
+    rig = load_rig()
+    res = simulator.simulate(rig, "C", 5.0, seed=2, mocap_noise=(3e-4, 0.1))
+    simulator.write_simulation(res, tmp_path / "rec_C")
+    samples, _ = build_dataset([tmp_path / "rec_C"], DatasetConfig())
+    rows = floor_rows(samples, rig)
+    mean = lambda row, part, ax: row[part][ax]["mean"]
+    check = rows["exact physics, true inputs, vs truth (check: 0)"]
+    assert max(mean(check, p, a) for p in ("linear", "angular") for a in "xyz") < 1e-6
+    noisy = rows["exact physics, mocap inputs, vs truth"]
+    assert mean(noisy, "angular", "x") > 0.1  # mocap noise in D costs angular accuracy on this rig
+    label = rows["targets vs truth (label noise)"]
+    assert mean(label, "linear", "x") > mean(noisy, "linear", "x")

@@ -71,7 +71,7 @@ def test_truth_start_is_consistent(rig, handheld):
 
     sim, cam, vo, truth = _vo(rig, 4.0, noise=0.0, handheld=handheld)
     prob = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(**FAST))
-    sp = fit_pose_spline(sim.base.subset(np.searchsorted(sim.base.t, prob.t_samples)), prob.base_dt)
+    sp = fit_pose_spline(sim.base.subset(np.searchsorted(sim.base.t, prob.t_samples)), prob.base_dt, prob.config.order)
     R_w_vo = truth["R_vo_w"].T
     prob._assemble_yaw(R_w_vo)
     res = prob.solve(prob.values_from(truth["scale"], R_w_vo, _shift(sp.T_ctrl, vo, cam, truth)))
