@@ -29,7 +29,7 @@ class DemoSettings:
     width: int = 320
     height: int = 240
     focal_px: float = 250.0
-    fps: float = 20.0
+    fps: float = 30.0  # the bench's VO rate; at 20 fps the rig's ~9 Hz lateral-tilt modes sit at Nyquist
     vo_method: str = "colmap"
 
 
