@@ -90,6 +90,7 @@ class SolveConfig:
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (VO-units^0 ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
+    camera_smoothing_per_channel: bool = True  # "auto": GCV's own lambda for rotation and for position
     huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
     vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
     vo_sigma_trans: float | None = None  # VO units; None: estimated
@@ -352,13 +353,14 @@ def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: in
     from springgraph.spline import _basis_matrix, _fit_positions, cumulative_basis, segment_index
 
     v = _cleaned(vo, keep)
-    rot = fit_pose_spline(v, dt, order, huber=huber_k, smoothness=lam / s_rot ** 2, rot_weight=1.0 / s_rot,
+    lam_rot, lam_pos = (lam, lam) if np.isscalar(lam) else lam
+    rot = fit_pose_spline(v, dt, order, huber=huber_k, smoothness=lam_rot / s_rot ** 2, rot_weight=1.0 / s_rot,
                           pos_weight=1.0 / s_tr, max_nfev=50)
     t0 = float(v.t[0])
     K = rot.num_knots
     i, u = segment_index(v.t, t0, dt, K, order)
     B = _basis_matrix(i, cumulative_basis(u, order, dt)[0], K)
-    P = _fit_positions(B, v.positions, 1.0 / s_tr, lam / s_tr ** 2, huber_k, K)
+    P = _fit_positions(B, v.positions, 1.0 / s_tr, lam_pos / s_tr ** 2, huber_k, K)
     return SplitPoseSpline(t0, dt, rot.R_ctrl, P, order)
 
 
@@ -394,7 +396,7 @@ def fit_camera_spline(
     Returns the spline and ``info`` (sigmas, LM report, inlier fraction).
     """
     mask = _coarse_inliers(vo)
-    if smoothness is not None and smoothness > 0:
+    if smoothness is not None and np.max(smoothness) > 0:
         keep = mask.copy() if huber_k is not None else np.ones(len(vo), bool)
         init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10)
         r0 = _vo_residuals(init, vo)[mask]
@@ -557,14 +559,21 @@ class SpringProblem:
                 raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {lam!r}")
             lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, kc)
             self.info["camera_smoothing_gcv"] = gcv_info
-            if lam <= 1e-3:  # GCV finds ~no noise: the interpolating fit (knots at the frame interval) as before
+            if cfg.camera_smoothing_per_channel:
+                lam = tuple(x if x > 1e-3 else 0.0 for x in (gcv_info["lambda_rot"], gcv_info["lambda_pos"]))
+                lam = None if max(lam) == 0.0 else lam
+            elif lam <= 1e-3:  # GCV finds ~no noise: the interpolating fit (knots at the frame interval) as before
                 lam = None
         if camera_fit is not None:
             self.camera_smoothing = camera_fit.camera_smoothing
             self.camera_spline, self.vo_sigmas = camera_fit.camera_spline, camera_fit.vo_sigmas
         else:
-            lam = float(lam) * cfg.camera_smoothing_factor if lam else None
-            self.camera_smoothing = lam or 0.0
+            if isinstance(lam, tuple):
+                lam = tuple(float(x) * cfg.camera_smoothing_factor for x in lam)
+                self.camera_smoothing = max(lam)
+            else:
+                lam = float(lam) * cfg.camera_smoothing_factor if lam else None
+                self.camera_smoothing = lam or 0.0
             self.camera_spline, cam_info = fit_camera_spline(
                 vo, self.camera_dt, kc, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
             self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
