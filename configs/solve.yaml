@@ -20,6 +20,11 @@ camera_smoothing: auto        # camera-spline acceleration penalty lambda (rot. 
                               # -93..-99 % without -> -9.5 % (seed 3), +/-, 10 %: -14 %; gravity 3.7-14 deg; the
                               # reported sigmas do NOT cover these errors yet (see report).
 camera_smoothing_factor: 1.0  # multiplies lambda; 10 flips the scale bias (+5.6..+7.6 % at 3 %) and worsens gravity
+camera_smoothing_per_channel: true  # auto: GCV's own lambda for rotations and for positions. measured (3 % VO noise on
+                              # one channel only, 2 seeds): one shared lambda -> rotation-only noise err_G 111-117 deg,
+                              # translation-only noise scale collapse (-98 %); per channel -> err_s 0.1-1.9 %, err_G
+                              # 2.0-5.9 deg; equal noise on both: unchanged (3 seeds, 3 and 10 %); from COLMAP video
+                              # (5 clips) err_s 0.05-0.10 instead of 0.07-0.21
 huber_k: 1.345                # VO Huber threshold (whitened units); null = plain Gaussian
 vo_sigma_rot: null            # rad; null: estimated from the VO fit (median absolute residual)
 vo_sigma_trans: null          # VO units; null: estimated

@@ -157,3 +157,27 @@ def test_camera_smoothing_keeps_scale_under_vo_noise(rig):
     g_err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
     assert err_s < 0.15, err_s
     assert g_err < 6.0, g_err
+
+
+def test_per_channel_smoothing_handles_translation_only_noise(rig):
+    """VO noise on positions only: one shared GCV weight leaves the positions unsmoothed (it is set by the clean
+    rotations), so the camera acceleration carries the raw noise; per-channel weights smooth the positions."""
+    from springgraph.lie import make_T
+    from springgraph.trajectory import Trajectory
+
+    sim = simulate(rig, "C", seconds=6.0, seed=3, handheld=0.0)
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    vo0, truth = make_vo(cam, (0.05, 0.005), 0.0, 0.0, np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    p = vo0.positions + rng.normal(size=vo0.positions.shape) * 3e-4 / truth["scale"]
+    vo = Trajectory(vo0.t, make_T(vo0.rotations, p), "vo")
+    a_true = sim.arrays["a_w_c"][np.searchsorted(sim.camera.t, vo.t)] @ truth["R_vo_w"].T / truth["scale"]
+    inner = slice(15, -15)
+
+    def accel_error(per_channel: bool) -> float:
+        prob = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(camera_smoothing_per_channel=per_channel, **FAST))
+        a = prob.camera_spline.evaluate(vo.t).a_w
+        return float(np.sqrt(np.mean((a - a_true)[inner] ** 2)))
+
+    shared, per = accel_error(False), accel_error(True)
+    assert per < 0.5 * shared, (per, shared)  # measured: 0.0118 vs 2.20 VO units/s^2
