@@ -180,4 +180,4 @@ def test_per_channel_smoothing_handles_translation_only_noise(rig):
         return float(np.sqrt(np.mean((a - a_true)[inner] ** 2)))
 
     shared, per = accel_error(False), accel_error(True)
-    assert per < 0.5 * shared, (per, shared)  # measured: 0.0118 vs 2.20 VO units/s^2
+    assert per < 0.5 * shared, (per, shared)  # measured: 0.52 vs 4.6 VO units/s^2
