@@ -227,16 +227,6 @@ def test_concatenate_and_subset_keep_rates():
 # ---------------------------------------------------------------- dataset and pipeline on simulated data
 
 
-@pytest.fixture(scope="module")
-def sim_recording(tmp_path_factory):
-    simulator = pytest.importorskip("springgraph.simulator")
-    from springgraph.rig import load_rig
-
-    rig = load_rig()
-    res = simulator.simulate(rig, "D", 6.0, seed=3, orientation="side", handheld=1.0, mocap_noise=(0.0, 0.0))
-    out = tmp_path_factory.mktemp("rec") / "rec_D"
-    simulator.write_simulation(res, out)
-    return out, rig, res
 
 
 def test_dataset_deformation_rate_matches_truth(sim_recording):

@@ -194,23 +194,13 @@ def test_block_split_has_guards_and_no_overlap():
 # ---------------------------------------------------------------- dataset on simulated data
 
 
-@pytest.fixture(scope="module")
-def sim_recording(tmp_path_factory):
-    simulator = pytest.importorskip("springgraph.simulator")
-    from springgraph.rig import load_rig
-
-    rig = load_rig()
-    res = simulator.simulate(rig, "D", 6.0, seed=3, orientation="side", handheld=1.0, mocap_noise=(0.0, 0.0))
-    out = tmp_path_factory.mktemp("rec") / "rec_D"
-    simulator.write_simulation(res, out)
-    return out, rig
 
 
 def test_dataset_targets_match_simulator_truth(sim_recording):
     from springgraph.training.config import DatasetConfig
     from springgraph.training.dataset import load_recording, recording_samples
 
-    path, rig = sim_recording
+    path, rig, _ = sim_recording
     rec = load_recording(path)
     assert rec.rig_fingerprint == rig.fingerprint()
     # noise-free poses: the only error is the spline's differentiation error, which falls with the knot spacing
@@ -233,7 +223,7 @@ def test_train_cli_writes_model_and_metrics(sim_recording, tmp_path):
 
     from springgraph.cli.main import main
 
-    path, rig = sim_recording
+    path, rig, _ = sim_recording
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text("model: {hidden: 16, depth: 1}\nsplit: {block_s: 1.5}\noptim: {max_epochs: 3}\n")
     out = tmp_path / "out" / "model.pt"
