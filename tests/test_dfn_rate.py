@@ -227,8 +227,6 @@ def test_concatenate_and_subset_keep_rates():
 # ---------------------------------------------------------------- dataset and pipeline on simulated data
 
 
-
-
 def test_dataset_deformation_rate_matches_truth(sim_recording):
     from springgraph.deformation import deformation_twist_np
     from springgraph.motion import make_base_motion

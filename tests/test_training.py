@@ -194,8 +194,6 @@ def test_block_split_has_guards_and_no_overlap():
 # ---------------------------------------------------------------- dataset on simulated data
 
 
-
-
 def test_dataset_targets_match_simulator_truth(sim_recording):
     from springgraph.training.config import DatasetConfig
     from springgraph.training.dataset import load_recording, recording_samples
