@@ -294,10 +294,12 @@ def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.
     estimate of a linear functional is the functional of the MMSE estimate, so
     the same ``lambda`` serves the accelerations that stage two uses. Scored on
     the positions and on the unwrapped rotation vectors (coarse outliers
-    replaced by neighbours), ``GCV = N RSS / (N - tr H)^2`` each, normalised by
-    its minimum and summed; one ``lambda`` for both keeps their frequency
-    responses equal (the spring couples rotation and translation). At most
-    ``max_samples`` central VO poses are used. Returns ``(lambda, info)``.
+    replaced by neighbours), ``GCV = N RSS / (N - tr H)^2`` each. Returns the
+    ``lambda`` minimising the sum of both scores (each normalised by its minimum)
+    and, in ``info``, each channel's own minimiser ``lambda_rot``, ``lambda_pos``
+    (what the estimator uses by default: one shared weight is set by the cleaner
+    channel and leaves the noisier one unsmoothed). At most ``max_samples``
+    central VO poses are used. Returns ``(lambda, info)``.
     """
     from springgraph.spline import _basis_matrix, _second_difference, cumulative_basis, segment_index
 
@@ -347,8 +349,9 @@ def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: in
                           huber_k: float | None, s_rot: float, s_tr: float) -> SplitPoseSpline:
     """Huber smoothing spline through the VO poses (``keep`` only; the rest replaced by neighbours).
 
-    Same ``lambda`` (unweighted units) for rotation and position: with data weights
-    ``1/sigma`` the penalty is ``lambda / sigma^2`` (see :func:`choose_camera_smoothing`).
+    ``lam``: one ``lambda`` (unweighted units) for rotation and position, or ``(lambda_rot,
+    lambda_pos)``; with data weights ``1/sigma`` the penalty is ``lambda / sigma^2``
+    (see :func:`choose_camera_smoothing`).
     """
     from springgraph.spline import _basis_matrix, _fit_positions, cumulative_basis, segment_index
 
@@ -381,7 +384,7 @@ def _reweight(spline: SplitPoseSpline, vo: Trajectory, keep: np.ndarray, mask: n
 def fit_camera_spline(
     vo: Trajectory, dt: float, order: int = 4, huber_k: float | None = 1.345,
     sigma_rot: float | None = None, sigma_trans: float | None = None, lm: LMParams | None = None,
-    smoothness: float | None = None,
+    smoothness: float | tuple[float, float] | None = None,
 ) -> tuple[SplitPoseSpline, dict]:
     """Stage one: camera spline ``T_vo_c(t)`` through the VO poses with Huber VO factors.
 
@@ -390,7 +393,7 @@ def fit_camera_spline(
     replaced by neighbours; sigmas (if not given) by the median absolute residual.
     With Huber, poses whose whitened residual norm exceeds ``50 sqrt(6)`` (and the
     coarse outliers) are dropped and the fit repeated (at most three rounds).
-    ``smoothness`` (``lambda`` of :func:`choose_camera_smoothing`, unweighted units)
+    ``smoothness`` (``lambda`` of :func:`choose_camera_smoothing`, unweighted units, or per channel ``(rot, pos)``)
     > 0: a Huber smoothing spline instead (:func:`_fit_smoothing_spline`; sigmas
     re-estimated from its residuals, same outlier rounds, no GTSAM refinement).
     Returns the spline and ``info`` (sigmas, LM report, inlier fraction).
@@ -548,32 +551,13 @@ class SpringProblem:
         t_start = time.perf_counter()
         # 1. camera spline (stage one)
         self._progress("fitting the camera spline to VO")
-        lam = cfg.camera_smoothing
-        if camera_fit is not None:
-            lam = camera_fit.camera_smoothing or None
-            for key in ("camera_smoothing_gcv", "camera_fit"):
-                if key in camera_fit.info:
-                    self.info[key] = camera_fit.info[key]
-        elif isinstance(lam, str):
-            if lam != "auto":
-                raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {lam!r}")
-            lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, kc)
-            self.info["camera_smoothing_gcv"] = gcv_info
-            if cfg.camera_smoothing_per_channel:
-                lam = tuple(x if x > 1e-3 else 0.0 for x in (gcv_info["lambda_rot"], gcv_info["lambda_pos"]))
-                lam = None if max(lam) == 0.0 else lam
-            elif lam <= 1e-3:  # GCV finds ~no noise: the interpolating fit (knots at the frame interval) as before
-                lam = None
-        if camera_fit is not None:
-            self.camera_smoothing = camera_fit.camera_smoothing
+        if camera_fit is not None:  # another problem's stage one on the same VO and camera settings
             self.camera_spline, self.vo_sigmas = camera_fit.camera_spline, camera_fit.vo_sigmas
+            self.camera_smoothing = camera_fit.camera_smoothing
+            self.info.update({k: camera_fit.info[k] for k in ("camera_smoothing_gcv", "camera_fit") if k in camera_fit.info})
         else:
-            if isinstance(lam, tuple):
-                lam = tuple(float(x) * cfg.camera_smoothing_factor for x in lam)
-                self.camera_smoothing = max(lam)
-            else:
-                lam = float(lam) * cfg.camera_smoothing_factor if lam else None
-                self.camera_smoothing = lam or 0.0
+            lam = self._camera_smoothing_weight(vo, kc)
+            self.camera_smoothing = (max(lam) if isinstance(lam, tuple) else lam) or 0.0
             self.camera_spline, cam_info = fit_camera_spline(
                 vo, self.camera_dt, kc, cfg.huber_k, cfg.vo_sigma_rot, cfg.vo_sigma_trans, smoothness=lam)
             self.vo_sigmas = (cam_info["sigma_rot"], cam_info["sigma_trans"])
@@ -606,6 +590,26 @@ class SpringProblem:
         self.user_values = gtsam.Values()
         self._build_batches()
         self.graph = self._assemble()
+
+    def _camera_smoothing_weight(self, vo: Trajectory, order: int) -> float | tuple[float, float] | None:
+        """The camera spline's smoothing ``lambda`` from the config: None (interpolating fit), one weight, or
+        ``(lambda_rot, lambda_pos)`` (``camera_smoothing: auto`` with ``camera_smoothing_per_channel``).
+
+        GCV weights at or below 1e-3 count as "no noise found" (0); the factor multiplies what is left.
+        """
+        cfg = self.config
+        lam = cfg.camera_smoothing
+        if isinstance(lam, str):
+            if lam != "auto":
+                raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {lam!r}")
+            lam, gcv_info = choose_camera_smoothing(vo, self.camera_dt, order)
+            self.info["camera_smoothing_gcv"] = gcv_info
+            if cfg.camera_smoothing_per_channel:
+                lam = (gcv_info["lambda_rot"], gcv_info["lambda_pos"])
+            lam = tuple(x if x > 1e-3 else 0.0 for x in lam) if isinstance(lam, tuple) else (lam if lam > 1e-3 else 0.0)
+        if isinstance(lam, tuple):
+            return None if max(lam) == 0.0 else tuple(float(x) * cfg.camera_smoothing_factor for x in lam)
+        return float(lam) * cfg.camera_smoothing_factor if lam else None
 
     # ------------------------------------------------------------------ graph
     def _build_batches(self) -> None:

@@ -117,8 +117,7 @@ def floor_rows(samples: SampleSet, rig, model=None) -> dict[str, dict]:
     if samples.y_true_c is None or samples.D_true is None:
         raise ValueError("the floor table needs simulated recordings (truth.npz with the true f_c, alpha_c and poses)")
     exact = ExactSpringModel(rig, damping=True)
-    xi = samples.xi_D
-    y_in = exact.predict(samples.D, xi if exact.uses_deformation_rate else None)
+    y_in = exact.predict(samples.D, samples.xi_D)  # an undamped rig's exact model ignores xi_D
     rows = {
         "exact physics, mocap inputs, vs truth": axis_stats(np.abs(y_in - samples.y_true_c)),
         "exact physics, mocap inputs, vs targets": axis_stats(np.abs(y_in - samples.y_c)),
@@ -126,7 +125,7 @@ def floor_rows(samples: SampleSet, rig, model=None) -> dict[str, dict]:
         "constant predictor vs truth": axis_stats(np.abs(samples.y_true_c - samples.y_true_c.mean(0))),
     }
     if samples.xi_D_true is not None:
-        y_true_in = exact.predict(samples.D_true, samples.xi_D_true if exact.uses_deformation_rate else None)
+        y_true_in = exact.predict(samples.D_true, samples.xi_D_true)
         rows["exact physics, true inputs, vs truth (check: 0)"] = axis_stats(np.abs(y_true_in - samples.y_true_c))
     if model is not None:
         from springgraph.training.train import predict_camera_frame
