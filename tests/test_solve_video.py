@@ -1,4 +1,4 @@
-"""``springgraph solve --video`` error paths: clear message, exit code 2, and no output folder."""
+"""``springgraph solve --video``: error paths (clear message, exit code 2, no output folder) and end-to-end accuracy."""
 
 from __future__ import annotations
 
@@ -56,28 +56,33 @@ def test_vo_losing_track_says_fraction_and_writes_nothing(tmp_path, capsys, clip
     assert not out.exists()
 
 
-def test_solve_video_end_to_end_writes_everything(tmp_path, capsys):
-    """Simulated rig -> rendered clip -> ``solve --video`` (KLT VO) -> all outputs, metrics against the truth.
+# From-video accuracy on a short KLT clip (6 s, 30 fps, 320x240, pattern C, smooth base, shipped DFN), as the
+# issue-5 closing note reports it: seeds 1-3 measured err_s 0.022 / 0.030 / 0.027 and err_G 5.7 / 8.9 / 15.0 deg,
+# with the truth inside 3 sigma in all three. The tolerances below are that report, not the goal (3 %, 1 deg).
+VIDEO_ERR_S_TOL = 0.06
+VIDEO_ERR_G_TOL_DEG = 20.0
 
-    Accuracy from video is not asserted here: see the issue notes (VO noise biases the estimate today).
-    """
+
+def test_solve_video_end_to_end_recovers_scale_and_gravity(tmp_path, capsys):
+    """Simulated rig -> rendered clip -> ``solve --video`` (KLT VO, shipped DFN) -> all outputs; scale and gravity
+    within the reported from-video tolerances and inside the estimator's own 3-sigma bounds."""
     import json
 
     from springgraph.formats import read_tum
     from springgraph.rig import load_rig
     from springgraph.simulator import simulate, write_simulation
+    from springgraph.training import default_model_path
 
     rig = load_rig(RIG)
-    sim = simulate(rig, "C", seconds=4.0, seed=4, handheld=0.0)
-    fast = tmp_path / "fast.yaml"  # a small initialisation grid: this test checks the pipeline, not accuracy
-    fast.write_text("gravity_candidates: 8\nscale_grid: 7\nn_starts: 1\nstart_iterations: 3\nmax_iterations: 15\n")
+    sim = simulate(rig, "C", seconds=6.0, seed=1, handheld=0.0)
     write_simulation(sim, tmp_path / "sim")
     intr = CameraIntrinsics(fx=250.0, fy=250.0, cx=160.0, cy=120.0, width=320, height=240)
-    clip = render_video(sim.camera, intr, tmp_path / "video", fps=20, seed=4, progress=False)
+    clip = render_video(sim.camera, intr, tmp_path / "video", fps=30, seed=1, progress=False)
+    assert abs(clip.container_t0_s) < 1e-9  # the truth's stamps are the container's: --gt needs no offset
     out = tmp_path / "out"
     rc = main(["solve", "--video", str(clip.video_path), "--intrinsics", str(clip.intrinsics_path),
-               "--exact-rig", RIG, "--vo", "klt", "--out", str(out), "--gt", str(tmp_path / "sim"),
-               "--vo-cache", str(tmp_path / "cache"), "--config", str(fast)])
+               "--model", str(default_model_path()), "--vo", "klt", "--out", str(out), "--gt", str(tmp_path / "sim"),
+               "--vo-cache", str(tmp_path / "cache")])
     assert rc == 0, capsys.readouterr().err
     for name in ("base.tum", "camera.tum", "vo.tum", "result.json", "metrics.json", "trajectories.png",
                  "residuals.png", "residuals.npz"):
@@ -91,4 +96,7 @@ def test_solve_video_end_to_end_writes_everything(tmp_path, capsys):
     vo = read_tum(out / "vo.tum")
     assert len(read_tum(out / "base.tum")) == len(vo) == len(read_tum(out / "camera.tum"))
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["scale_gt"] > 0 and np.isfinite(metrics["err_s"]) and np.isfinite(metrics["err_G_deg"])
+    assert metrics["err_s"] <= VIDEO_ERR_S_TOL, metrics["err_s"]
+    assert metrics["err_G_deg"] <= VIDEO_ERR_G_TOL_DEG, metrics["err_G_deg"]
+    assert metrics["err_s"] <= 3 * result["scale_sigma"] / result["scale"]
+    assert metrics["err_G_deg"] <= 3 * result["gravity_sigma_deg"]
