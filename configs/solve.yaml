@@ -13,6 +13,10 @@ base_knot_factor_noisy: 0.45  # used instead when GCV finds VO noise (camera spl
                               # 0.3 s -1.1..-5.2 %; 5 % -1.9..-5.6 %; 10 % -2.2..-7.3 % (gravity 2.6-20 deg: not solved)
 knot_systematic: true         # re-solve at knot_systematic_ratio x the knot spacing (warm start) and add the change of
 knot_systematic_ratio: 1.25   # scale and gravity to their sigmas in quadrature (the spacing is a modelling choice)
+gravity_profile: false        # gravity sigma = max(marginal, profile likelihood): gravity held at +-2 sigma along both
+                              # tilt directions, base and scale re-solved (5+ extra LM solves, ~10-25 s per 10 s). Under
+                              # VO noise the cost is flat in gravity and the Hessian can understate it (docs/BENCH.md)
+gravity_profile_iterations: 30
 camera_knot_spacing: null     # s, camera spline; null: the VO frame interval (resolves ringing up to ~VO rate/4)
 camera_smoothing: auto        # camera-spline acceleration penalty lambda (rot. and pos. alike); auto: GCV on the VO
                               # (choose_camera_smoothing; lambda <= 1e-3 -> plain interpolating fit); null: off.

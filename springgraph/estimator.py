@@ -87,6 +87,8 @@ class SolveConfig:
     base_knot_factor_noisy: float = 0.45  # the same when the VO is visibly noisy (GCV smooths the camera spline): 0.3 s
     knot_systematic: bool = True  # re-solve at knot_systematic_ratio x the spacing; the change is a systematic sigma
     knot_systematic_ratio: float = 1.25
+    gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 extra LM solves), not below the marginal
+    gravity_profile_iterations: int = 30
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (VO-units^0 ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
@@ -776,9 +778,104 @@ class SpringProblem:
                     break
         self.timings["solve"] = time.perf_counter() - t0
         result = self._result(values, reports, time.perf_counter() - t_all)
+        if cfg.gravity_profile:
+            self._add_gravity_profile(result)
         if cfg.knot_systematic:
             self._add_knot_systematic(result)
         return result
+
+    def _profile_cost(self, cfg_fixed: "SolveConfig", scale: float, R_w_vo: np.ndarray) -> float:
+        """Cost of the graph re-optimised (base and scale) with gravity held at ``R_w_vo``'s (profile likelihood).
+
+        The base starts from the model-implied base at that gravity and ``scale`` (as the
+        initialisation builds it), so each point gets its own start, not the solution's base.
+        """
+        from springgraph.initialisation import _Scorer, align_up
+
+        alt = SpringProblem(self.vo, self.model, cfg_fixed, camera_fit=self)
+        for f in self.user_factors:
+            alt.add_factor(f)
+        if self.user_values.size() > 0:
+            alt.user_values.insert(self.user_values)
+        alt.add_factor(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(R_w_vo), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+        alt._assemble_yaw(R_w_vo)
+        u = R_w_vo.T @ np.array([0.0, 0.0, 1.0])
+        cam = alt.camera_spline.evaluate(alt.t_samples)
+        T_b, _ = _Scorer(alt).implied_base(u[None], np.array([scale]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3],
+                                           cam.a_w, cam.alpha_x)
+        A = R_w_vo @ align_up(u).T  # implied_base's world has R_w_vo = align_up(u): same up, other yaw
+        T = T_b[0].copy()
+        T[:, :3, :3] = A @ T[:, :3, :3]
+        T[:, :3, 3] = T[:, :3, 3] @ A.T
+        sp = fit_pose_spline(Trajectory(alt.t_samples, T), alt.base_dt, cfg_fixed.order, max_nfev=5)
+        values, rep = alt._lm(alt.values_from(scale, R_w_vo, sp.T_ctrl), cfg_fixed.gravity_profile_iterations)
+        return float(rep.final_error)
+
+    def _add_gravity_profile(self, result: "SolveResult") -> None:
+        """Widen the gravity sigma to the profile likelihood's where that is wider (in place).
+
+        Under VO noise the physics cost is nearly flat in gravity and not quadratic, and the
+        Hessian at the solution (the marginal) understates the spread: measured on the damped
+        default rig at 3 % VO noise, a profile sigma of ~4.6 deg against 3.4 deg marginal
+        (docs/BENCH.md). Along both principal tilt directions ``d_k`` of the marginal gravity
+        covariance, the problem is re-solved with gravity held at ``0, +delta, -delta`` (``delta`` =
+        2 marginal sigmas, clipped to [1, 10] deg), base and scale free, same noise model. A
+        quadratic through the three costs ``C`` (half chi^2) gives ``sigma_k = delta / sqrt(C+ + C- -
+        2 C0)`` and the offset of its minimum ``delta (C- - C+) / (2 (C+ + C- - 2 C0))``; the gravity
+        sigma becomes ``max(marginal, infl * max_k hypot(sigma_k, offset_k))`` (``infl``: the residual
+        autocorrelation inflation the marginal carries too). No positive curvature: ``delta``
+        is doubled (twice at most, up to 30 deg); still none: infinite (gravity undetermined).
+        """
+        from dataclasses import replace as dc_replace
+
+        cfg = self.config
+        t0 = time.perf_counter()
+        cfg_fixed = dc_replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False,
+                               physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+        g = result.gravity_vo
+        P = np.asarray(self.info["gravity_cov_vo"], float)
+        w, V = np.linalg.eigh(0.5 * (P + P.T))
+        dirs = [V[:, j] for j in np.argsort(w)[::-1][:2]]  # the two tilt directions (the third is along g)
+        delta = float(np.radians(np.clip(2.0 * result.gravity_sigma_deg, 1.0, 10.0)))
+        c0 = self._profile_cost(cfg_fixed, result.scale, result.R_w_vo)
+        axes = []
+        for d in dirs:
+            d = d - (d @ g) * g
+            d /= np.linalg.norm(d)
+            axis = np.cross(g, d)
+            step = delta
+            for _ in range(3):  # no curvature within +-step: the profile is flatter than that, probe twice as far
+                costs = []
+                for sign in (1.0, -1.0):
+                    R_rot = so3_exp((sign * step * axis)[None])[0]  # VO frame: turns g towards +-d by step
+                    costs.append(self._profile_cost(cfg_fixed, result.scale, result.R_w_vo @ R_rot.T))
+                curv = costs[0] + costs[1] - 2.0 * c0
+                if curv > 0 or step >= np.radians(30.0):
+                    break
+                step = min(2.0 * step, np.radians(30.0))
+            if curv <= 0:
+                sig, off = float("inf"), float("nan")
+            else:
+                sig = step / np.sqrt(curv)
+                off = step * (costs[1] - costs[0]) / (2.0 * curv)
+            axes.append(dict(direction_vo=d.tolist(), step_deg=float(np.degrees(step)), cost_plus=costs[0],
+                             cost_minus=costs[1], sigma_deg=float(np.degrees(sig)), offset_deg=float(np.degrees(off)),
+                             total_deg=float(np.degrees(np.hypot(sig, off))) if np.isfinite(sig) else float("inf")))
+        # the profile is as sharpened by correlated residuals as the marginal: the same inflation applies
+        prof = max(a["total_deg"] for a in axes) * result.sigma_inflation
+        marginal = result.gravity_sigma_deg
+        result.gravity_sigma_deg = float(max(marginal, prof))
+        old_obs = set(observability_warnings(result.scale, result.scale_sigma, marginal, cfg.scale_rel_warn,
+                                             cfg.gravity_warn_deg))
+        rest = [x for x in result.warnings if x not in old_obs]
+        result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                                 cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
+        self.timings["gravity_profile"] = time.perf_counter() - t0
+        result.info["gravity_profile"] = dict(delta_deg=float(np.degrees(delta)), cost_0=c0, axes=axes,
+                                              marginal_sigma_deg=marginal, profile_sigma_deg=prof,
+                                              seconds=self.timings["gravity_profile"])
+        result.timings["gravity_profile"] = self.timings["gravity_profile"]
+        result.timings["total"] = result.timings.get("total", 0.0) + self.timings["gravity_profile"]
 
     def _add_knot_systematic(self, result: "SolveResult") -> None:
         """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
