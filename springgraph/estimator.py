@@ -87,7 +87,7 @@ class SolveConfig:
     base_knot_factor_noisy: float = 0.45  # the same when the VO is visibly noisy (GCV smooths the camera spline): 0.3 s
     knot_systematic: bool = True  # re-solve at knot_systematic_ratio x the spacing; the change is a systematic sigma
     knot_systematic_ratio: float = 1.25
-    gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 extra LM solves), not below the marginal
+    gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (VO-units^0 ratio); "auto": GCV (choose_camera_smoothing); None/0: off
