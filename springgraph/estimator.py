@@ -784,31 +784,53 @@ class SpringProblem:
             self._add_knot_systematic(result)
         return result
 
-    def _profile_cost(self, cfg_fixed: "SolveConfig", scale: float, R_w_vo: np.ndarray) -> float:
-        """Cost of the graph re-optimised (base and scale) with gravity held at ``R_w_vo``'s (profile likelihood).
-
-        The base starts from the model-implied base at that gravity and ``scale`` (as the
-        initialisation builds it), so each point gets its own start, not the solution's base.
-        """
-        from springgraph.initialisation import _Scorer, align_up
-
-        alt = SpringProblem(self.vo, self.model, cfg_fixed, camera_fit=self)
+    def _variant(self, config: "SolveConfig") -> "SpringProblem":
+        """This problem under ``config``: same VO, spring model, stage-one camera fit, user factors and values."""
+        alt = SpringProblem(self.vo, self.model, config, camera_fit=self)
         for f in self.user_factors:
             alt.add_factor(f)
         if self.user_values.size() > 0:
             alt.user_values.insert(self.user_values)
-        alt.add_factor(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(R_w_vo), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+        return alt
+
+    def _set_sigmas(self, result: "SolveResult", scale_sigma: float, gravity_sigma_deg: float) -> None:
+        """Replace ``result``'s sigmas and its observability warnings with those of the new sigmas (in place)."""
+        cfg = self.config
+        old = set(observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                         cfg.scale_rel_warn, cfg.gravity_warn_deg))
+        result.scale_sigma, result.gravity_sigma_deg = float(scale_sigma), float(gravity_sigma_deg)
+        rest = [w for w in result.warnings if w not in old]
+        result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                                 cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
+
+    def _record_stage(self, result: "SolveResult", name: str, t0: float) -> float:
+        """Time of the post-solve stage ``name`` begun at ``t0`` into both timings, added to the total; returns it."""
+        dt = time.perf_counter() - t0
+        self.timings[name] = result.timings[name] = dt
+        result.timings["total"] = result.timings.get("total", 0.0) + dt
+        return dt
+
+    @staticmethod
+    def _profile_cost(alt: "SpringProblem", scorer, cam, scale: float, R_w_vo: np.ndarray) -> float:
+        """Cost of ``alt`` re-optimised (base and scale) with gravity held at ``R_w_vo``'s (profile likelihood).
+
+        The base starts from the model-implied base at that gravity and ``scale`` (as the
+        initialisation builds it, ``scorer``: its ``_Scorer``; ``cam``: the camera spline at
+        ``alt.t_samples``), so each point gets its own start, not the solution's base.
+        """
+        from springgraph.initialisation import align_up
+
         alt._assemble_yaw(R_w_vo)
+        alt.graph.add(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(R_w_vo), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
         u = R_w_vo.T @ np.array([0.0, 0.0, 1.0])
-        cam = alt.camera_spline.evaluate(alt.t_samples)
-        T_b, _ = _Scorer(alt).implied_base(u[None], np.array([scale]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3],
-                                           cam.a_w, cam.alpha_x)
+        T_b, _ = scorer.implied_base(u[None], np.array([scale]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3],
+                                     cam.a_w, cam.alpha_x)
         A = R_w_vo @ align_up(u).T  # implied_base's world has R_w_vo = align_up(u): same up, other yaw
         T = T_b[0].copy()
         T[:, :3, :3] = A @ T[:, :3, :3]
         T[:, :3, 3] = T[:, :3, 3] @ A.T
-        sp = fit_pose_spline(Trajectory(alt.t_samples, T), alt.base_dt, cfg_fixed.order, max_nfev=5)
-        values, rep = alt._lm(alt.values_from(scale, R_w_vo, sp.T_ctrl), cfg_fixed.gravity_profile_iterations)
+        sp = fit_pose_spline(Trajectory(alt.t_samples, T), alt.base_dt, alt.config.order, max_nfev=5)
+        values, rep = alt._lm(alt.values_from(scale, R_w_vo, sp.T_ctrl), alt.config.gravity_profile_iterations)
         return float(rep.final_error)
 
     def _add_gravity_profile(self, result: "SolveResult") -> None:
@@ -828,16 +850,24 @@ class SpringProblem:
         """
         from dataclasses import replace as dc_replace
 
+        from springgraph.initialisation import _Scorer
+
         cfg = self.config
         t0 = time.perf_counter()
         cfg_fixed = dc_replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False,
                                physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+        alt = self._variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
+        scorer, cam = _Scorer(alt), alt.camera_spline.evaluate(alt.t_samples)
+
+        def cost_at(R_w_vo: np.ndarray) -> float:
+            return self._profile_cost(alt, scorer, cam, result.scale, R_w_vo)
+
         g = result.gravity_vo
         P = np.asarray(self.info["gravity_cov_vo"], float)
         w, V = np.linalg.eigh(0.5 * (P + P.T))
         dirs = [V[:, j] for j in np.argsort(w)[::-1][:2]]  # the two tilt directions (the third is along g)
         delta = float(np.radians(np.clip(2.0 * result.gravity_sigma_deg, 1.0, 10.0)))
-        c0 = self._profile_cost(cfg_fixed, result.scale, result.R_w_vo)
+        c0 = cost_at(result.R_w_vo)
         axes = []
         for d in dirs:
             d = d - (d @ g) * g
@@ -848,7 +878,7 @@ class SpringProblem:
                 costs = []
                 for sign in (1.0, -1.0):
                     R_rot = so3_exp((sign * step * axis)[None])[0]  # VO frame: turns g towards +-d by step
-                    costs.append(self._profile_cost(cfg_fixed, result.scale, result.R_w_vo @ R_rot.T))
+                    costs.append(cost_at(result.R_w_vo @ R_rot.T))
                 curv = costs[0] + costs[1] - 2.0 * c0
                 if curv > 0 or step >= np.radians(30.0):
                     break
@@ -864,18 +894,10 @@ class SpringProblem:
         # the profile is as sharpened by correlated residuals as the marginal: the same inflation applies
         prof = max(a["total_deg"] for a in axes) * result.sigma_inflation
         marginal = result.gravity_sigma_deg
-        result.gravity_sigma_deg = float(max(marginal, prof))
-        old_obs = set(observability_warnings(result.scale, result.scale_sigma, marginal, cfg.scale_rel_warn,
-                                             cfg.gravity_warn_deg))
-        rest = [x for x in result.warnings if x not in old_obs]
-        result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
-                                                 cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
-        self.timings["gravity_profile"] = time.perf_counter() - t0
+        self._set_sigmas(result, result.scale_sigma, max(marginal, prof))
+        seconds = self._record_stage(result, "gravity_profile", t0)
         result.info["gravity_profile"] = dict(delta_deg=float(np.degrees(delta)), cost_0=c0, axes=axes,
-                                              marginal_sigma_deg=marginal, profile_sigma_deg=prof,
-                                              seconds=self.timings["gravity_profile"])
-        result.timings["gravity_profile"] = self.timings["gravity_profile"]
-        result.timings["total"] = result.timings.get("total", 0.0) + self.timings["gravity_profile"]
+                                              marginal_sigma_deg=marginal, profile_sigma_deg=prof, seconds=seconds)
 
     def _add_knot_systematic(self, result: "SolveResult") -> None:
         """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
@@ -904,11 +926,7 @@ class SpringProblem:
         # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
         alt_cfg = dc_replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False,
                              physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
-        alt = SpringProblem(self.vo, self.model, alt_cfg, camera_fit=self)
-        for f in self.user_factors:
-            alt.add_factor(f)
-        if self.user_values.size() > 0:
-            alt.user_values.insert(self.user_values)
+        alt = self._variant(alt_cfg)
         base = result.base
         sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
         sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.base_dt, cfg.order, max_nfev=5)
@@ -916,19 +934,11 @@ class SpringProblem:
         r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl))
         d_s = abs(r_alt.scale - result.scale)
         d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
-        old_obs = set(observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
-                                             cfg.scale_rel_warn, cfg.gravity_warn_deg))
-        result.scale_sigma = float(np.hypot(result.scale_sigma, d_s))
-        result.gravity_sigma_deg = float(np.hypot(result.gravity_sigma_deg, d_g))
-        rest = [w for w in result.warnings if w not in old_obs]
-        result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
-                                                 cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
+        self._set_sigmas(result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
         info.update(alt_knot_spacing=dt_alt, alt_scale=r_alt.scale, scale_delta=d_s, gravity_delta_deg=d_g,
                     alt_converged=r_alt.converged)
         result.info["knot_systematic"] = info
-        self.timings["knot_systematic"] = time.perf_counter() - t0
-        result.timings["knot_systematic"] = self.timings["knot_systematic"]
-        result.timings["total"] = result.timings.get("total", 0.0) + self.timings["knot_systematic"]
+        self._record_stage(result, "knot_systematic", t0)
 
     def physics_residuals(self, values: gtsam.Values) -> np.ndarray:
         """Unwhitened physics residuals (N, 6) [m/s^2, rad/s^2] at ``values``."""
