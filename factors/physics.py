@@ -46,37 +46,11 @@ from springgraph import lie_torch as LT
 from springgraph.spline import segment_index
 from springgraph.spline_torch import split_spline_eval
 from springgraph.factors.batch import TorchFactorBatch, VarKind
+from springgraph.constants import G_W
+from springgraph.models.operations import elastic_forward, model_forward, uses_rate
 
 __all__ = ["G_W", "model_forward", "elastic_forward", "uses_rate", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms", "deflection_whitening"]
 
-G_W = (0.0, 0.0, -9.81)
-
-
-def uses_rate(model: nn.Module) -> bool:
-    """True for damping-aware models ``N(D, xi_D)``."""
-    return bool(getattr(model, "uses_deformation_rate", False))
-
-
-def model_forward(model: nn.Module, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
-    """``N(D[, xi_D])`` (N, 6) float64 for float64 ``D`` (N, 4, 4), in the model's own dtype.
-
-    ``xi_D`` (N, 6) [rad/s; m/s] is required by damping-aware models and ignored by the others.
-    """
-    dtype = getattr(model, "dtype", None)
-    if not isinstance(dtype, torch.dtype):
-        p = next(iter(model.parameters()), None) if hasattr(model, "parameters") else None
-        dtype = p.dtype if p is not None else torch.float64
-    if uses_rate(model):
-        if xi_D is None:
-            raise ValueError("this spring model needs the deformation rate xi_D (use elastic_forward for the at-rest response)")
-        return model(D.to(dtype), xi_D.to(dtype)).to(torch.float64)
-    return model(D.to(dtype)).to(torch.float64)
-
-
-def elastic_forward(model: nn.Module, D: torch.Tensor) -> torch.Tensor:
-    """The at-rest response ``N(D, xi_D = 0)`` (statics, modes, initialisation); ``N(D)`` for D-only models."""
-    xi0 = torch.zeros(D.shape[:-2] + (6,), dtype=torch.float64) if uses_rate(model) else None
-    return model_forward(model, D, xi0)
 
 
 def compose_controls(Bk: torch.Tensor, anchors: torch.Tensor, log_s: torch.Tensor, R_w_vo: torch.Tensor) -> torch.Tensor:
