@@ -868,6 +868,7 @@ def simulate(
     substeps: int | None = None,
     preroll: float = 1.0,
     progress: Callable[[float], None] | None = None,
+    base_motion: BaseMotion | None = None,
 ) -> SimResult:
     """Simulate a recording: seeded base motion ``pattern`` (A-D, rest) and the camera on ``rig``.
 
@@ -876,6 +877,10 @@ def simulate(
     at static equilibrium, so the recording has no start-up transient. ``effects``:
     ``{name: parameter}`` (see :data:`EFFECTS`), merged over the rig's own.
     ``mocap_noise = (metres, degrees)``: white noise on both written streams.
+    ``base_motion``: drive the rig with this base instead of the pattern's (any object
+    with ``evaluate(t) -> BaseState`` and an ``info`` dict holding ``pattern`` and
+    ``orientation``, e.g. a replayed recording); ``pattern``, ``intensity`` and
+    ``handheld`` are then ignored.
     """
     phys = resolve_effects(rig, effects)
     sigma_m, sigma_deg = (float(v) for v in mocap_noise)
@@ -883,7 +888,8 @@ def simulate(
         raise ConfigError("mocap_noise must be >= 0")
     if not (rate_hz > 0):
         raise ConfigError(f"rate_hz must be positive, got {rate_hz}")
-    motion = make_base_motion(pattern, seconds, seed, orientation, intensity, handheld, preroll=preroll)
+    motion = base_motion if base_motion is not None else make_base_motion(
+        pattern, seconds, seed, orientation, intensity, handheld, preroll=preroll)
     n = int(round(seconds * rate_hz))
     if n < 2:
         raise ConfigError("seconds * rate_hz must give at least two samples")
