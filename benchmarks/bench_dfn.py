@@ -18,14 +18,15 @@ import time
 import numpy as np
 import torch
 
+from springgraph.lie import se3_exp
+from springgraph.training import DeformationForceNet, default_model_path, load_model
 
-def bench_jacobian(model, n: int = 8000, repeats: int = 3) -> float:
-    from springgraph.lie import se3_exp
 
+def bench_jacobian(model: DeformationForceNet, n: int = 8000, repeats: int = 3) -> float:
     rng = np.random.default_rng(0)
     xi = rng.normal(0, 1, (n, 6)) * np.array([0.1, 0.1, 0.1, 0.01, 0.01, 0.01])
-    D = torch.tensor(se3_exp(xi) @ np.asarray(_mean_D(model)), dtype=torch.float64)
-    if getattr(model, "uses_deformation_rate", False):
+    D = torch.tensor(se3_exp(xi) @ model.nominal_deflection(), dtype=torch.float64)
+    if model.uses_deformation_rate:
         m = model.input_mean.detach().double().numpy()[9:15]
         s = model.input_std.detach().double().numpy()[9:15]
         rate = torch.tensor(m + s * rng.normal(0, 1, (n, 6)), dtype=torch.float64)
@@ -48,20 +49,7 @@ def bench_jacobian(model, n: int = 8000, repeats: int = 3) -> float:
     return best
 
 
-def _mean_D(model) -> np.ndarray:
-    m = model.input_mean.detach().double().numpy()
-    c0, c1 = m[3:6] / np.linalg.norm(m[3:6]), m[6:9]
-    c1 = c1 - c0 * (c0 @ c1)
-    c1 /= np.linalg.norm(c1)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([c0, c1, np.cross(c0, c1)], 1)
-    T[:3, 3] = m[:3]
-    return T
-
-
 def main() -> None:
-    from springgraph.training import default_model_path, load_model
-
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=str(default_model_path()))
     ap.add_argument("--threads", type=int, default=2)
@@ -70,7 +58,7 @@ def main() -> None:
     model = load_model(args.model, dtype=torch.float64)
     t = bench_jacobian(model)
     arch = model.architecture
-    wrt = "dN/dD and dN/dxi_D" if getattr(model, "uses_deformation_rate", False) else "dN/dD"
+    wrt = "dN/dD and dN/dxi_D" if model.uses_deformation_rate else "dN/dD"
     print(f"forward + vmap(jacrev) Jacobian ({wrt}), 8000 samples, float64, "
           f"MLP {arch.n_in}-{arch.hidden}x{arch.depth}-6 (inputs {arch.inputs}), {args.threads} threads: {t:.3f} s")
     timing = (model.meta.get("metrics") or {}).get("timing_s")

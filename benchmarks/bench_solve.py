@@ -14,7 +14,7 @@ import torch
 from springgraph.bench_sim import timing_case
 from springgraph.estimator import SolveConfig
 from springgraph.rig import load_rig
-from springgraph.spring_model import ExactSpringModel
+from springgraph.models.exact import ExactSpringModel
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-# Weakly observable rig (DESIGN.md section 4, observability): the spring acts
+# Weakly observable rig (docs/physics.md, "Observability"): the spring acts
 # at the camera's COM (tip = COM, no lever arm) with decoupled translational
 # and rotational stiffness. A scale error is absorbed by the smooth base
 # motion, so scale and gravity are nearly unobservable. SI units.

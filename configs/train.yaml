@@ -1,5 +1,5 @@
 # Spring-model (DFN) training: springgraph train REC_DIR ... --out model.pt --config configs/train.yaml
-# Units: s, Hz, m/s^2, rad/s^2. See training/config.py for every key.
+# Units: s, Hz, m/s^2, rad/s^2. Every key: springgraph.training.config (TrainConfig).
 target_frame: camera        # camera: [f_c; alpha_c] (seed normalisation); world: [a_w - g_w; alpha_w] (direct, ablation)
 model:
   hidden: 128               # MLP width
@@ -7,7 +7,7 @@ model:
   activation: silu          # smooth (the estimator differentiates N(D)): silu | tanh | gelu | softplus
   inputs: D+rate            # D: N(D) (9 features); D+rate: N(D, xi_D), xi_D = vee(D^-1 dD/dt) [rad/s; m/s] (viscous spring; code default D)
 dataset:
-  knot_spacing_s: 0.03      # spline knots (33 Hz knot rate): resolves the coil rig's 9 Hz lateral-tilt modes (0.04 s: 2x alpha_x,z label error)
+  knot_spacing_s: 0.03      # spline knot spacing: must resolve the rig's fastest modes (the coil rig's ~9 Hz lateral tilt)
   sample_rate_hz: 120       # samples per second taken from the splines (every 3rd 360 Hz stamp)
   trim_s: 0.25              # dropped at both ends of each recording
   fit_max_nfev: 3           # Gauss-Newton evaluations of each spline fit
@@ -26,6 +26,6 @@ optim:
   lr_patience: 6            # plateau learning-rate decay (x0.5)
   lr_factor: 0.5
   max_time_s: 420           # training-loop wall-clock budget
-  threads: 1                # 1 is faster than 2 on a shared 2-core machine
+  threads: 1                # torch intra-op threads of the training loop
   dtype: float32            # weights; load_model(..., dtype=torch.float64) for the estimator
   loss: mse

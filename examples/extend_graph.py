@@ -23,7 +23,7 @@ def main(seconds: float = 6.0) -> dict:
     from springgraph.factors import S
     from springgraph.rig import load_rig
     from springgraph.simulator import simulate
-    from springgraph.spring_model import ExactSpringModel
+    from springgraph.models.exact import ExactSpringModel
 
     torch.set_num_threads(1)
     # 1. data: a simulated recording and its VO (unknown Sim(3), 3 % noise)

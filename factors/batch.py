@@ -25,6 +25,7 @@ only calls (``jacobians is None``) run under ``torch.no_grad``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from enum import Enum
 
@@ -157,8 +158,6 @@ class TorchFactorBatch:
 
     def evaluate(self, values: gtsam.Values, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Residuals (N, m) and, if asked, Jacobians (N, m, D) at ``values``; refreshes the cache."""
-        import time
-
         t_start = time.perf_counter()
         snap, X0 = self._read_all(values)
         if jacobians:

@@ -1,10 +1,10 @@
 """The physics factor: the spring model's specific force against the VO camera's acceleration.
 
-Seed residual (DESIGN.md section 7), for a sample time ``t_i``::
+Seed residual (docs/estimator.md), for a sample time ``t_i``::
 
     r_i = blockdiag(R_w_c, R_w_c) N(T_w_b(t_i)^-1 T_w_c(t_i)) + g6 - [s R_w_vo a_vo(t_i); R_w_vo alpha_vo(t_i)]
 
-with ``g6 = [g_w; 0]``, ``g_w = [0, 0, -9.81]`` m/s^2 and ``N(D) = [f_c; alpha_c]``,
+with ``g6 = [g_w; 0]``, ``g_w`` = :data:`springgraph.constants.G_W` (``[0, 0, -9.81]`` m/s^2) and ``N(D) = [f_c; alpha_c]``,
 ``f_c = R_w_c^T (a_w_c - g_w)``. So the first block is
 ``a_w_c(model) - a_w_c(VO)`` [m/s^2] and the second
 ``R_w_c (alpha_c(model) - alpha_c(VO))`` [rad/s^2], both in the world frame.
@@ -40,17 +40,19 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torch import nn
 
 from springgraph import lie_torch as LT
+from springgraph.constants import G_W
+from springgraph.deformation import deformation, deformation_twist
+from springgraph.factors.batch import TorchFactorBatch, VarKind
+from springgraph.lie import inv_T
+from springgraph.models.operations import model_forward, model_jacobian, uses_rate
+from springgraph.models.protocol import SpringModel
 from springgraph.spline import segment_index
 from springgraph.spline_torch import split_spline_eval
-from springgraph.factors.batch import TorchFactorBatch, VarKind
-from springgraph.constants import G_W
-from springgraph.models.operations import elastic_forward, model_forward, uses_rate
 
-__all__ = ["G_W", "model_forward", "elastic_forward", "uses_rate", "compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage", "physics_batch_joint", "physics_terms", "deflection_whitening"]
-
+__all__ = ["compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage",
+           "physics_batch_joint", "physics_terms", "deflection_whitening"]
 
 
 def compose_controls(Bk: torch.Tensor, anchors: torch.Tensor, log_s: torch.Tensor, R_w_vo: torch.Tensor) -> torch.Tensor:
@@ -71,8 +73,6 @@ def compose_controls_np(Bk: np.ndarray, anchors: np.ndarray, scale: float, R_w_v
 
 def relative_controls_np(T_w_bk: np.ndarray, anchors: np.ndarray, scale: float, R_w_vo: np.ndarray) -> np.ndarray:
     """Inverse of :func:`compose_controls_np`: ``B_k = A_k^-1 T_w_bk``."""
-    from springgraph.lie import inv_T
-
     return inv_T(compose_controls_np(np.tile(np.eye(4), (len(anchors), 1, 1)), anchors, scale, R_w_vo)) @ T_w_bk
 
 
@@ -82,7 +82,7 @@ def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo) -> tu
 
 
 def physics_terms(
-    model: nn.Module,
+    model: SpringModel,
     R_w_b: torch.Tensor, p_w_b: torch.Tensor,
     R_vo_c: torch.Tensor, p_vo_c: torch.Tensor, alpha_c: torch.Tensor, a_vo: torch.Tensor,
     log_s: torch.Tensor, R_w_vo: torch.Tensor,
@@ -94,8 +94,6 @@ def physics_terms(
     ``rates = (omega_b, v_w_b, omega_c, v_vo)`` (body rad/s, world m/s, body rad/s,
     VO units/s) for damping-aware models.
     """
-    from springgraph.deformation import deformation, deformation_twist
-
     s = torch.exp(log_s)  # (N, 1)
     R_w_c = R_w_vo @ R_vo_c
     p_w_c = s * (R_w_vo @ p_vo_c[..., None])[..., 0]
@@ -115,7 +113,7 @@ def physics_terms(
 
 
 def physics_batch_two_stage(
-    model: nn.Module,
+    model: SpringModel,
     t: np.ndarray,
     base_t0: float, base_dt: float, base_keys: np.ndarray, anchors: np.ndarray,
     camera_sample,
@@ -160,7 +158,7 @@ def physics_batch_two_stage(
     return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
 
 
-def deflection_whitening(model: nn.Module, D: np.ndarray, R_w_c: np.ndarray, sigma_D: tuple[float, float],
+def deflection_whitening(model: SpringModel, D: np.ndarray, R_w_c: np.ndarray, sigma_D: tuple[float, float],
                          sigma_y: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample whitening ``W_i`` (N, 6, 6) of the physics residual, and ``Sigma_i`` (N, 6, 6).
 
@@ -173,8 +171,6 @@ def deflection_whitening(model: nn.Module, D: np.ndarray, R_w_c: np.ndarray, sig
     model expresses such residuals in deflection units instead. ``W_i = L_i^-1``
     with ``L_i L_i^T = Sigma_i`` so ``|W_i r_i|^2 = r_i^T Sigma_i^-1 r_i``.
     """
-    from springgraph.initialisation import model_jacobian
-
     J = model_jacobian(model, torch.as_tensor(np.asarray(D, float)))  # (N, 6, 6)
     sd = np.array([sigma_D[0]] * 3 + [sigma_D[1]] * 3) ** 2
     sy = np.array([sigma_y[0]] * 3 + [sigma_y[1]] * 3) ** 2
@@ -189,7 +185,7 @@ def deflection_whitening(model: nn.Module, D: np.ndarray, R_w_c: np.ndarray, sig
 
 
 def physics_batch_joint(
-    model: nn.Module,
+    model: SpringModel,
     t: np.ndarray,
     base_t0: float, base_dt: float, base_keys: np.ndarray, anchors: np.ndarray,
     cam_t0: float, cam_dt: float, cam_keys: np.ndarray,

@@ -24,6 +24,7 @@ import torch
 
 from springgraph import lie_torch as LT
 from springgraph.factors.batch import TorchFactorBatch, VarKind
+from springgraph.factors.physics import compose_controls
 
 __all__ = ["yaw_prior", "scale_prior", "jerk_prior_batch", "jerk_sigma"]
 
@@ -55,8 +56,6 @@ def jerk_prior_batch(base_keys: np.ndarray, anchors: np.ndarray, scale_key: int,
     Controls are composed from the relative ``B(k)`` and their anchors as in
     :func:`springgraph.factors.physics.compose_controls`; slots ``B(j..j+3), S(0), G(0)``.
     """
-    from springgraph.factors.physics import compose_controls
-
     n = len(base_keys) - 3
     keys = np.concatenate([np.stack([np.asarray(base_keys)[j: j + 4] for j in range(n)]),
                            np.full((n, 1), scale_key), np.full((n, 1), rot_key)], 1)

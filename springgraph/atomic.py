@@ -1,6 +1,6 @@
 """All-or-nothing output: commands write into a staging folder that is moved in place on success.
 
-A command that fails midway leaves no half-written output behind (DEVELOPERS.md, bad input).
+A command that fails midway leaves no half-written output behind (docs/architecture.md, "All-or-nothing output").
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Simulation benchmark (seed Sec. IV-B protocol) and ground-truth metrics of a solve.
 
-Protocol: simulate the rig (pattern C; smooth base motion by default, ``handheld`` footfalls optional), take the camera truth
+Protocol: simulate the rig (pattern C; smooth base motion by default, ``handheld`` footfalls optional,
+or seeded windows of a recorded platform trajectory, :class:`BaseKind`), take the camera truth
 at 30 Hz, apply an unknown random Sim(3) (rotation uniform, translation
 N(0, 1 m), scale log-uniform in [0.2, 5] VO units per metre), add noise and
 outliers, solve, compare.
@@ -22,20 +23,27 @@ metric and gravity-aligned; 3-sigma coverage: ``err_s <= 3 scale_sigma/s`` and
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import hashlib
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-
+from springgraph.errors import ConfigError
+from springgraph.estimator import SpringProblem
 from springgraph.lie import make_T, so3_exp
 from springgraph.metrics import MetricsError, align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
-from springgraph.trajectory import Trajectory
+from springgraph.recorded_base import RecordedBaseMotion, pick_window_start, read_recording, recording_citation
+from springgraph.simulator import simulate
+from springgraph.trajectory import Trajectory, associate
 
-__all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "make_vo", "ground_truth_metrics", "run_case"]
+__all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "BaseKind", "parse_bases", "make_vo",
+           "ground_truth_metrics", "run_case"]
 
 NOISE_LEVELS = (0.0, 3.0, 5.0, 10.0)  # % (outliers 0)
 OUTLIER_LEVELS = (1.0, 3.0, 5.0)  # % at 3 % noise
-#: seed's simulation table (DESIGN.md section 10): (noise %, outlier %) -> (APE m, err_s, err_G deg)
+#: the seed paper's simulation table (docs/BENCH.md, seed numbers in parentheses): (noise %, outlier %) -> (APE m, err_s, err_G deg)
 SEED_TABLE = {
     (0.0, 0.0): (0.036, 0.006, 0.45), (3.0, 0.0): (0.040, 0.003, 0.64), (5.0, 0.0): (0.067, 0.058, 1.33),
     (10.0, 0.0): (0.096, 0.042, 1.84), (3.0, 1.0): (0.083, 0.062, 1.58), (3.0, 3.0): (0.141, 0.065, 1.94),
@@ -63,6 +71,43 @@ class BenchRow:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class BaseKind:
+    """One base of the bench: the simulated base with footfall knob ``handheld``, or, with
+    ``recording`` set, seeded windows of that recorded trajectory (first-pose mount)."""
+
+    label: str
+    handheld: float = 0.0
+    recording: Trajectory | None = None
+    source: dict = field(default_factory=dict)
+
+    def motion(self, seconds: float, seed: int) -> RecordedBaseMotion | None:
+        """The recorded window for ``seed`` (start drawn by ``default_rng([seed, 3])``); None if simulated."""
+        if self.recording is None:
+            return None
+        start = pick_window_start(self.recording, seconds, np.random.default_rng([int(seed), 3]))
+        return RecordedBaseMotion(self.recording, start, seconds, source=self.source)
+
+
+def parse_bases(items: list[str]) -> list[BaseKind]:
+    """``smooth`` (handheld 0), ``handheld`` (handheld 1) or a TUM/EuRoC file, each once."""
+    out: list[BaseKind] = []
+    for item in items:
+        if item in ("smooth", "handheld"):
+            out.append(BaseKind(item, 0.0 if item == "smooth" else 1.0))
+            continue
+        path = Path(item)
+        if not path.is_file():
+            raise ConfigError(f"--base {item!r}: neither smooth, handheld nor an existing trajectory file")
+        source = {"source_file": path.name, "source_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                  "citation": recording_citation(path)}
+        out.append(BaseKind(path.name, 0.0, read_recording(path), source))
+    labels = [b.label for b in out]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"--base: each base once (got {', '.join(labels)})")
+    return out
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -112,8 +157,6 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
     The true scale and gravity of the VO frame come from a Sim(3) Umeyama
     alignment of the VO positions (``inliers`` only) onto the true camera.
     """
-    from springgraph.trajectory import associate
-
     i_gt, i_vo = associate(gt_camera, vo, 0.003)
     if inliers is not None:
         keep = inliers[i_vo]
@@ -138,14 +181,11 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
 
 def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, seconds: float = 30.0,
              config=None, vo_rate_hz: float = 30.0, handheld: float = 0.0,
-             effects: dict | None = None) -> tuple[BenchRow, dict]:
-    """Simulate (seeded; ``handheld`` footfall knob, rig ``effects``), make VO, solve, score one case."""
-    import time
-
-    from springgraph.estimator import SpringProblem
-    from springgraph.simulator import simulate
-
-    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=handheld, effects=effects)
+             effects: dict | None = None, base_motion=None) -> tuple[BenchRow, dict]:
+    """Simulate (seeded; ``handheld`` footfall knob, rig ``effects``; ``base_motion``, e.g. a
+    recorded window, replaces the pattern), make VO, solve, score one case."""
+    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=handheld, effects=effects,
+                   base_motion=base_motion)
     step = int(round(360.0 / vo_rate_hz))
     idx = np.arange(0, len(sim.camera), step)
     e = np.asarray(sim.arrays["e"])
@@ -172,11 +212,6 @@ def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, second
 
 def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
     """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s: totals and per-linearisation/iteration [s]."""
-    import time
-
-    from springgraph.estimator import SpringProblem
-    from springgraph.simulator import simulate
-
     sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
     idx = np.arange(0, len(sim.camera), 12)
     e = np.asarray(sim.arrays["e"])

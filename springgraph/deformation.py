@@ -20,13 +20,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from springgraph import lie_torch as LT
+from springgraph.lie import inv_T
+
 __all__ = ["deformation", "deformation_twist", "deformation_np", "deformation_twist_np"]
 
 
 def deformation_np(T_w_b: np.ndarray, T_w_c: np.ndarray) -> np.ndarray:
     """``D = T_w_b^-1 T_w_c`` (N, 4, 4) (camera pose in the base frame)."""
-    from springgraph.lie import inv_T
-
     return inv_T(np.asarray(T_w_b, float)) @ np.asarray(T_w_c, float)
 
 
@@ -45,8 +46,6 @@ def deformation_twist_np(T_w_b: np.ndarray, omega_b: np.ndarray, v_w_b: np.ndarr
 
 def deformation(R_w_b: torch.Tensor, p_w_b: torch.Tensor, R_w_c: torch.Tensor, p_w_c: torch.Tensor) -> torch.Tensor:
     """Torch ``D`` (..., 4, 4) from rotations (..., 3, 3) and positions (..., 3) [m] (differentiable)."""
-    from springgraph import lie_torch as LT
-
     R_b_w = R_w_b.transpose(-1, -2)
     return LT.make_T(R_b_w @ R_w_c, (R_b_w @ (p_w_c - p_w_b)[..., None])[..., 0])
 

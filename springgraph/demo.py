@@ -15,7 +15,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-DEFAULT_RIG = Path(__file__).resolve().parent.parent / "configs" / "rig.yaml"
+from tqdm import tqdm
+
+from springgraph.formats import CameraIntrinsics
+from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, write_solve_outputs
+from springgraph.render import render_video
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate, write_simulation
+from springgraph.training import default_model_path, load_model
 
 
 @dataclass
@@ -45,23 +52,18 @@ class DemoReport:
 
 def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path: str | Path | None = None,
              model_path: str | Path | None = None, progress: bool = True) -> DemoReport:
-    """Simulate -> render -> VO -> solve -> metrics against the simulator's truth."""
-    from springgraph.formats import CameraIntrinsics
-    from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, write_solve_outputs
-    from springgraph.render import render_video
-    from springgraph.rig import load_rig
-    from springgraph.simulator import simulate, write_simulation
-    from springgraph.training import default_model_path, load_model
+    """Simulate -> render -> VO -> solve -> metrics against the simulator's truth.
 
+    ``rig_path``: rig YAML (default: the shipped ``rig.yaml``); ``model_path``:
+    spring model file (default: the shipped DFN).
+    """
     s = settings or DemoSettings()
     out = Path(out_dir)
     timings: dict[str, float] = {}
-    rig = load_rig(rig_path or DEFAULT_RIG)
+    rig = load_rig(rig_path or None)
     model = load_model(model_path or default_model_path(), expected_rig_fingerprint=rig.fingerprint())
 
     t0 = time.perf_counter()
-    from tqdm import tqdm
-
     with tqdm(total=100, desc="simulate", unit="%", disable=not progress, leave=False) as bar:
         sim = simulate(rig, s.pattern, seconds=s.seconds, seed=s.seed, handheld=s.handheld,
                        progress=lambda frac: bar.update(int(100 * frac) - bar.n))

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from springgraph.atomic import atomic_output_file
 from springgraph.errors import FormatError, TrajectoryError
@@ -275,8 +276,6 @@ _OPENCV_TAG = re.compile(r"!!opencv-[A-Za-z-]+")
 
 
 def _load_yaml(path: PathLike, text: str):
-    import yaml
-
     lines = text.splitlines()
     if lines and lines[0].startswith("%YAML"):
         # OpenCV writes '%YAML:1.0', which PyYAML rejects; the directive carries nothing we need.

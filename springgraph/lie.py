@@ -12,6 +12,7 @@ Estimation for Robotics, Sec. 7.1.5 / 7.2.5, with the block order swapped to
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 _SMALL = 1e-8
 
@@ -268,8 +269,6 @@ def quat_xyzw_to_R(q: np.ndarray) -> np.ndarray:
 
 def R_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Rotation (..., 3, 3) -> unit quaternion ``[qx, qy, qz, qw]`` with ``qw >= 0``."""
-    from scipy.spatial.transform import Rotation
-
     R = np.asarray(R, dtype=float)
     flat = R.reshape(-1, 3, 3)
     q = Rotation.from_matrix(flat).as_quat()  # scipy: xyzw

@@ -1,7 +1,7 @@
 """Levenberg-Marquardt driven from Python, with GTSAM's semantics.
 
 Why: gtsam's C++ optimizers pay, on every Python ``CustomFactor`` callback, a
-cost that grows with the size of the whole ``Values`` (DESIGN.md section 7).
+cost that grows with the size of the whole ``Values`` (docs/estimator.md, "Batched evaluation").
 This loop calls ``graph.linearize`` once per iteration, solves the damped
 system ``(J^T J + lambda I) delta = -J^T r`` by sparse elimination
 (``GaussianFactorGraph.optimize``, COLAMD ordering), retracts and evaluates
@@ -13,6 +13,15 @@ option available (``lambda diag(J^T J)``, clamped to ``[1e-6, 1e32]``): the
 estimator uses it, since its whitened Jacobians span many decades (the
 spring's angular channel reacts at ~1e2 rad/s^2 per mm of deflection). ``backend="gtsam"`` runs the C++
 optimizer instead (for benchmarks).
+
+Stopping (``LMReport.stop_reason``): ``"tolerance"`` (an accepted step decreased the error by less
+than the relative or absolute tolerance, or the error fell to ``error_tol``), ``"max_iterations"``,
+or the damping reaching ``lambda_upper_bound`` with no acceptable step. At the bound the run counts
+as converged only when the last (most damped) trial step changed the error by no more than the
+tolerances, i.e. the cost is flat there (``"flat_at_lambda_bound"``; GTSAM stops its lambda search
+on such a step and reports convergence); otherwise the run is stuck and not converged
+(``"lambda_upper_bound"``), e.g. when the Jacobians do not describe the error. The design is in
+docs/estimator.md, section "Levenberg-Marquardt loop".
 """
 
 from __future__ import annotations
@@ -58,6 +67,7 @@ class LMReport:
     iteration_seconds: list[float] = field(default_factory=list)
     total_seconds: float = 0.0
     message: str = ""
+    stop_reason: str = ""  # "tolerance" | "max_iterations" | "flat_at_lambda_bound" | "lambda_upper_bound"
 
 
 def hessian_diagonal(linear: gtsam.GaussianFactorGraph, dims: dict[int, int]) -> dict[int, np.ndarray]:
@@ -112,13 +122,14 @@ def levenberg_marquardt(
         result = opt.optimize()
         e1 = graph.error(result)
         it = opt.iterations()
-        rep = LMReport(e0, e1, it, it < p.max_iterations, total_seconds=time.perf_counter() - t_start)
+        rep = LMReport(e0, e1, it, it < p.max_iterations, total_seconds=time.perf_counter() - t_start,
+                       stop_reason="tolerance" if it < p.max_iterations else "max_iterations")
         return result, rep
 
     dims = {int(k): int(len(values.zeroVectors().at(k))) for k in values.keys()}
     lam = p.lambda_initial
     error = graph.error(values)
-    rep = LMReport(error, error, 0, False)
+    rep = LMReport(error, error, 0, False, stop_reason="max_iterations")
     for it in range(p.max_iterations):
         t_it = time.perf_counter()
         t0 = time.perf_counter()
@@ -130,6 +141,7 @@ def levenberg_marquardt(
             sqrt_diag = {k: np.sqrt(np.clip(v, p.min_diagonal, p.max_diagonal))
                          for k, v in hessian_diagonal(linear, dims).items()}
         while True:
+            cost_change = np.nan  # of this trial step; stays NaN when the damped system cannot be solved
             damped = linear.clone()
             s = np.sqrt(lam)
             for k, d in dims.items():
@@ -153,18 +165,25 @@ def levenberg_marquardt(
                 break
             if lam >= p.lambda_upper_bound:
                 stop = True
-                rep.message = "lambda reached its upper bound"
+                flat = abs(cost_change) <= max(p.relative_error_tol * error, p.absolute_error_tol)
+                rep.stop_reason = "flat_at_lambda_bound" if flat else "lambda_upper_bound"
+                rep.message = ("lambda reached its upper bound" if flat else
+                               f"lambda reached its upper bound: stuck, the most damped step changed the error by "
+                               f"{-cost_change:+.3g} (from {error:.6g})")
                 break
             lam *= p.lambda_factor
         rep.iteration_seconds.append(time.perf_counter() - t_it)
         rep.iterations = it + 1
         if stop:
-            rep.converged = True  # no descent possible: at a (local) minimum to numerical precision
+            # flat: at a (local) minimum to the tolerances; otherwise no step reduces the error though
+            # the cost is not flat (stuck)
+            rep.converged = rep.stop_reason == "flat_at_lambda_bound"
             break
         if callback is not None:
             callback(it + 1, error)
         if accepted and _converged(p, prev, error):
             rep.converged = True
+            rep.stop_reason = "tolerance"
             break
     rep.final_error = error
     rep.total_seconds = time.perf_counter() - t_start

@@ -9,7 +9,7 @@
   degrees (the 1-sigma angle along the worst-determined tilt axis).
 - Warning (:data:`SCALE_REL_SIGMA_WARN`): when ``scale_sigma / scale`` exceeds
   the threshold the scale is called unobservable from this recording (the
-  base at rest, no spring excitation, a decoupled rig, DESIGN.md section 4).
+  base at rest, no spring excitation, a decoupled rig; docs/estimator.md).
   Likewise :data:`GRAVITY_SIGMA_WARN_DEG` for gravity.
 """
 

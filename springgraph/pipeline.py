@@ -8,14 +8,23 @@ solve produces into one folder, all or nothing.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from springgraph.atomic import atomic_output_dir
+from springgraph.bench_sim import ground_truth_metrics
 from springgraph.errors import VOError
+from springgraph.estimator import SolveConfig, SolveResult, SpringProblem
+from springgraph.formats import CameraIntrinsics, read_trajectory, write_tum
+from springgraph.models import SpringModel
+from springgraph.plots import render_png, trajectory_figure
 from springgraph.trajectory import Trajectory
+from springgraph.vo import VOResult, run_vo
+from springgraph.vo.video import Resize
 
 MIN_REGISTERED_FRACTION = 0.8
 """VO must register at least this fraction of the frames for ``solve --video``."""
@@ -25,12 +34,13 @@ MIN_REGISTERED_FRACTION = 0.8
 class VideoSolve:
     """Result of :func:`solve_video`: the VO output and the estimator's result."""
 
-    vo: "object"  # springgraph.vo.VOResult
-    result: "object"  # springgraph.estimator.SolveResult
+    vo: VOResult
+    result: SolveResult
 
 
-def solve_video(video_path, intrinsics, model, config=None, vo_method: str = "colmap", stride: int = 1,
-                resize=None, cache_dir=None, progress: bool = True,
+def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | str | os.PathLike | None,
+                model: SpringModel, config: SolveConfig | None = None, vo_method: str = "colmap", stride: int = 1,
+                resize: Resize = None, cache_dir: str | os.PathLike | None = None, progress: bool = True,
                 min_registered_fraction: float = MIN_REGISTERED_FRACTION) -> VideoSolve:
     """Run VO on ``video_path`` with ``intrinsics`` and solve the spring graph on its poses.
 
@@ -39,9 +49,6 @@ def solve_video(video_path, intrinsics, model, config=None, vo_method: str = "co
     the frames (the message says what fraction registered); other VO models
     (segments) are reported, the main one is solved.
     """
-    from springgraph.estimator import SpringProblem
-    from springgraph.vo import run_vo
-
     if intrinsics is None:
         raise VOError("solve --video needs camera intrinsics (--intrinsics: OpenCV YAML, Kalibr camchain or plain text)")
     vo = run_vo(video_path, intrinsics, method=vo_method, stride=stride, resize=resize, cache_dir=cache_dir,
@@ -52,10 +59,8 @@ def solve_video(video_path, intrinsics, model, config=None, vo_method: str = "co
     return VideoSolve(vo=vo, result=result)
 
 
-def residual_figure(result):
+def residual_figure(result: SolveResult) -> Figure:
     """Physics residuals over time (m/s^2, rad/s^2) and VO residuals, as a matplotlib Figure."""
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=(9, 6.5), layout="constrained")
     ax = fig.subplots(3, 1, sharex=True)
     t, r = result.residual_t, result.physics_residuals
@@ -76,14 +81,12 @@ def residual_figure(result):
     return fig
 
 
-def ground_truth_metrics_from_dir(result, vo: Trajectory, gt_dir, t_offset: float = 0.0) -> dict:
+def ground_truth_metrics_from_dir(result: SolveResult, vo: Trajectory, gt_dir: str | os.PathLike,
+                                  t_offset: float = 0.0) -> dict:
     """The seed's metrics (err_s, err_G, APE) against a simulator/mocap folder with base.tum and camera.tum.
 
     ``t_offset`` [s] is added to the truth's stamps (e.g. minus a video's first frame time).
     """
-    from springgraph.bench_sim import ground_truth_metrics
-    from springgraph.formats import read_trajectory
-
     gt = Path(gt_dir)
 
     def shifted(p: Path) -> Trajectory:
@@ -93,19 +96,15 @@ def ground_truth_metrics_from_dir(result, vo: Trajectory, gt_dir, t_offset: floa
     return ground_truth_metrics(result, vo, shifted(gt / "base.tum"), shifted(gt / "camera.tum"))
 
 
-def write_solve_outputs(out_dir, result, metrics: dict | None = None, plots: bool = True,
+def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics: dict | None = None, plots: bool = True,
                         vo_trajectory: Trajectory | None = None, extra_json: dict | None = None) -> dict:
     """Write ``base.tum``, ``camera.tum``, ``result.json``, ``residuals.npz``, plots, optional
     ``metrics.json`` and ``vo.tum`` into ``out_dir`` (all or nothing). Returns the paths written."""
-    from springgraph.formats import write_tum
-
     summary = result.to_dict()
     if extra_json:
         summary.update(extra_json)
     pngs: dict[str, bytes] = {}
     if plots:
-        from springgraph.plots import render_png, trajectory_figure
-
         pngs["trajectories.png"] = render_png(trajectory_figure({"base": result.base, "camera": result.camera},
                                                                 ("xz", "xy")))
         pngs["residuals.png"] = render_png(residual_figure(result))
@@ -132,7 +131,7 @@ def write_solve_outputs(out_dir, result, metrics: dict | None = None, plots: boo
     return {k: str(out / v) for k, v in names.items()}
 
 
-def summary_lines(result, metrics: dict | None = None) -> list[str]:
+def summary_lines(result: SolveResult, metrics: dict | None = None) -> list[str]:
     """Human-readable lines for the CLI."""
     lines = [
         f"scale {result.scale:.6g} +- {result.scale_sigma:.2g} m/VO unit, gravity_vo "

@@ -1,6 +1,6 @@
 """Spring-mounted camera rig: geometry, mass properties and spring stiffness (SI units).
 
-Frames (DESIGN.md sections 3-4):
+Frames (docs/conventions.md, docs/physics.md):
 
 - ``b`` base (handle / robot flange), prescribed motion ``T_w_b(t)``.
 - ``root`` the spring's reference frame, fixed in the base: ``T_b_root``. For the
@@ -20,7 +20,8 @@ Elastic potential (J)::
 
 ``K6`` (6x6, SPD, ``[rot; trans]`` order, units N m/rad, N/rad, N/m) is built
 from physical coil-spring parameters (``spring.model: coil``, the default rig),
-from cantilever parameters (``spring.model: beam``) or given as a matrix / diagonal. Damping ``C6 = beta K6`` (``beta`` in s).
+from cantilever parameters (``spring.model: beam``) (both in :mod:`springgraph.stiffness`)
+or given as a matrix / diagonal. Damping ``C6 = beta K6`` (``beta`` in s).
 """
 
 from __future__ import annotations
@@ -36,80 +37,19 @@ from typing import Any
 import numpy as np
 import yaml
 
+from springgraph.atomic import atomic_output_file
+from springgraph.constants import GRAVITY
 from springgraph.errors import ConfigError
 from springgraph.jsonable import to_jsonable
 from springgraph.lie import make_T, so3_exp
+from springgraph.physics.effects import resolve_effects
+from springgraph.resources import config_path
+from springgraph.stiffness import beam_stiffness, coil_stiffness
 
 __all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "coil_stiffness", "DEFAULT_RIG_PATH", "DECOUPLED_RIG_PATH"]
 
-_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
-DEFAULT_RIG_PATH = _CONFIGS / "rig.yaml"
-DECOUPLED_RIG_PATH = _CONFIGS / "rig_decoupled.yaml"
-
-
-def beam_stiffness(length: float, EI_x: float, EI_y: float, axial: float, torsion: float) -> np.ndarray:
-    """Tip stiffness K6 of a clamped cantilever, ``[rot; trans]`` order, about the unloaded tip.
-
-    The beam runs along +z from its clamp to its tip; the deflection reference
-    (``root`` frame) is the unloaded tip, so the clamp sits at ``[0, 0, -L]``
-    of the root frame and ``e0 = 0``. Euler-Bernoulli tip stiffness for tip
-    rotation ``th`` [rad] and displacement ``u`` [m] (root axes)::
-
-        F_x = 12 EI_y/L^3 u_x - 6 EI_y/L^2 th_y      M_y = -6 EI_y/L^2 u_x + 4 EI_y/L th_y
-        F_y = 12 EI_x/L^3 u_y + 6 EI_x/L^2 th_x      M_x =  6 EI_x/L^2 u_y + 4 EI_x/L th_x
-        F_z = axial u_z                               M_z = torsion th_z
-
-    To first order ``e = Log(T_root_tip) = [th; u]``, so ``K6`` is this matrix
-    (translation-tilt coupling ``6 EI / L^2``). Units: L m, EI N m^2, axial N/m,
-    torsion N m/rad; K6 blocks N m/rad, N/rad, N/m.
-    """
-    L = float(length)
-    K = np.zeros((6, 6))
-    K[0, 0] = 4 * EI_x / L
-    K[4, 4] = 12 * EI_x / L**3
-    K[0, 4] = K[4, 0] = 6 * EI_x / L**2
-    K[1, 1] = 4 * EI_y / L
-    K[3, 3] = 12 * EI_y / L**3
-    K[1, 3] = K[3, 1] = -6 * EI_y / L**2
-    K[2, 2] = torsion
-    K[5, 5] = axial
-    return K
-
-
-def coil_stiffness(shear, bending, axial: float, torsion: float, coupling: float) -> np.ndarray:
-    """Tip stiffness K6 of a coil spring in bending, ``[rot; trans]`` order, about the unloaded tip.
-
-    A coil spring is a beam whose shear compliance is not negligible (Timoshenko
-    beam with a large shear parameter), so its lateral tip stiffness, tip tilt
-    stiffness and their coupling are set independently rather than by one
-    ``EI / L^n`` family. Parameters (axes of the root frame, spring axis +z):
-
-    - ``shear`` [k_x, k_y] N/m: lateral tip stiffness along x, y with the tip tilt held
-      (the diagonal ``K6[3, 3], K6[4, 4]``); a scalar means both.
-    - ``bending`` [k_thx, k_thy] N m/rad: tilt stiffness about x, y with the tip position
-      held (``K6[0, 0], K6[1, 1]``); a scalar means both.
-    - ``axial`` N/m (``K6[5, 5]``), ``torsion`` N m/rad (``K6[2, 2]``).
-    - ``coupling`` c (dimensionless, ``|c| < 1``): translation-tilt coupling as a fraction
-      of ``sqrt(k_th k)``, with the cantilever's sign (c > 0: a tip pushed along +x tilts
-      about +y, as a bent beam does)::
-
-          K6[0, 4] = +c sqrt(k_thx k_y)      K6[1, 3] = -c sqrt(k_thy k_x)
-
-      A clamped Euler-Bernoulli beam has ``c = sqrt(3)/2``; a Timoshenko beam
-      ``sqrt(3 / (4 + phi))`` with shear parameter ``phi = 12 EI / (G A_s L^2)``, small for a coil.
-
-    The potential ``U = 1/2 e^T K6 e`` is positive definite for ``|c| < 1`` (each 2x2
-    tilt-translation block has determinant ``(1 - c^2) k_th k``).
-    """
-    kx, ky = (float(v) for v in np.broadcast_to(np.asarray(shear, float), (2,)))
-    bx, by = (float(v) for v in np.broadcast_to(np.asarray(bending, float), (2,)))
-    c = float(coupling)
-    K = np.zeros((6, 6))
-    K[0, 0], K[1, 1], K[2, 2] = bx, by, float(torsion)
-    K[3, 3], K[4, 4], K[5, 5] = kx, ky, float(axial)
-    K[0, 4] = K[4, 0] = c * np.sqrt(bx * ky)
-    K[1, 3] = K[3, 1] = -c * np.sqrt(by * kx)
-    return K
+DEFAULT_RIG_PATH = config_path("rig.yaml")
+DECOUPLED_RIG_PATH = config_path("rig_decoupled.yaml")
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,7 +64,7 @@ class Rig:
       rotational axes [1/rad^2] (stiffness grows by ``1 + cubic * e_i^2``).
     - ``beta`` [s]: damping ``C6 = beta K6``; ``gravity`` [m/s^2], ``g_w = [0, 0, -gravity]``.
     - ``spring``: the physical parameters ``K6`` was built from (empty if given directly).
-    - ``effects``: switched-on effects (see :mod:`springgraph.simulator`), name -> parameter.
+    - ``effects``: switched-on effects (see :data:`springgraph.physics.params.EFFECTS`), name -> parameter.
     """
 
     mass: float
@@ -135,7 +75,7 @@ class Rig:
     K6: np.ndarray
     cubic: float = 0.0
     beta: float = 0.0
-    gravity: float = 9.81
+    gravity: float = GRAVITY
     spring: dict = field(default_factory=dict)
     effects: dict = field(default_factory=dict)
     name: str = "rig"
@@ -243,8 +183,6 @@ class Rig:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as YAML (atomically)."""
-        from springgraph.atomic import atomic_output_file
-
         with atomic_output_file(path) as tmp:
             tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False), encoding="utf-8")
 
@@ -399,21 +337,19 @@ def rig_from_dict(d: dict, source: str = "<dict>") -> Rig:
         K6=K6,
         cubic=_num(source, d, "cubic", 0.0),
         beta=_num(source, d, "beta", 0.0),
-        gravity=_num(source, d, "gravity", 9.81),
+        gravity=_num(source, d, "gravity", GRAVITY),
         spring=copy.deepcopy(params),
         effects=copy.deepcopy(effects),
         name=str(d.get("name", Path(source).stem)),
         source=source,
     )
     if effects:
-        from springgraph.simulator import resolve_effects  # validates names and values
-
-        resolve_effects(rig, effects)
+        resolve_effects(rig, effects)  # validates names and values
     return rig
 
 
 def load_rig(path: str | os.PathLike | None = None) -> Rig:
-    """Load a rig YAML (default ``configs/rig.yaml``); :class:`ConfigError` names the file on failure."""
+    """Load a rig YAML (default: the shipped ``rig.yaml``); :class:`ConfigError` names the file on failure."""
     path = Path(path) if path is not None else DEFAULT_RIG_PATH
     try:
         text = path.read_text(encoding="utf-8")

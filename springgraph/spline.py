@@ -33,6 +33,8 @@ from math import comb, factorial
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
+from scipy.sparse.linalg import splu
+from scipy.spatial.transform import Rotation, Slerp
 
 from springgraph.errors import SpringgraphError
 from springgraph.lie import inv_T, make_T, se3_ad, se3_adjoint, se3_exp, se3_log, so3_exp, so3_log
@@ -276,8 +278,8 @@ class PoseSplineSample:
 class SplitPoseSpline(_UniformSpline):
     """SO(3) x R^3 pose spline (rotation and position splines share the knots).
 
-    Preferred over :class:`SE3Spline` where accelerations matter (DESIGN.md
-    section 6): ``a_w`` is the exact second derivative of the position spline.
+    Preferred over :class:`SE3Spline` where accelerations matter
+    (docs/conventions.md, "Splines"): ``a_w`` is the exact second derivative of the position spline.
     Controls ``R_ctrl`` (K, 3, 3) = ``R_w_j``, ``p_ctrl`` (K, 3) = ``p_w_j`` [m].
     """
 
@@ -411,8 +413,6 @@ def _fit_positions(
     B: sp.csr_matrix, p_meas: np.ndarray, w: float, smooth: float, huber: float | None, K: int
 ) -> np.ndarray:
     """Control positions (K, 3): argmin sum rho(w (B P - p_meas)) + smooth |D2 P|^2 (IRLS, exact for linear)."""
-    from scipy.sparse.linalg import splu
-
     D2 = _second_difference(K) if K > 2 else sp.csr_matrix((0, K))
     # a tiny second-difference prior keeps controls with little support (range ends) defined
     reg = smooth + 1e-10 * w * w * B.shape[0] / K
@@ -461,8 +461,6 @@ def fit_pose_spline(
     refined by ``scipy.optimize.least_squares`` (trf, lsmr) with a banded
     ``jac_sparsity`` (each pose touches k controls).
     """
-    from scipy.spatial.transform import Rotation, Slerp
-
     k = int(order)
     dt = float(dt)
     if not dt > 0:

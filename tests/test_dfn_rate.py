@@ -11,17 +11,17 @@ import torch
 from springgraph.errors import ConfigError, ModelFileError
 from springgraph.lie import se3_exp
 from springgraph.training.config import OptimConfig, config_from_dict, load_config
-from springgraph.training.model import Architecture, SpringModel
+from springgraph.training.model import Architecture, DeformationForceNet
 from springgraph.training.model_file import content_checksum, load_model, model_to_dict, save_model
 from springgraph.training.samples import SampleSet, split_blocks
 from springgraph.training.train import error_table, train_model
 
 
-def _rate_model(hidden: int = 16, depth: int = 2, seed: int = 0, inputs: str = "D+rate") -> SpringModel:
+def _rate_model(hidden: int = 16, depth: int = 2, seed: int = 0, inputs: str = "D+rate") -> DeformationForceNet:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     arch = Architecture(hidden=hidden, depth=depth, inputs=inputs)
-    m = SpringModel(
+    m = DeformationForceNet(
         arch,
         input_mean=rng.normal(0, 0.1, arch.n_in),
         input_std=rng.uniform(0.05, 0.3, arch.n_in),
@@ -169,7 +169,7 @@ def test_config_inputs_key(tmp_path):
     assert config_from_dict({"model": {"n_in": 9}}).model.n_in == 9  # consistent derived key accepted
     with pytest.raises(ConfigError, match="n_in"):
         config_from_dict({"model": {"inputs": "D+rate", "n_in": 9}})
-    with pytest.raises(ConfigError, match="inputs must be one of"):
+    with pytest.raises(ConfigError, match=r"model\.inputs: must be one of"):
         config_from_dict({"model": {"inputs": "rate"}})
     from pathlib import Path
 
@@ -231,7 +231,8 @@ def test_dataset_deformation_rate_matches_truth(sim_recording):
     from springgraph.deformation import deformation_twist_np
     from springgraph.motion import make_base_motion
     from springgraph.training.config import DatasetConfig
-    from springgraph.training.dataset import load_recording, recording_samples
+    from springgraph.recording import load_recording
+    from springgraph.training.dataset import recording_samples
 
     path, rig, res = sim_recording
     rec = load_recording(path)
@@ -257,7 +258,8 @@ def test_dataset_deformation_rate_matches_truth(sim_recording):
 def test_truth_rate_is_none_when_the_motion_cannot_be_replayed(sim_recording):
     from dataclasses import replace
 
-    from springgraph.training.dataset import load_recording, truth_deformation_rate
+    from springgraph.recording import load_recording
+    from springgraph.training.dataset import truth_deformation_rate
 
     rec = load_recording(sim_recording[0])
     j = np.arange(10)

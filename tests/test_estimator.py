@@ -8,12 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from springgraph.bench_sim import make_vo
-from springgraph.estimator import SolveConfig, SpringProblem, fit_camera_spline
+from springgraph.cli.main import main
+from springgraph.errors import ConfigError
+from springgraph.estimator import Formulation, SolveConfig, SpringProblem, fit_camera_spline
+from springgraph.formats import write_tum
+from springgraph.lie import make_T
+from springgraph.models.exact import ExactSpringModel
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
-from springgraph.spring_model import ExactSpringModel
+from springgraph.spline import fit_pose_spline
+from springgraph.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15)
@@ -34,9 +41,7 @@ def _vo(rig, seconds, pattern="C", noise=3.0, outliers=0.0, seed=2, handheld=1.0
 
 def test_config_file_loads():
     cfg = SolveConfig.from_yaml(ROOT / "configs" / "solve.yaml")
-    assert cfg.formulation == "two_stage" and cfg.huber_k == pytest.approx(1.345)
-    from springgraph.errors import ConfigError
-
+    assert cfg.formulation is Formulation.TWO_STAGE and cfg.huber_k == pytest.approx(1.345)
     with pytest.raises(ConfigError):
         SolveConfig.from_dict({"no_such_option": 1})
 
@@ -67,13 +72,10 @@ def test_base_at_rest_warns(rig):
 @pytest.mark.parametrize("handheld", [0.0, 1.0])
 def test_truth_start_is_consistent(rig, handheld):
     """Started at the truth (noise-free VO), the optimum stays within 3 reported sigmas of it."""
-    from springgraph.spline import fit_pose_spline
-
     sim, cam, vo, truth = _vo(rig, 4.0, noise=0.0, handheld=handheld)
     prob = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(**FAST))
     sp = fit_pose_spline(sim.base.subset(np.searchsorted(sim.base.t, prob.t_samples)), prob.base_dt, prob.config.order)
     R_w_vo = truth["R_vo_w"].T
-    prob._assemble_yaw(R_w_vo)
     res = prob.solve(prob.values_from(truth["scale"], R_w_vo, _shift(sp.T_ctrl, vo, cam, truth)))
     err_s = abs(res.scale / truth["scale"] - 1)
     g_err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
@@ -92,13 +94,8 @@ def _shift(T_ctrl, vo, cam, truth):
 
 
 def test_cli_solve_smoke(rig, tmp_path):
-    from springgraph.cli.main import main
-    from springgraph.formats import write_tum
-
     sim, cam, vo, truth = _vo(rig, 4.0, noise=3.0)
     write_tum(tmp_path / "vo.tum", vo)
-    import yaml
-
     (tmp_path / "solve.yaml").write_text(yaml.safe_dump(FAST))
     gt = tmp_path / "gt"
     gt.mkdir()
@@ -162,9 +159,6 @@ def test_camera_smoothing_keeps_scale_under_vo_noise(rig):
 def test_per_channel_smoothing_handles_translation_only_noise(rig):
     """VO noise on positions only: one shared GCV weight leaves the positions unsmoothed (it is set by the clean
     rotations), so the camera acceleration carries the raw noise; per-channel weights smooth the positions."""
-    from springgraph.lie import make_T
-    from springgraph.trajectory import Trajectory
-
     sim = simulate(rig, "C", seconds=6.0, seed=3, handheld=0.0)
     cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
     vo0, truth = make_vo(cam, (0.05, 0.005), 0.0, 0.0, np.random.default_rng(3))

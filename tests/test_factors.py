@@ -60,7 +60,14 @@ def check_jacobians(factor, values, rtol=1e-5, atol=1e-6):
 
 # ----------------------------------------------------------------------------- fixtures
 class SmoothModel(nn.Module):
-    """Stand-in spring model: a fixed smooth nonlinear map D -> (N, 6) (float64)."""
+    """Stand-in spring model: a fixed smooth nonlinear map D -> (N, 6) (float64), a ``SpringModel``."""
+
+    uses_deformation_rate = False
+    dtype = torch.float64
+    gravity = 9.81
+
+    def nominal_deflection(self) -> np.ndarray:
+        return np.eye(4)
 
     def __init__(self) -> None:
         super().__init__()

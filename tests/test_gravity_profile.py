@@ -12,7 +12,7 @@ from springgraph.bench_sim import make_vo
 from springgraph.estimator import SolveConfig, SpringProblem
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
-from springgraph.spring_model import ExactSpringModel
+from springgraph.models.exact import ExactSpringModel
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,16 +7,20 @@ import json
 import numpy as np
 import pytest
 import torch
+import yaml
 from scipy.optimize import minimize
 
+from springgraph.cli.main import main
+from springgraph.deformation import deformation_twist_np
 from springgraph.errors import ConfigError
-from springgraph.lie import inv_T, make_T, se3_exp, so3_log
+from springgraph.formats import read_tum
+from springgraph.lie import inv_T, se3_exp, so3_log
+from springgraph.models.exact import ExactSpringModel
 from springgraph.motion import make_base_motion, orientation_matrix
+from springgraph.physics.rhs import base_stage_tuples, make_rhs
 from springgraph.rig import DECOUPLED_RIG_PATH, Rig, load_rig, rig_from_dict
 from springgraph.simulator import (
     EFFECTS,
-    _base_stage_tuples,
-    _make_rhs,
     camera_accelerations,
     com_accelerations,
     resolve_effects,
@@ -28,7 +32,7 @@ from springgraph.simulator import (
     static_equilibrium,
     write_simulation,
 )
-from springgraph.spring_model import ExactSpringModel
+from springgraph.spline import fit_pose_spline
 
 RATE = 360.0
 
@@ -121,8 +125,8 @@ def test_scalar_integrator_rhs_matches_batched_dynamics(rig):
     phys = resolve_effects(rig, eff)
     rng = np.random.default_rng(0)
     bs = make_base_motion("D", 5.0, 2).evaluate(np.array([0.3, 1.7, 2.2]))
-    stages = _base_stage_tuples(phys, bs)
-    rhs = _make_rhs(phys)
+    stages = base_stage_tuples(phys, bs)
+    rhs = make_rhs(phys)
     T_eq = static_equilibrium(phys, bs.T_w_b[0])
     for i in range(3):
         T_k = bs.T_w_b[i] @ inv_T(bs.T_w_b[0]) @ T_eq @ se3_exp(rng.normal(0, 0.2, 6) * [1, 1, 1, 0.1, 0.1, 0.1])
@@ -137,8 +141,6 @@ def test_scalar_integrator_rhs_matches_batched_dynamics(rig):
 
 
 def test_truth_arrays_equal_fd_of_written_trajectories(run_c, tmp_path):
-    from springgraph.formats import read_tum
-
     write_simulation(run_c, tmp_path)
     cam = read_tum(tmp_path / "camera.tum")
     base = read_tum(tmp_path / "base.tum")
@@ -188,8 +190,6 @@ def test_exact_spring_model_matches_undamped_simulation(rig):
 
 def test_damped_exact_spring_model_matches_damped_simulation(rig, run_c):
     """With the deformation rate xi_D the exact model reproduces the damped rig; without it, it cannot."""
-    from springgraph.deformation import deformation_twist_np
-
     assert rig.beta > 0
     bs = make_base_motion("C", 10.0, 1).evaluate(run_c.t)
     a = run_c.arrays
@@ -216,8 +216,6 @@ def test_exact_spring_model_with_anisotropic_inertia_takes_omega(rig):
 
 def test_simulate_camera_driven_by_measured_base_spline(rig):
     """Forward simulation from a spline of the recorded base reproduces the recorded camera."""
-    from springgraph.spline import fit_pose_spline
-
     res = simulate(rig, "C", seconds=3.0, seed=1, handheld=0.0)
     a, i0 = res.arrays, 36
     spline = fit_pose_spline(res.base, dt=0.02)
@@ -371,8 +369,6 @@ def test_base_motion_derivatives_are_exact(pattern):
 
 
 def test_cli_writes_three_files(tmp_path):
-    from springgraph.cli.main import main
-
     out = tmp_path / "sim"
     rc = main(["simulate", "--pattern", "A", "--seconds", "1", "--seed", "3", "--out", str(out), "--no-progress",
                "--effect", "damping=0.2", "--mocap-noise", "0.0005", "0.05"])
@@ -385,16 +381,12 @@ def test_cli_writes_three_files(tmp_path):
 
 
 def test_cli_failure_writes_nothing(tmp_path, rig):
-    from springgraph.cli.main import main
-
     out = tmp_path / "sim"
     assert main(["simulate", "--seconds", "1", "--out", str(out), "--no-progress", "--effect", "wobble=1"]) == 2
     assert not out.exists()
     bad = rig.to_dict()
     bad["inertia"] = [1e-4, -1e-4, 1e-4]
     bad_path = tmp_path / "bad.yaml"
-    import yaml
-
     bad_path.write_text(yaml.safe_dump(bad))
     assert main(["simulate", "--seconds", "1", "--out", str(out), "--rig", str(bad_path), "--no-progress"]) == 2
     assert not out.exists()

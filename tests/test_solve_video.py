@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
 from springgraph.cli.main import main
-from springgraph.formats import CameraIntrinsics
+from springgraph.formats import CameraIntrinsics, read_tum
 from springgraph.render import render_video, synthetic_camera_path
-from springgraph.video import iter_frames
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate, write_simulation
+from springgraph.training import default_model_path
+from springgraph.vo.video import iter_frames
 
-RIG = "configs/rig.yaml"
+RIG = str(Path(__file__).resolve().parents[1] / "configs" / "rig.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -66,13 +72,6 @@ VIDEO_ERR_G_TOL_DEG = 20.0
 def test_solve_video_end_to_end_recovers_scale_and_gravity(tmp_path, capsys):
     """Simulated rig -> rendered clip -> ``solve --video`` (KLT VO, shipped DFN) -> all outputs; scale and gravity
     within the reported from-video tolerances and inside the estimator's own 3-sigma bounds."""
-    import json
-
-    from springgraph.formats import read_tum
-    from springgraph.rig import load_rig
-    from springgraph.simulator import simulate, write_simulation
-    from springgraph.training import default_model_path
-
     rig = load_rig(RIG)
     sim = simulate(rig, "C", seconds=6.0, seed=1, handheld=0.0)
     write_simulation(sim, tmp_path / "sim")

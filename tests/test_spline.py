@@ -27,7 +27,7 @@ torch.set_num_threads(1)
 
 DT = 0.1
 H = 1e-4  # finite-difference step [s]
-REL = 1e-6  # relative tolerance of derivative checks (DESIGN: 1e-6 on smooth data)
+REL = 1e-6  # relative tolerance of derivative checks (1e-6 on smooth data)
 
 
 def _controls(K: int, seed: int = 0, rot_step: float = 0.25, pos_step: float = 0.1):
@@ -186,7 +186,7 @@ def test_se3_derivatives_vs_finite_differences(order: int) -> None:
 
 
 def test_se3_and_split_splines_differ_in_acceleration() -> None:
-    """Same controls, same rotation; the SE(3) spline's translation is not the R^3 B-spline (DESIGN.md sec. 6)."""
+    """Same controls, same rotation; the SE(3) spline's translation is not the R^3 B-spline (docs/conventions.md, "Splines")."""
     R, p = _controls(14, seed=31, rot_step=0.3)
     se3 = SE3Spline(0.0, DT, L.make_T(R, p), 4).evaluate(np.array([0.55, 0.62]))
     split = SplitPoseSpline(0.0, DT, R, p, 4).evaluate(np.array([0.55, 0.62]))

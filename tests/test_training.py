@@ -11,7 +11,7 @@ import torch
 from springgraph.errors import ModelFileError
 from springgraph.lie import se3_exp
 from springgraph.training.config import OptimConfig
-from springgraph.training.model import Architecture, SpringModel
+from springgraph.training.model import Architecture, DeformationForceNet
 from springgraph.training.model_file import FORMAT_VERSION, load_model, model_to_dict, save_model
 from springgraph.training.samples import SampleSet, split_blocks
 from springgraph.training.train import constant_error_table, error_table, train_model
@@ -35,10 +35,10 @@ def _synthetic_samples(n: int = 6000, seed: int = 0) -> SampleSet:
     return SampleSet(t, D, y, y.copy(), R, np.zeros(n, dtype=np.int64), ("synthetic",))
 
 
-def _random_model(hidden: int = 16, depth: int = 2, dtype=torch.float64, seed: int = 0) -> SpringModel:
+def _random_model(hidden: int = 16, depth: int = 2, dtype=torch.float64, seed: int = 0) -> DeformationForceNet:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    m = SpringModel(
+    m = DeformationForceNet(
         Architecture(hidden=hidden, depth=depth),
         input_mean=rng.normal(0, 0.1, 9),
         input_std=rng.uniform(0.05, 0.3, 9),
@@ -86,6 +86,29 @@ def test_jacobian_matches_finite_differences_and_vmap():
     Dg = D0.clone().requires_grad_(True)
     m.predict(Dg).sum().backward()
     torch.testing.assert_close(Dg.grad, J.sum(1))
+
+
+def _input_mean_deflection(model: DeformationForceNet) -> np.ndarray:
+    """The deformation at the mean training input, written out: Gram-Schmidt of the mean rot6d columns."""
+    m = model.input_mean.detach().cpu().numpy().astype(float)[:9]
+    x = m[3:6] / np.linalg.norm(m[3:6])
+    y = m[6:9] - x * (x @ m[6:9])
+    y /= np.linalg.norm(y)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, np.cross(x, y)], 1)
+    T[:3, 3] = m[:3]
+    return T
+
+
+def test_network_implements_the_spring_model_protocol():
+    from springgraph.constants import GRAVITY
+    from springgraph.models import SpringModel, nominal_deflection
+
+    m = _random_model()
+    assert isinstance(m, SpringModel)
+    assert m.gravity == GRAVITY and m.dtype == torch.float64 and not m.uses_deformation_rate
+    np.testing.assert_array_equal(m.nominal_deflection(), _input_mean_deflection(m))
+    np.testing.assert_array_equal(nominal_deflection(m), _input_mean_deflection(m))
 
 
 # ---------------------------------------------------------------- model file
@@ -196,7 +219,8 @@ def test_block_split_has_guards_and_no_overlap():
 
 def test_dataset_targets_match_simulator_truth(sim_recording):
     from springgraph.training.config import DatasetConfig
-    from springgraph.training.dataset import load_recording, recording_samples
+    from springgraph.recording import load_recording
+    from springgraph.training.dataset import recording_samples
 
     path, rig, _ = sim_recording
     rec = load_recording(path)
@@ -251,3 +275,24 @@ def test_shipped_default_model_loads_for_the_default_rig():
     if m.uses_deformation_rate:
         D = np.tile(np.eye(4), (3, 1, 1))
         assert m.predict(D, np.zeros((3, 6))).shape == (3, 6)
+    from springgraph.models import SpringModel
+
+    assert isinstance(m, SpringModel) and m.gravity == pytest.approx(9.81, abs=0.05)
+    np.testing.assert_array_equal(m.nominal_deflection(), _input_mean_deflection(m))
+
+
+def test_train_config_errors_name_the_file_and_key(tmp_path):
+    from springgraph.errors import ConfigError
+    from springgraph.training.config import SplitMode, WeightDtype, load_config
+
+    cfg = tmp_path / "bad.yaml"
+    for text, key in (("split: {mode: random}\n", "split.mode"), ("optim: {dtype: float16}\n", "optim.dtype"),
+                      ("target_frame: body\n", "target_frame"), ("dataset: {knot_spacing_s: 0}\n", "knot_spacing_s"),
+                      ("model: {width: 3}\n", "width"), ("optim: {lr: fast}\n", "optim.lr")):
+        cfg.write_text(text)
+        with pytest.raises(ConfigError, match=str(cfg)) as err:
+            load_config(cfg)
+        assert key in str(err.value), (text, str(err.value))
+    cfg.write_text("split: {mode: recording}\noptim: {dtype: float64}\n")
+    good = load_config(cfg)
+    assert good.split.mode is SplitMode.RECORDING and good.optim.dtype is WeightDtype.FLOAT64

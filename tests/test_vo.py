@@ -12,7 +12,9 @@ from springgraph.formats import CameraIntrinsics
 from springgraph.metrics import umeyama_alignment
 from springgraph.render import render_video, synthetic_camera_path
 from springgraph.trajectory import Trajectory
-from springgraph.video import iter_frames, scale_intrinsics
+from springgraph.vo import klt as vo_klt
+from springgraph.vo.intrinsics import scale_intrinsics
+from springgraph.vo.video import iter_frames
 
 FPS = 20
 
@@ -62,7 +64,7 @@ def test_cache_hit_skips_vo(clip, tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("VO ran despite a cached result")
 
-    monkeypatch.setattr(vo, "_run_klt", boom)
+    monkeypatch.setattr(vo_klt, "run_klt", boom)
     second = vo.run_vo(clip.video_path, clip.intrinsics_path, **kw)
     assert second.from_cache
     np.testing.assert_array_equal(second.trajectory.T, first.trajectory.T)

@@ -1,57 +1,36 @@
 """Spring-model (DFN) datasets, model and training (installed as ``springgraph.training``).
 
-- :class:`SpringModel` (``forward(D (N,4,4)[, xi_D (N,6)]) -> (N,6) [f_c; alpha_c]``, ``predict``;
-  ``uses_deformation_rate`` for ``inputs == "D+rate"`` models, which need the
-  deformation rate ``xi_D`` of :mod:`springgraph.deformation`)
+- :class:`DeformationForceNet` (``forward(D (N,4,4)[, xi_D (N,6)]) -> (N,6) [f_c; alpha_c]``,
+  ``predict``; ``uses_deformation_rate`` for ``inputs == "D+rate"`` models, which need the
+  deformation rate ``xi_D`` of :mod:`springgraph.deformation`), a
+  :class:`springgraph.models.protocol.SpringModel`
 - :func:`load_model` / :func:`save_model` (one torch file, ``weights_only`` loadable)
 - :func:`default_model_path` / :func:`load_default_model`: the shipped default-rig model
-- :func:`build_dataset`, :func:`train_model`, :func:`train_from_recordings`
+- :func:`load_recording` (:mod:`springgraph.recording`), :func:`build_dataset`,
+  :func:`recording_samples`, :func:`train_model`, :func:`error_table`, :func:`train_from_recordings`
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
+from springgraph.recording import load_recording
 from springgraph.training.config import TrainConfig, load_config
-from springgraph.training.model import Architecture, Inputs, SpringModel, TargetFrame, deformation_features
-from springgraph.training.model_file import FORMAT_VERSION, load_model, save_model
-
-
-
-def default_model_path() -> Path:
-    """Path of the shipped default-rig DFN (``springgraph/data/dfn_default.pt``)."""
-    import springgraph
-
-    return Path(springgraph.__file__).resolve().parent / "data" / "dfn_default.pt"
-
-
-def load_default_model(expected_rig_fingerprint: str | None = None, dtype=None) -> SpringModel:
-    """Load the shipped default-rig DFN (see :func:`load_model`)."""
-    return load_model(default_model_path(), expected_rig_fingerprint, dtype)
-
-
-def __getattr__(name: str):
-    # heavier parts (splines, simulator) load on first use
-    if name in ("build_dataset", "load_recording", "recording_samples"):
-        from springgraph.training import dataset
-
-        return getattr(dataset, name)
-    if name in ("train_model", "error_table"):
-        from springgraph.training import train
-
-        return getattr(train, name)
-    if name == "train_from_recordings":
-        from springgraph.training.pipeline import train_from_recordings
-
-        return train_from_recordings
-    raise AttributeError(name)
-
+from springgraph.training.dataset import build_dataset, recording_samples
+from springgraph.training.model import Architecture, DeformationForceNet, Inputs, TargetFrame, deformation_features
+from springgraph.training.model_file import (
+    FORMAT_VERSION,
+    default_model_path,
+    load_default_model,
+    load_model,
+    save_model,
+)
+from springgraph.training.pipeline import train_from_recordings
+from springgraph.training.train import error_table, train_model
 
 __all__ = [
     "Architecture",
+    "DeformationForceNet",
     "FORMAT_VERSION",
     "Inputs",
-    "SpringModel",
     "TargetFrame",
     "TrainConfig",
     "build_dataset",

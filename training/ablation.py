@@ -18,7 +18,7 @@ deformation rate ``xi_D`` (``"D+rate"``, a damping-aware model), both with
 the configured target frame.
 
 ``floor``: no training. The rig's exact damped physics
-(:class:`springgraph.spring_model.ExactSpringModel` with ``damping=True``)
+(:class:`springgraph.models.exact.ExactSpringModel` with ``damping=True``)
 fed what any learned model is fed: the spline-derived ``D`` and ``xi_D`` of
 the mocap (all samples), against the simulator truth and against the spline
 targets; with the true inputs (0 by construction, a check); the label noise
@@ -45,11 +45,15 @@ import sys
 
 import numpy as np
 
+from springgraph.models.exact import ExactSpringModel
+from springgraph.rig import DEFAULT_RIG_PATH, Rig, load_rig
 from springgraph.training.config import TrainConfig, load_config
-from springgraph.training.dataset import build_dataset
+from springgraph.training.dataset import build_dataset, rig_fingerprint_of
+from springgraph.training.model import DeformationForceNet, Inputs, TargetFrame
+from springgraph.training.model_file import default_model_path, load_model
 from springgraph.training.pipeline import make_split
 from springgraph.training.samples import SampleSet, Split, split_blocks
-from springgraph.training.train import error_table, markdown_table, train_model
+from springgraph.training.train import axis_stats, error_table, markdown_table, predict_camera_frame, train_model
 
 
 def _against(s: SampleSet) -> str:
@@ -61,7 +65,7 @@ def normalisation_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) 
     split = make_split(samples, cfg, seed)
     train, val, test = samples.subset(split.train), samples.subset(split.val), samples.subset(split.test)
     rows = {}
-    for frame, name in (("camera", "normalised"), ("world", "direct")):
+    for frame, name in ((TargetFrame.CAMERA, "normalised"), (TargetFrame.WORLD, "direct")):
         res = train_model(train, val, cfg.model, cfg.optim, frame, seed=seed)
         rows[name] = error_table(res.model, test, _against(test))
     return rows
@@ -72,10 +76,10 @@ def inputs_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dict
     split = make_split(samples, cfg, seed)
     train, val, test = samples.subset(split.train), samples.subset(split.val), samples.subset(split.test)
     rows = {}
-    for inputs in ("D", "D+rate"):
+    for inputs in (Inputs.D, Inputs.D_RATE):
         arch = dataclasses.replace(cfg.model, inputs=inputs)
         res = train_model(train, val, arch, cfg.optim, cfg.target_frame, seed=seed)
-        rows[inputs] = error_table(res.model, test, _against(test))
+        rows[inputs.value] = error_table(res.model, test, _against(test))
     return rows
 
 
@@ -109,11 +113,8 @@ def pattern_ablation(samples: SampleSet, cfg: TrainConfig, seed: int = 0) -> dic
     return rows
 
 
-def floor_rows(samples: SampleSet, rig, model=None) -> dict[str, dict]:
+def floor_rows(samples: SampleSet, rig: Rig, model: DeformationForceNet | None = None) -> dict[str, dict]:
     """The ``floor`` table (module docstring): rows of per-axis absolute-error statistics."""
-    from springgraph.spring_model import ExactSpringModel
-    from springgraph.training.train import axis_stats
-
     if samples.y_true_c is None or samples.D_true is None:
         raise ValueError("the floor table needs simulated recordings (truth.npz with the true f_c, alpha_c and poses)")
     exact = ExactSpringModel(rig, damping=True)
@@ -128,8 +129,6 @@ def floor_rows(samples: SampleSet, rig, model=None) -> dict[str, dict]:
         y_true_in = exact.predict(samples.D_true, samples.xi_D_true)
         rows["exact physics, true inputs, vs truth (check: 0)"] = axis_stats(np.abs(y_true_in - samples.y_true_c))
     if model is not None:
-        from springgraph.training.train import predict_camera_frame
-
         y_m = predict_camera_frame(model, samples)
         rows[f"DFN ({model.architecture.inputs}), mocap inputs, vs truth"] = axis_stats(np.abs(y_m - samples.y_true_c))
         rows[f"DFN ({model.architecture.inputs}), mocap inputs, vs targets"] = axis_stats(np.abs(y_m - samples.y_c))
@@ -154,10 +153,6 @@ def main(argv: list[str] | None = None) -> int:
         cfg = cfg.replace(model={"hidden": args.hidden})
     samples, recs = build_dataset(args.recordings, cfg.dataset)
     if args.which == "floor":
-        from springgraph.rig import DEFAULT_RIG_PATH, load_rig
-        from springgraph.training import default_model_path, load_model
-        from springgraph.training.dataset import rig_fingerprint_of
-
         rig = load_rig(args.rig or DEFAULT_RIG_PATH)
         fp = rig_fingerprint_of(recs)
         if fp is not None and fp != rig.fingerprint():

@@ -1,17 +1,35 @@
-"""Training configuration (``configs/train.yaml``): model, dataset, split and optimiser sections."""
+"""Training configuration (``configs/train.yaml``): model, dataset, split and optimiser sections.
+
+Read with :func:`springgraph.config.config_from_mapping`: unknown keys, wrong
+types and values outside an option's ``Enum`` raise :class:`ConfigError`
+naming the file and the key.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
+from enum import StrEnum
 from typing import Any
 
-import yaml
-
+from springgraph.config import config_from_mapping, config_to_mapping, read_yaml_mapping
 from springgraph.errors import ConfigError
-from springgraph.training.model import Architecture
+from springgraph.training.model import Architecture, TargetFrame, enum_member
+
+
+class SplitMode(StrEnum):
+    """How samples are dealt to train/val/test (:class:`SplitConfig`)."""
+
+    BLOCKS = "blocks"  # contiguous time blocks of every recording
+    RECORDING = "recording"  # whole recordings
+
+
+class WeightDtype(StrEnum):
+    """Floating dtype the network is trained in."""
+
+    FLOAT32 = "float32"
+    FLOAT64 = "float64"
 
 
 @dataclass(frozen=True)
@@ -22,7 +40,7 @@ class DatasetConfig:
     ``sample_rate_hz``: rate of the samples taken from the splines.
     ``trim_s``: dropped at both ends of each spline's valid range (s).
     ``fit_max_nfev``: Gauss-Newton evaluations of the spline fit (its linear
-    initial fit is already close; 3 converges on 0.1 deg noise).
+    initial fit is already close).
     """
 
     knot_spacing_s: float = 0.03
@@ -30,6 +48,10 @@ class DatasetConfig:
     trim_s: float = 0.25
     huber: float | None = None
     fit_max_nfev: int | None = 3
+
+    def __post_init__(self) -> None:
+        if self.knot_spacing_s <= 0 or self.sample_rate_hz <= 0:
+            raise ValueError("knot_spacing_s and sample_rate_hz must be positive")
 
 
 @dataclass(frozen=True)
@@ -40,11 +62,14 @@ class SplitConfig:
     spline-support leakage between splits).
     """
 
-    mode: str = "blocks"
+    mode: SplitMode = SplitMode.BLOCKS
     block_s: float = 4.0
     val_fraction: float = 0.15
     test_fraction: float = 0.15
     guard_s: float = 0.15
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mode", enum_member(SplitMode, self.mode, "split.mode"))
 
 
 @dataclass(frozen=True)
@@ -61,8 +86,11 @@ class OptimConfig:
     lr_factor: float = 0.5
     max_time_s: float = 420.0
     threads: int = 1
-    dtype: str = "float32"
-    loss: str = "mse"
+    dtype: WeightDtype = WeightDtype.FLOAT32
+    loss: str = "mse"  # "mse"; any other value: smooth L1 (beta 1)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dtype", enum_member(WeightDtype, self.dtype, "optim.dtype"))
 
 
 @dataclass(frozen=True)
@@ -75,10 +103,14 @@ class TrainConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    target_frame: str = "camera"
+    target_frame: TargetFrame = TargetFrame.CAMERA
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "target_frame", enum_member(TargetFrame, self.target_frame, "target_frame"))
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """Plain-data mapping (``Enum`` fields as their values): the YAML / metrics layout."""
+        return config_to_mapping(self)
 
     def replace(self, **sections: Any) -> "TrainConfig":
         """Copy with some fields of sections replaced: ``replace(optim={"max_epochs": 3})``."""
@@ -89,51 +121,25 @@ class TrainConfig:
         return dataclasses.replace(self, **kw)
 
 
-def _section(cls, raw: Any, name: str):
-    if raw is None:
-        return cls()
-    if not isinstance(raw, dict):
-        raise ConfigError(f"train config: section {name!r} must be a mapping")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(raw) - known)
-    if unknown:
-        raise ConfigError(f"train config: unknown keys {unknown} in section {name!r} (known: {sorted(known)})")
-    # fields that follow from others (Architecture.n_in from inputs) may be given only if they agree
-    derived = {f.name: raw[f.name] for f in dataclasses.fields(cls) if not f.init and f.name in raw}
-    try:
-        obj = cls(**{k: v for k, v in raw.items() if k not in derived})
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"train config: section {name!r}: {exc}") from None
-    for k, v in derived.items():
-        if v != getattr(obj, k):
-            raise ConfigError(f"train config: section {name!r}: {k} {v!r} does not follow from the other keys "
-                              f"(it is {getattr(obj, k)!r}; leave it out)")
-    return obj
+#: model keys that follow from ``inputs`` (:class:`Architecture`): accepted only if they agree
+_DERIVED_MODEL_KEYS = tuple(f.name for f in dataclasses.fields(Architecture) if not f.init)
 
 
-def config_from_dict(raw: dict | None) -> TrainConfig:
-    """Build and check a :class:`TrainConfig` from a parsed YAML mapping."""
+def config_from_dict(raw: dict | None, where: str = "train config") -> TrainConfig:
+    """Build and check a :class:`TrainConfig` from a parsed YAML mapping (errors name ``where`` and the key)."""
     raw = raw or {}
     if not isinstance(raw, dict):
-        raise ConfigError("train config: top level must be a mapping")
-    unknown = sorted(set(raw) - {"model", "dataset", "split", "optim", "target_frame"})
-    if unknown:
-        raise ConfigError(f"train config: unknown sections {unknown}")
-    cfg = TrainConfig(
-        model=_section(Architecture, raw.get("model"), "model"),
-        dataset=_section(DatasetConfig, raw.get("dataset"), "dataset"),
-        split=_section(SplitConfig, raw.get("split"), "split"),
-        optim=_section(OptimConfig, raw.get("optim"), "optim"),
-        target_frame=str(raw.get("target_frame", "camera")),
-    )
-    if cfg.target_frame not in ("camera", "world"):
-        raise ConfigError(f"train config: target_frame must be 'camera' or 'world', got {cfg.target_frame!r}")
-    if cfg.split.mode not in ("blocks", "recording"):
-        raise ConfigError(f"train config: split.mode must be 'blocks' or 'recording', got {cfg.split.mode!r}")
-    if cfg.optim.dtype not in ("float32", "float64"):
-        raise ConfigError(f"train config: optim.dtype must be float32 or float64, got {cfg.optim.dtype!r}")
-    if cfg.dataset.knot_spacing_s <= 0 or cfg.dataset.sample_rate_hz <= 0:
-        raise ConfigError("train config: knot_spacing_s and sample_rate_hz must be positive")
+        raise ConfigError(f"{where}: top level must be a mapping")
+    model = raw.get("model")
+    derived: dict[str, Any] = {}
+    if isinstance(model, dict):
+        derived = {k: model[k] for k in _DERIVED_MODEL_KEYS if k in model}
+        raw = {**raw, "model": {k: v for k, v in model.items() if k not in derived}}
+    cfg = config_from_mapping(TrainConfig, raw, where)
+    for k, v in derived.items():
+        have = getattr(cfg.model, k)
+        if v != have:
+            raise ConfigError(f"{where}.model.{k}: {v!r} does not follow from the other keys (it is {have!r}; leave it out)")
     return cfg
 
 
@@ -141,13 +147,4 @@ def load_config(path: str | os.PathLike | None) -> TrainConfig:
     """Read ``configs/train.yaml``-style YAML; ``None`` gives the defaults."""
     if path is None:
         return TrainConfig()
-    try:
-        raw = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read train config: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
-    try:
-        return config_from_dict(raw)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+    return config_from_dict(read_yaml_mapping(path, "train config"), f"{path}: train config")

@@ -1,10 +1,10 @@
 """Spring-model samples ``(D, xi_D, y)`` from motion-capture recordings (base + camera).
 
-A recording is a folder with ``base.tum`` and ``camera.tum`` (TUM, float
-seconds) or ``base.csv`` and ``camera.csv`` (EuRoC ground truth, ns), both
-``T_w_x`` in one gravity-aligned world frame (z up). Simulated recordings
-also hold ``truth.json`` (rig fingerprint, pattern, orientation) and
-``truth.npz`` (exact ``f_c``, ``alpha_c``, noise-free poses at the stamps).
+Recording folders are read by :func:`springgraph.recording.load_recording`
+(``base.tum`` + ``camera.tum`` or EuRoC CSV, both ``T_w_x`` in one
+gravity-aligned world frame, z up; simulated recordings also hold
+``truth.json`` and ``truth.npz`` with the exact ``f_c``, ``alpha_c`` and
+noise-free poses at the stamps).
 
 Per recording: fit an SO(3) x R^3 cubic spline to each stream
 (:func:`springgraph.spline.fit_pose_spline`), evaluate both at the camera
@@ -17,7 +17,7 @@ stamp, and build
     y_c  = [R_w_c^T (a_w_c - g_w); alpha_c]                       (seed normalisation, camera frame)
     y_w  = [a_w_c - g_w; R_w_c alpha_c]                           (direct variant, world frame)
 
-with ``g_w = [0, 0, -9.81]`` m/s^2, ``a_w_c`` the position spline's second
+with ``g_w = springgraph.constants.G_W`` m/s^2, ``a_w_c`` the position spline's second
 derivative and ``alpha_c`` the rotation spline's body angular acceleration.
 ``xi_D`` [rad/s; m/s] is :func:`springgraph.deformation.deformation_twist_np`
 of the two splines' poses, body angular velocities and world velocities (the
@@ -31,87 +31,34 @@ analytic pose and velocity), used only if the replay reproduces the stored
 noise-free ``T_w_b`` (to 1e-9 m / rad); otherwise ``xi_D_true`` is None.
 As ``D_true``, it pairs base and camera at the same stamp.
 
-Knot spacing (default 0.03 s, ``configs/train.yaml``): on the default coil
-rig (swing 1.5-2 Hz, torsion 2.5 Hz, axial 4.1 Hz, lateral-tilt 8.9-9.5 Hz,
-the last lightly damped, zeta ~5.5%) the spline must pass ~10 Hz. Measured
-on the default set (0.3 mm / 0.1 deg mocap noise at 360 Hz), mean label error
-against simulator truth [f x/y/z m/s^2; alpha x/y/z rad/s^2]: h = 0.04 s
-0.21/0.30/0.19, 5.4-8.4/1.0-1.2/7.7-10.7 (the 9 Hz modes attenuated: a
-systematic, D-correlated bias); h = 0.03 s 0.35-0.36/0.39/0.35-0.38,
-3.2-4.4/2.1/4.0-5.1 (more, but zero-mean, noise); h = 0.025 s noisier still.
-The deformation's own noise is ~0.27-0.28 mm RMS at 0.03 s; alpha_c changes
-by ~11-12 rad/s^2 per mm of lateral deflection on this rig (vs ~600 on the
-former stiff beam, configs/rig_beam.yaml, for which 0.04 s was chosen).
+Knot spacing (``configs/train.yaml``, default 0.03 s): the spline must pass the
+rig's fastest lightly damped modes (the default coil rig's lateral tilt,
+~9 Hz); a wider spacing attenuates them (a D-correlated label bias), a
+narrower one adds label noise.
 """
 
 from __future__ import annotations
 
-import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from springgraph.constants import gravity_w
 from springgraph.deformation import deformation_twist_np
-from springgraph.errors import FormatError, SpringgraphError
+from springgraph.errors import SpringgraphError
+from springgraph.kinematics import specific_force_c
 from springgraph.lie import inv_T
-from springgraph.trajectory import Trajectory
+from springgraph.motion import make_base_motion
+from springgraph.recording import Recording, load_recording
+from springgraph.spline import fit_pose_spline
 from springgraph.training.config import DatasetConfig
 from springgraph.training.samples import SampleSet
 
-G_W = np.array([0.0, 0.0, -9.81])
-_PAIRS = (("base.tum", "camera.tum"), ("base.csv", "camera.csv"), ("base.txt", "camera.txt"))
-
 
 class DatasetError(SpringgraphError):
-    """A recording folder cannot be turned into training samples."""
-
-
-@dataclass(frozen=True)
-class Recording:
-    """One recording: mocap ``base`` (``T_w_b``) and ``camera`` (``T_w_c``), optional simulator truth."""
-
-    name: str
-    path: str
-    base: Trajectory
-    camera: Trajectory
-    truth: dict | None = None
-    truth_arrays: dict | None = None
-
-    @property
-    def rig_fingerprint(self) -> str | None:
-        return None if self.truth is None else self.truth.get("rig_fingerprint")
-
-    @property
-    def info(self) -> dict:
-        t = self.truth or {}
-        return {k: t.get(k) for k in ("pattern", "orientation", "seed", "seconds", "intensity", "handheld", "rig_fingerprint")}
-
-
-def load_recording(path: str | os.PathLike, name: str | None = None) -> Recording:
-    """Read a recording folder (see the module docstring); :class:`DatasetError` if files are missing."""
-    from springgraph.formats import read_trajectory
-
-    folder = Path(path)
-    if not folder.is_dir():
-        raise DatasetError(f"{folder}: not a recording folder")
-    for b, c in _PAIRS:
-        if (folder / b).is_file() and (folder / c).is_file():
-            base, camera = read_trajectory(folder / b), read_trajectory(folder / c)
-            break
-    else:
-        raise DatasetError(f"{folder}: needs base.tum + camera.tum (or base.csv + camera.csv, EuRoC)")
-    truth = arrays = None
-    if (folder / "truth.json").is_file():
-        try:
-            truth = json.loads((folder / "truth.json").read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise FormatError(str(folder / "truth.json"), None, f"invalid JSON: {exc}") from None
-    if (folder / "truth.npz").is_file():
-        with np.load(folder / "truth.npz") as z:
-            arrays = {k: z[k] for k in z.files}
-    return Recording(name or folder.name, str(folder), base, camera, truth, arrays)
+    """A recording cannot be turned into training samples."""
 
 
 def spline_targets(base_spline, camera_spline, t: np.ndarray) -> dict[str, np.ndarray]:
@@ -121,8 +68,9 @@ def spline_targets(base_spline, camera_spline, t: np.ndarray) -> dict[str, np.nd
     R_w_c = sc.T_w_x[:, :3, :3]
     D = inv_T(sb.T_w_x) @ sc.T_w_x
     xi_D = deformation_twist_np(sb.T_w_x, sb.omega_x, sb.v_w, sc.T_w_x, sc.omega_x, sc.v_w)
-    a_minus_g = sc.a_w - G_W
-    f_c = np.einsum("nji,nj->ni", R_w_c, a_minus_g)
+    g_w = gravity_w()
+    f_c = specific_force_c(R_w_c, sc.a_w, g_w)
+    a_minus_g = sc.a_w - g_w
     alpha_w = np.einsum("nij,nj->ni", R_w_c, sc.alpha_x)
     return {
         "D": D,
@@ -148,8 +96,6 @@ def truth_deformation_rate(rec: Recording, j: np.ndarray) -> np.ndarray | None:
     if not all(k in motion for k in _MOTION_KEYS):
         return None
     try:
-        from springgraph.motion import make_base_motion
-
         base = make_base_motion(
             motion["pattern"], float(motion["seconds"]), int(motion["seed"]), motion["orientation"],
             float(motion["intensity"]), float(motion["handheld"]), preroll=float(motion["preroll_s"]),
@@ -165,8 +111,6 @@ def truth_deformation_rate(rec: Recording, j: np.ndarray) -> np.ndarray | None:
 
 def recording_samples(rec: Recording, cfg: DatasetConfig | None = None) -> SampleSet:
     """Samples of one recording (spline fits, differentiation, trimming; module docstring)."""
-    from springgraph.spline import fit_pose_spline
-
     cfg = cfg or DatasetConfig()
     h = cfg.knot_spacing_s
     kw = {"huber": cfg.huber, "max_nfev": cfg.fit_max_nfev}
@@ -229,8 +173,6 @@ def build_dataset(
     names = _unique_names(paths)
     it = zip(paths, names)
     if progress:
-        from tqdm.auto import tqdm
-
         it = tqdm(list(it), desc="splines", unit="rec")
     recs, sets = [], []
     for p, n in it:

@@ -1,6 +1,6 @@
 """Regenerate the default DFN training set: 16 simulated recordings of the default rig.
 
-    python -m springgraph.training.default_data --out /tmp/dfn_set          # ~1.5 min, ~120 MB
+    python -m springgraph.training.default_data --out /tmp/dfn_set          # ~120 MB
     springgraph train /tmp/dfn_set/rec_* --out springgraph/data/dfn_default.pt \\
         --metrics springgraph/data/dfn_default_metrics.json \\
         --config configs/train.yaml --seed 0 --compare-direct
@@ -19,6 +19,11 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate, write_simulation
 
 PATTERNS = ("A", "B", "C", "D")
 ORIENTATIONS = ("upright", "side", "inverted")
@@ -63,16 +68,9 @@ def default_specs(n: int = N_RECORDINGS) -> list[RecordingSpec]:
 def generate(out_dir: str | os.PathLike, rig_path: str | os.PathLike | None = None, n: int = N_RECORDINGS,
              progress: bool = False) -> list[Path]:
     """Simulate and write the default set into ``out_dir/<name>/``; returns the recording folders."""
-    from springgraph.rig import load_rig
-    from springgraph.simulator import simulate, write_simulation
-
     rig = load_rig(rig_path)
     specs = default_specs(n)
-    it = specs
-    if progress:
-        from tqdm.auto import tqdm
-
-        it = tqdm(specs, desc="simulate", unit="rec")
+    it = tqdm(specs, desc="simulate", unit="rec") if progress else specs
     paths = []
     for s in it:
         res = simulate(rig, s.pattern, s.seconds, s.seed, s.orientation, s.intensity, s.handheld,

@@ -29,18 +29,22 @@ de-standardised with stored statistics into physical units:
 ``forward(D, xi_D=None)`` is a pure function of its inputs (no in-place ops,
 no ``.item()``), so ``torch.func.vmap(torch.func.jacrev(model, argnums=(0, 1)))``
 gives ``dN/dD`` and ``dN/dxi_D``; it runs in the module's dtype
-(``model.double()`` for float64).
+(``model.double()`` for float64). :class:`DeformationForceNet` implements the
+:class:`springgraph.models.protocol.SpringModel` protocol (docs/architecture.md).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from enum import Enum
+from dataclasses import dataclass, field
+from enum import Enum, StrEnum
 
 import numpy as np
 import torch
 from torch import nn
 
+from springgraph.config import config_to_mapping
+from springgraph.constants import G_W
+from springgraph.lie import make_T
 from springgraph.lie_torch import rotation_6d
 
 N_FEATURES = 9  # features of D
@@ -48,17 +52,16 @@ N_RATE_FEATURES = 6  # xi_D [rad/s; m/s]
 N_OUTPUTS = 6
 INPUT_REPRESENTATION = "translation_m+rotation_6d"
 RATE_REPRESENTATION = "translation_m+rotation_6d+deformation_twist"
-GRAVITY_W = (0.0, 0.0, -9.81)
 
 
-class TargetFrame(str, Enum):
-    """Frame of the regression target (DESIGN.md section 5)."""
+class TargetFrame(StrEnum):
+    """Frame of the regression target (module docstring)."""
 
     CAMERA = "camera"  # normalised: [f_c; alpha_c]
     WORLD = "world"  # direct: [a_w - g_w; alpha_w]
 
 
-class Activation(str, Enum):
+class Activation(StrEnum):
     """Smooth activations only: the estimator differentiates the network."""
 
     SILU = "silu"
@@ -75,7 +78,7 @@ _ACTIVATIONS = {
 }
 
 
-class Inputs(str, Enum):
+class Inputs(StrEnum):
     """What the network is fed (module docstring)."""
 
     D = "D"  # deformation only: 9 features
@@ -84,6 +87,14 @@ class Inputs(str, Enum):
 
 _N_IN = {Inputs.D: N_FEATURES, Inputs.D_RATE: N_FEATURES + N_RATE_FEATURES}
 _REPRESENTATION = {Inputs.D: INPUT_REPRESENTATION, Inputs.D_RATE: RATE_REPRESENTATION}
+
+
+def enum_member(kind: type[Enum], value: object, what: str) -> Enum:
+    """``kind(value)``; ``ValueError`` naming ``what`` and the allowed values otherwise."""
+    try:
+        return kind(value)
+    except ValueError:
+        raise ValueError(f"{what} must be one of {[m.value for m in kind]}, got {value!r}") from None
 
 
 @dataclass(frozen=True)
@@ -96,29 +107,26 @@ class Architecture:
 
     hidden: int = 128
     depth: int = 3
-    activation: str = Activation.SILU.value
+    activation: Activation = Activation.SILU
     n_out: int = N_OUTPUTS
-    inputs: str = Inputs.D.value
+    inputs: Inputs = Inputs.D
     n_in: int = field(init=False)
     input_representation: str = field(init=False)
 
     def __post_init__(self) -> None:
-        try:
-            kind = Inputs(self.inputs)
-        except ValueError:
-            raise ValueError(
-                f"inputs must be one of {[i.value for i in Inputs]}, got {self.inputs!r}"
-            ) from None
-        object.__setattr__(self, "inputs", kind.value)
+        kind = enum_member(Inputs, self.inputs, "inputs")
+        object.__setattr__(self, "activation", enum_member(Activation, self.activation, "activation"))
+        object.__setattr__(self, "inputs", kind)
         object.__setattr__(self, "n_in", _N_IN[kind])
         object.__setattr__(self, "input_representation", _REPRESENTATION[kind])
 
     @property
     def uses_deformation_rate(self) -> bool:
-        return self.inputs == Inputs.D_RATE.value
+        return self.inputs is Inputs.D_RATE
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """Plain-data mapping (``Enum`` fields as their values), as stored in model files."""
+        return config_to_mapping(self)
 
 
 def deformation_features(D: torch.Tensor) -> torch.Tensor:
@@ -165,12 +173,13 @@ def input_features_np(D: np.ndarray, xi_D: np.ndarray | None, inputs: str) -> np
     return np.concatenate([f, xi_D], -1)
 
 
-class SpringModel(nn.Module):
+class DeformationForceNet(nn.Module):
     """DFN ``N(D)`` or ``N(D, xi_D)``: standardise features, MLP, de-standardise outputs.
 
-    Attributes besides the weights: ``architecture``, ``target_frame``,
-    ``gravity_w`` (m/s^2), ``meta`` (free dict: rig fingerprint, recordings,
-    metrics; filled by training / loading).
+    A :class:`springgraph.models.protocol.SpringModel`. Attributes besides the
+    weights: ``architecture``, ``target_frame``, ``gravity_w`` (m/s^2, world
+    frame, the gravity its targets were defined with), ``meta`` (free dict: rig
+    fingerprint, recordings, metrics; filled by training / loading).
     """
 
     def __init__(
@@ -180,13 +189,13 @@ class SpringModel(nn.Module):
         input_std: np.ndarray | torch.Tensor | None = None,
         output_mean: np.ndarray | torch.Tensor | None = None,
         output_std: np.ndarray | torch.Tensor | None = None,
-        target_frame: str = TargetFrame.CAMERA.value,
-        gravity_w: tuple[float, float, float] = GRAVITY_W,
+        target_frame: TargetFrame | str = TargetFrame.CAMERA,
+        gravity_w: tuple[float, float, float] = G_W,
     ) -> None:
         super().__init__()
         arch = architecture or Architecture()
         self.architecture = arch
-        self.target_frame = TargetFrame(target_frame).value
+        self.target_frame = TargetFrame(target_frame)
         self.gravity_w = tuple(float(g) for g in gravity_w)
         self.meta: dict = {}
         act = _ACTIVATIONS[Activation(arch.activation)]
@@ -210,10 +219,16 @@ class SpringModel(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
+        """Floating dtype of the weights and buffers (inputs are cast to it)."""
         return self.input_mean.dtype
 
     @property
-    def inputs(self) -> str:
+    def gravity(self) -> float:
+        """Gravity magnitude (m/s^2) of the targets: ``|gravity_w|`` (the model file's metadata)."""
+        return float(np.linalg.norm(self.gravity_w))
+
+    @property
+    def inputs(self) -> Inputs:
         """``"D"`` or ``"D+rate"`` (module docstring)."""
         return self.architecture.inputs
 
@@ -221,6 +236,19 @@ class SpringModel(nn.Module):
     def uses_deformation_rate(self) -> bool:
         """True if the model takes ``xi_D`` (``inputs == "D+rate"``): call ``model(D, xi_D)``."""
         return self.architecture.uses_deformation_rate
+
+    def nominal_deflection(self) -> np.ndarray:
+        """The deformation ``D`` (4, 4) at the mean training input.
+
+        ``p_b_c`` is the mean translation feature; ``R_b_c`` the Gram-Schmidt
+        orthonormalisation of the mean 6-D rotation features.
+        """
+        m = self.input_mean.detach().cpu().numpy().astype(float).reshape(-1)[:N_FEATURES]
+        a, b = m[3:6], m[6:9]
+        x = a / np.linalg.norm(a)
+        y = b - x * (x @ b)
+        y /= np.linalg.norm(y)
+        return make_T(np.stack([x, y, np.cross(x, y)], 1), m[:3])
 
     def forward_normalised(self, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
         """Standardised output (what the loss sees), (..., 6)."""
@@ -265,7 +293,7 @@ class SpringModel(nn.Module):
         normalised one: both in the camera frame, using the true ``R_w_c``.
         """
         y = np.asarray(y, dtype=np.float64)
-        if self.target_frame == TargetFrame.CAMERA.value:
+        if self.target_frame is TargetFrame.CAMERA:
             return y
         return world_to_camera(y, R_w_c)
 

@@ -8,7 +8,7 @@ Layout (``FORMAT_VERSION`` 2)::
                      inputs "D" (n_in 9) or "D+rate" (n_in 15: D's features, then
                      xi_D = vee(D^-1 dD/dt) [rad/s; m/s], springgraph.deformation)
     target_frame     "camera" (normalised [f_c; alpha_c]) or "world" (direct)
-    gravity_w        [0, 0, -9.81]  (m/s^2, world frame, z up)
+    gravity_w        [0, 0, -9.81] (springgraph.constants.G_W; m/s^2, world frame, z up)
     units            {input: ..., output: [...]} (strings)
     weights          {name: tensor} of the MLP
     normalisation    {input_mean (n_in,), input_std (n_in,), output_mean (6,), output_std (6,)}
@@ -25,12 +25,14 @@ loads without unpickling code.
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import io
 import json
 import math
 import os
 import zipfile
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +40,9 @@ import numpy as np
 import torch
 
 from springgraph.atomic import atomic_output_file
+from springgraph.constants import G_W
 from springgraph.errors import ModelFileError
-from springgraph.training.model import GRAVITY_W, Architecture, SpringModel, TargetFrame
+from springgraph.training.model import Architecture, DeformationForceNet, TargetFrame
 
 FORMAT = "springgraph-dfn"
 FORMAT_VERSION = 2
@@ -53,11 +56,14 @@ UNITS_RATE = {
     "output": UNITS["output"],
 }
 _DERIVED = ("n_in", "input_representation")  # follow from architecture.inputs
+DEFAULT_MODEL_FILE = "data/dfn_default.pt"  # inside the springgraph package
 _REQUIRED = ("format", "format_version", "architecture", "target_frame", "gravity_w", "weights", "normalisation", "checksum")
 
 
 def _plain(x: Any) -> Any:
     """Convert numpy scalars/arrays and tuples into weights_only-loadable plain values."""
+    if isinstance(x, enum.Enum):
+        return _plain(x.value)
     if isinstance(x, dict):
         return {str(k): _plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -89,19 +95,19 @@ def content_checksum(content: dict) -> str:
     return h.hexdigest()
 
 
-def model_to_dict(model: SpringModel) -> dict:
+def model_to_dict(model: DeformationForceNet) -> dict:
     """The file content of ``model`` (weights as they are, dtype kept)."""
     meta = model.meta
     content = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "architecture": model.architecture.to_dict(),
-        "target_frame": model.target_frame,
+        "target_frame": model.target_frame.value,
         "gravity_w": list(model.gravity_w),
         "units": dict(UNITS_RATE if model.uses_deformation_rate else UNITS),
         "weights": {k: v.detach().cpu().clone() for k, v in model.mlp.state_dict().items()},
         "normalisation": {
-            k: getattr(model, k).detach().cpu().clone()
+            k: model.get_buffer(k).detach().cpu().clone()
             for k in ("input_mean", "input_std", "output_mean", "output_std")
         },
         "rig": _plain(meta.get("rig", {"fingerprint": None})),
@@ -113,7 +119,7 @@ def model_to_dict(model: SpringModel) -> dict:
     return content
 
 
-def save_model(model: SpringModel, path: str | os.PathLike) -> Path:
+def save_model(model: DeformationForceNet, path: str | os.PathLike) -> Path:
     """Write ``model`` to ``path`` atomically; returns the path."""
     content = model_to_dict(model)
     with atomic_output_file(path) as tmp:
@@ -139,12 +145,12 @@ def _architecture(raw: Any, version: int) -> Architecture:
     arch = Architecture(**raw)
     for k, v in derived.items():
         if v != getattr(arch, k):
-            raise ValueError(f"architecture {k} {v!r} does not match inputs {arch.inputs!r} (needs {getattr(arch, k)!r})")
+            raise ValueError(f"architecture {k} {v!r} does not match inputs {arch.inputs.value!r} (needs {getattr(arch, k)!r})")
     return arch
 
 
-def model_from_dict(content: Any, source: str = "<dict>") -> SpringModel:
-    """Rebuild a :class:`SpringModel` from a file dict, checking every field."""
+def model_from_dict(content: Any, source: str = "<dict>") -> DeformationForceNet:
+    """Rebuild a :class:`DeformationForceNet` from a file dict, checking every field."""
     if not isinstance(content, dict):
         raise _fail(source, f"not a springgraph DFN file (top level is {type(content).__name__}, not dict)")
     if content.get("format") != FORMAT:
@@ -159,14 +165,14 @@ def model_from_dict(content: Any, source: str = "<dict>") -> SpringModel:
         arch = _architecture(content["architecture"], version)
         if arch.hidden < 1 or arch.depth < 0 or arch.n_in < 1 or arch.n_out < 1:
             raise ValueError("non-positive sizes")
-        target = TargetFrame(content["target_frame"]).value
-        model = SpringModel(arch, target_frame=target, gravity_w=tuple(content["gravity_w"]))
+        target = TargetFrame(content["target_frame"])
+        model = DeformationForceNet(arch, target_frame=target, gravity_w=tuple(content["gravity_w"]))
     except (TypeError, ValueError) as exc:
         raise _fail(source, f"invalid architecture or metadata: {exc}") from None
     if len(model.gravity_w) != 3 or not all(math.isfinite(g) for g in model.gravity_w):
         raise _fail(source, f"invalid gravity_w {content['gravity_w']!r}")
-    if not np.allclose(model.gravity_w, GRAVITY_W, atol=0.05):
-        raise _fail(source, f"model trained with gravity {model.gravity_w}, springgraph uses {GRAVITY_W}")
+    if not np.allclose(model.gravity_w, G_W, atol=0.05):
+        raise _fail(source, f"model trained with gravity {model.gravity_w}, springgraph uses {G_W}")
 
     weights = content["weights"]
     norm = content["normalisation"]
@@ -200,7 +206,7 @@ def model_from_dict(content: Any, source: str = "<dict>") -> SpringModel:
     model.mlp.load_state_dict(weights)
     with torch.no_grad():
         for name in ("input_mean", "input_std", "output_mean", "output_std"):
-            getattr(model, name).copy_(norm[name])
+            model.get_buffer(name).copy_(norm[name])
     model.meta = {
         "rig": content.get("rig") or {"fingerprint": None},
         "recordings": content.get("recordings") or [],
@@ -216,7 +222,7 @@ def load_model(
     path: str | os.PathLike,
     expected_rig_fingerprint: str | None = None,
     dtype: torch.dtype | None = None,
-) -> SpringModel:
+) -> DeformationForceNet:
     """Load a DFN file written by :func:`save_model`.
 
     ``expected_rig_fingerprint`` (``Rig.fingerprint()``): refuse a model trained
@@ -249,3 +255,15 @@ def load_model(
     if dtype is not None:
         model = model.to(dtype)
     return model
+
+
+def default_model_path() -> Path:
+    """Path of the shipped default-rig DFN (``springgraph/data/dfn_default.pt``)."""
+    return Path(resources.files("springgraph")) / DEFAULT_MODEL_FILE
+
+
+def load_default_model(
+    expected_rig_fingerprint: str | None = None, dtype: torch.dtype | None = None
+) -> DeformationForceNet:
+    """Load the shipped default-rig DFN (see :func:`load_model`)."""
+    return load_model(default_model_path(), expected_rig_fingerprint, dtype)

@@ -6,33 +6,31 @@ import json
 import os
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-
-from dataclasses import replace
 
 import numpy as np
 import torch
 
 from springgraph.atomic import atomic_output_file
-from springgraph.training.config import TrainConfig
+from springgraph.training.config import SplitMode, TrainConfig
 from springgraph.training.dataset import build_dataset, rig_fingerprint_of
-from springgraph.training.model import SpringModel
+from springgraph.training.model import DeformationForceNet, TargetFrame
 from springgraph.training.model_file import FORMAT_VERSION, save_model
 from springgraph.training.samples import SampleSet, Split, split_blocks, split_recordings
 from springgraph.training.train import constant_error_table, error_table, train_model
 
 METRICS_FORMAT = "springgraph-dfn-metrics/1"
-VARIANT_NAMES = {"camera": "normalised", "world": "direct"}
+VARIANT_NAMES = {TargetFrame.CAMERA: "normalised", TargetFrame.WORLD: "direct"}
 
 
 @dataclass
 class TrainReport:
     """What :func:`train_from_recordings` produced."""
 
-    model: SpringModel
+    model: DeformationForceNet
     metrics: dict
-    models: dict[str, SpringModel] = field(default_factory=dict)
+    models: dict[TargetFrame, DeformationForceNet] = field(default_factory=dict)
     model_path: Path | None = None
     metrics_path: Path | None = None
 
@@ -40,12 +38,12 @@ class TrainReport:
 def make_split(samples: SampleSet, cfg: TrainConfig, seed: int) -> Split:
     """The configured split (``blocks`` or ``recording``)."""
     s = cfg.split
-    if s.mode == "recording":
+    if s.mode is SplitMode.RECORDING:
         return split_recordings(samples, val_fraction=s.val_fraction, test_fraction=s.test_fraction, seed=seed)
     return split_blocks(samples, s.block_s, s.val_fraction, s.test_fraction, s.guard_s, seed=seed)
 
 
-def evaluate_variant(model: SpringModel, train: SampleSet, test: SampleSet) -> dict:
+def evaluate_variant(model: DeformationForceNet, train: SampleSet, test: SampleSet) -> dict:
     """Test errors of ``model`` (camera frame) against spline targets and, where present, simulator truth.
 
     ``targets``: against the test split's spline-derived targets (the real-data protocol);
@@ -78,26 +76,26 @@ def train_on_samples(
     cfg: TrainConfig,
     seed: int = 0,
     progress: bool = False,
-    variants: tuple[str, ...] = ("camera",),
+    variants: tuple[TargetFrame, ...] = (TargetFrame.CAMERA,),
     split: Split | None = None,
-) -> tuple[dict[str, SpringModel], dict]:
+) -> tuple[dict[TargetFrame, DeformationForceNet], dict]:
     """Split, train one model per target frame in ``variants`` and evaluate; returns (models, metrics)."""
     split = split or make_split(samples, cfg, seed)
     train, val, test = samples.subset(split.train), samples.subset(split.val), samples.subset(split.test)
-    models: dict[str, SpringModel] = {}
+    models: dict[TargetFrame, DeformationForceNet] = {}
     metrics: dict = {
         "format": METRICS_FORMAT,
         "units": {"linear": "m/s^2", "angular": "rad/s^2", "frame": "camera", "errors": "absolute, per axis"},
         "split": {**split.description, "n_train": len(train), "n_val": len(val), "n_test": len(test)},
         "variants": {},
     }
-    for frame in variants:
+    for frame in map(TargetFrame, variants):
         res = train_model(train, val, cfg.model, cfg.optim, frame, seed=seed, progress=progress)
         name = VARIANT_NAMES[frame]
         models[frame] = res.model
         metrics["variants"][name] = {
-            "target_frame": frame,
-            "inputs": res.model.inputs,
+            "target_frame": frame.value,
+            "inputs": res.model.inputs.value,
             "test": evaluate_variant(res.model, train, test),
             "training": {
                 "time_s": res.time_s,
@@ -132,7 +130,8 @@ def train_from_recordings(
     samples, recs = build_dataset(rec_dirs, cfg.dataset, progress=progress)
     t_data = time.perf_counter() - t0
     fp = rig_fingerprint or rig_fingerprint_of(recs)
-    variants = (cfg.target_frame,) + (("world",) if compare_direct and cfg.target_frame == "camera" else ())
+    direct = compare_direct and cfg.target_frame is TargetFrame.CAMERA
+    variants = (cfg.target_frame,) + ((TargetFrame.WORLD,) if direct else ())
     models, metrics = train_on_samples(samples, cfg, seed, progress, variants)
     model = models[cfg.target_frame]
     metrics.update(

@@ -1,6 +1,6 @@
 """Training loop of the DFN on sample arrays, and error statistics in the seed's table layout.
 
-``train_model`` fits a :class:`SpringModel` on a training :class:`SampleSet`
+``train_model`` fits a :class:`DeformationForceNet` on a training :class:`SampleSet`
 (MSE in standardised output space, Adam, plateau learning-rate decay, early
 stopping on the validation loss, best weights restored, seeded).
 ``error_table`` gives per-axis mean/median/std of absolute errors in the
@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
-from springgraph.training.config import OptimConfig
-from springgraph.training.model import Architecture, SpringModel, input_features_np
+from springgraph.training.config import OptimConfig, WeightDtype
+from springgraph.training.model import Architecture, DeformationForceNet, TargetFrame, input_features_np
 from springgraph.training.samples import SampleSet
 
 AXES = ("x", "y", "z")
@@ -29,7 +30,7 @@ AXES = ("x", "y", "z")
 class TrainResult:
     """The trained model (best validation epoch) and the loss history."""
 
-    model: SpringModel
+    model: DeformationForceNet
     history: list[dict] = field(default_factory=list)
     best_epoch: int = 0
     best_val_loss: float = float("inf")
@@ -50,13 +51,13 @@ def sample_features(samples: SampleSet, architecture: Architecture) -> np.ndarra
 
 
 def build_model(
-    train: SampleSet, architecture: Architecture, target_frame: str, dtype: torch.dtype, seed: int
-) -> SpringModel:
+    train: SampleSet, architecture: Architecture, target_frame: TargetFrame | str, dtype: torch.dtype, seed: int
+) -> DeformationForceNet:
     """A fresh model with normalisation statistics of ``train`` (seeded initialisation)."""
     torch.manual_seed(seed)
     feats = sample_features(train, architecture)
     y = train.targets(target_frame)
-    model = SpringModel(
+    model = DeformationForceNet(
         architecture,
         input_mean=feats.mean(0),
         input_std=_std(feats, 1e-6),
@@ -72,7 +73,7 @@ def train_model(
     val: SampleSet,
     architecture: Architecture | None = None,
     optim: OptimConfig | None = None,
-    target_frame: str = "camera",
+    target_frame: TargetFrame | str = TargetFrame.CAMERA,
     seed: int = 0,
     progress: bool = False,
 ) -> TrainResult:
@@ -80,7 +81,7 @@ def train_model(
     architecture = architecture or Architecture()
     optim = optim or OptimConfig()
     torch.set_num_threads(max(1, int(optim.threads)))
-    dtype = torch.float64 if optim.dtype == "float64" else torch.float32
+    dtype = torch.float64 if optim.dtype is WeightDtype.FLOAT64 else torch.float32
     model = build_model(train, architecture, target_frame, dtype, seed)
 
     def _arrays(s: SampleSet) -> tuple[torch.Tensor, torch.Tensor]:
@@ -103,8 +104,6 @@ def train_model(
     t_start = time.perf_counter()
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=optim.max_epochs, desc="train DFN", unit="epoch", leave=True)
     n = len(X_tr)
     bs = max(1, min(int(optim.batch_size), n))
@@ -153,7 +152,7 @@ def train_model(
     return result
 
 
-def predict_camera_frame(model: SpringModel, samples: SampleSet, batch: int = 65536) -> np.ndarray:
+def predict_camera_frame(model: DeformationForceNet, samples: SampleSet, batch: int = 65536) -> np.ndarray:
     """Predictions as ``[f_c; alpha_c]`` (N, 6); world-frame models rotated with the true ``R_w_c``.
 
     ``"D+rate"`` models get ``samples.xi_D`` (``ValueError`` if it is None).
@@ -186,7 +185,7 @@ def axis_stats(err_abs: np.ndarray) -> dict:
     return out
 
 
-def error_table(model: SpringModel, samples: SampleSet, against: str = "targets") -> dict:
+def error_table(model: DeformationForceNet, samples: SampleSet, against: str = "targets") -> dict:
     """Per-axis absolute-error statistics of ``model`` on ``samples`` in the camera frame.
 
     ``against="targets"``: the spline-derived targets ``y_c`` (what real data

@@ -3,37 +3,51 @@
 from __future__ import annotations
 
 import argparse
+import csv
+import io
 import json
 
-HELP = "run benchmarks (simulation protocol, timing)"
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from springgraph.atomic import atomic_output_dir
+from springgraph.bench_sim import NOISE_LEVELS, OUTLIER_LEVELS, SEED_TABLE, parse_bases, run_case, timing_case
+from springgraph.estimator import SolveConfig
+from springgraph.rig import load_rig
+from springgraph.models.exact import ExactSpringModel
+from springgraph.training import load_model
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="bench", required=True)
     s = sub.add_parser("sim", help="simulation protocol: noise {0,3,5,10}%%, outliers {1,3,5}%% at 3%% noise")
-    s.add_argument("--rig", default=None, help="rig YAML (default: the shipped configs/rig.yaml)")
+    s.add_argument("--rig", default=None, help="rig YAML (default: the shipped rig.yaml)")
     s.add_argument("--seeds", type=int, default=6)
     s.add_argument("--seconds", type=float, default=30.0)
     s.add_argument("--quick", action="store_true", help="2 seeds, 10 s, rows 0%% and 3%% noise and 5%% outliers")
     s.add_argument("--config", help="solve.yaml")
     s.add_argument("--out", default="bench_sim", help="folder for table.md, rows.csv, rows.json")
     s.add_argument("--handheld", type=float, default=0.0,
-                   help="footfall excitation knob of the simulated base (default 0: smooth; see README for why)")
+                   help="footfall excitation knob of the simulated base (default 0: smooth; see README for why); "
+                        "ignored with --base")
+    s.add_argument("--base", nargs="+", default=None, metavar="smooth|handheld|FILE",
+                   help="base kinds, each its own rows: smooth (handheld 0), handheld (1), or a recorded TUM/EuRoC "
+                        "trajectory replayed in windows of --seconds at seeded starts (docs/real_base.md; the TUM "
+                        "RGB-D windows in tests/data: Sturm et al., IROS 2012, CC BY 4.0)")
     s.add_argument("--model", default="exact", metavar="exact|MODEL.pt",
                    help="spring model: the rig's analytic model (default) or a DFN file")
     s.add_argument("--undamped", action="store_true", help="switch the rig's damping off (the analytic model is then D-only)")
     t = sub.add_parser("timing", help="solve time vs sequence length")
-    t.add_argument("--rig", default=None, help="rig YAML (default: the shipped configs/rig.yaml)")
+    t.add_argument("--rig", default=None, help="rig YAML (default: the shipped rig.yaml)")
     t.add_argument("--lengths", default="10,30,90", help="seconds, comma separated")
     t.add_argument("--config", help="solve.yaml")
     t.add_argument("--out", default="bench_timing")
 
 
-def _table(rows, seeds, seconds, setting: str = "") -> str:
-    import numpy as np
-
-    from springgraph.bench_sim import SEED_TABLE
-
+def _table(rows, seeds, seconds, setting: str = "", bases: list[str] | None = None) -> str:
+    if bases is not None:
+        return _base_table(rows, seeds, seconds, setting, bases)
     lines = [
         f"springgraph bench sim: pattern C ({setting}), {seconds:g} s, VO 30 Hz from camera truth with a random "
         f"Sim(3), {seeds} seeds per row.",
@@ -65,32 +79,85 @@ def _table(rows, seeds, seconds, setting: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def _base_table(rows, seeds, seconds, setting: str, bases: list[str]) -> str:
+    """:func:`_table` with a base column: ``bases[i]`` names the base kind of ``rows[i]``."""
+    lines = [
+        f"springgraph bench sim: bases {', '.join(dict.fromkeys(bases))} ({setting}), {seconds:g} s, VO 30 Hz from "
+        f"camera truth with a random Sim(3), {seeds} seeds per row (pattern C for the simulated bases).",
+        "Noise unit: level p = per-axis Gaussian noise whose RMS norm is p% of the RMS spring swing "
+        "(rotation and translation separately). Outliers: random poses.",
+        "",
+        "| base | noise % | outliers % | APE mean / median / std [m] (seed) | err_s mean (seed) "
+        "| err_G mean [deg] (seed) | 3-sigma coverage s / G | median rel. sigma_s | median sigma_G [deg] | s/solve |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    cov_all = []
+    for b in dict.fromkeys(bases):
+        mine = [r for r, rb in zip(rows, bases) if rb == b]
+        for k in sorted({(r.noise_pct, r.outlier_pct) for r in mine}, key=lambda k: (k[1], k[0])):
+            rr = [r for r in mine if (r.noise_pct, r.outlier_pct) == k]
+            a = np.array([r.ape_m for r in rr])
+            cov_all += [r.covered_s and r.covered_G for r in rr]
+            sd = SEED_TABLE.get(k, (np.nan, np.nan, np.nan))
+            lines.append(
+                f"| {b} | {k[0]:g} | {k[1]:g} | {a.mean():.3f} / {np.median(a):.3f} / {a.std():.3f} ({sd[0]:.3f}) | "
+                f"{np.mean([r.err_s for r in rr]):.4f} ({sd[1]:.3f}) | {np.mean([r.err_G_deg for r in rr]):.2f} "
+                f"({sd[2]:.2f}) | {np.mean([r.covered_s for r in rr]):.0%} / {np.mean([r.covered_G for r in rr]):.0%} | "
+                f"{np.median([r.scale_rel_sigma for r in rr]):.3g} | {np.median([r.gravity_sigma_deg for r in rr]):.3g} | "
+                f"{np.mean([r.seconds for r in rr]):.1f} |")
+    lines.append("")
+    lines.append(f"Overall 3-sigma coverage (scale and gravity both): {np.mean(cov_all):.0%} of {len(cov_all)} runs.")
+    return "\n".join(lines) + "\n"
+
+
+def _run_sim_bases(args: argparse.Namespace, rig, model, model_name: str, cfg, seeds: int, seconds: float,
+                   cases: list) -> int:
+    """``bench sim --base ...``: the protocol once per base kind; the table names each row's base."""
+    kinds = parse_bases(args.base)
+    effects = {"damping": 0.0} if args.undamped else None
+    rows, details, labels, windows = [], [], [], []
+    motions = {(b.label, seed): b.motion(seconds, seed) for b in kinds for seed in range(1, seeds + 1)}
+    for (b, seed), m in motions.items():
+        if m is not None:
+            windows.append(f"{b} seed {seed}: [{m.info['window_s'][0]:g}, {m.info['window_s'][1]:g}] s")
+    for kind in kinds:
+        for (p, o) in tqdm(cases, desc=f"bench sim {kind.label}"):
+            for seed in range(1, seeds + 1):
+                m = motions[(kind.label, seed)]
+                row, det = run_case(rig, model, p, o, seed, seconds, cfg, handheld=kind.handheld, effects=effects,
+                                    base_motion=m)
+                rows.append(row)
+                labels.append(kind.label)
+                details.append(dict(base=kind.label, base_motion=None if m is None else m.info, row=row.to_dict(), **det))
+    setting = f"{'undamped' if args.undamped else 'damped'} rig {rig.name}, spring model {model_name}"
+    table = _table(rows, seeds, seconds, setting, labels)
+    if windows:
+        table += "\nRecorded windows (s after the file's first stamp; first-pose mount): " + "; ".join(windows) + ".\n"
+        cites = sorted({k.source["citation"] for k in kinds if k.source.get("citation")})
+        table += "".join(f"Recording source: {c}.\n" for c in cites)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["base", *rows[0].to_dict()])
+    w.writeheader()
+    for lab, r in zip(labels, rows):
+        w.writerow({"base": lab, **r.to_dict()})
+    with atomic_output_dir(args.out) as stage:
+        (stage / "table.md").write_text(table, encoding="utf-8")
+        (stage / "rows.csv").write_text(buf.getvalue(), encoding="utf-8")
+        (stage / "rows.json").write_text(json.dumps(details, indent=1, default=float) + "\n", encoding="utf-8")
+    print(table)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    import csv
-    import io
-
-    import torch
-    from tqdm import tqdm
-
-    from springgraph.atomic import atomic_output_dir
-    from springgraph.bench_sim import NOISE_LEVELS, OUTLIER_LEVELS, run_case
-    from springgraph.estimator import SolveConfig
-    from springgraph.rig import load_rig
-    from springgraph.spring_model import ExactSpringModel
-
     torch.set_num_threads(1)
     rig = load_rig(args.rig)
     model_name = getattr(args, "model", "exact")
     if model_name == "exact":  # the rig's analytic model, with its damping unless the sims are undamped
         model = ExactSpringModel(rig, damping=not getattr(args, "undamped", False))
     else:
-        from springgraph.training import load_model
-
         model = load_model(model_name, expected_rig_fingerprint=rig.fingerprint(), dtype=torch.float64)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     if args.bench == "timing":
-        from springgraph.bench_sim import timing_case
-
         out = [timing_case(rig, model, float(x), cfg) for x in tqdm(args.lengths.split(","), desc="bench timing")]
         lines = ["| length [s] | VO poses | base knots | factors | total [s] | camera fit | init | LM | iterations "
                  "| per linearisation [s] | per LM iteration [s] |", "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -110,6 +177,8 @@ def run(args: argparse.Namespace) -> int:
         if args.quick:
             seeds, seconds = min(seeds, 2), min(seconds, 10.0)
             cases = [(0.0, 0.0), (3.0, 0.0), (3.0, 5.0)]
+        if args.base is not None:
+            return _run_sim_bases(args, rig, model, model_name, cfg, seeds, seconds, cases)
         rows, details = [], []
         for (p, o) in tqdm(cases, desc="bench sim"):
             for seed in range(1, seeds + 1):

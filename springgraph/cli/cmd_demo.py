@@ -4,26 +4,22 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "simulate a rig, render a short clip, run VO and solve it with the shipped model"
+from springgraph.demo import DemoSettings, run_demo
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from springgraph.demo import DemoSettings
-
     d = DemoSettings()
     parser.add_argument("--out", default="springgraph_demo", metavar="DIR", help="output folder (default %(default)s)")
     parser.add_argument("--seed", type=int, default=d.seed, help="simulation and render seed (default %(default)s)")
     parser.add_argument("--pattern", default=d.pattern, choices=list("ABCD"), help="base motion pattern")
     parser.add_argument("--seconds", type=float, default=d.seconds, help="clip length [s] (default %(default)s)")
     parser.add_argument("--vo", default=d.vo_method, choices=["colmap", "klt"], help="VO method (default %(default)s)")
-    parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default configs/rig.yaml)")
+    parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default: the shipped rig.yaml)")
     parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
-    from springgraph.demo import DemoSettings, run_demo
-
     settings = DemoSettings(pattern=args.pattern, seconds=args.seconds, seed=args.seed, vo_method=args.vo)
     report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.no_progress)
     m, r = report.metrics, report.result

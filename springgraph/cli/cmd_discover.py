@@ -1,4 +1,4 @@
-"""``springgraph discover``: find the physical effects a rig model is missing (DESIGN.md section 9).
+"""``springgraph discover``: find the physical effects a rig model is missing.
 
 Thin wrapper over :func:`springgraph.discovery.workflow.discover` and
 :func:`springgraph.discovery.report.write_report`.
@@ -9,7 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-HELP = "model-discrepancy workflow: find and add missing physical effects"
+from springgraph.config import config_from_mapping
+from springgraph.discovery.report import write_report
+from springgraph.discovery.workflow import WorkflowConfig, discover_dirs
+from springgraph.rig import load_rig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="training recordings (folders with base.tum and camera.tum)")
     parser.add_argument("--test", nargs="+", required=True, metavar="DIR",
                         help="held-out recordings used to score candidate effects")
-    parser.add_argument("--rig", default=None, help="rig YAML of the starting model (default configs/rig.yaml)")
+    parser.add_argument("--rig", default=None, help="rig YAML of the starting model (default: the shipped rig.yaml)")
     parser.add_argument("--out", required=True, help="output folder (report.json, report.md, plots, rig.yaml)")
     parser.add_argument("--effects", nargs="+", default=None, metavar="NAME",
                         help="restrict the candidate library to these effects")
@@ -29,29 +32,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed")
 
 
-def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from springgraph.discovery.data import KinematicsConfig
-    from springgraph.discovery.gates import GateConfig
-    from springgraph.discovery.report import write_report
-    from springgraph.discovery.workflow import WorkflowConfig, discover_dirs
-    from springgraph.rig import load_rig
-
-    rig = load_rig(args.rig)
-    kin = KinematicsConfig()
-    if args.knot_dt is not None:
-        kin = replace(kin, knot_dt=args.knot_dt)
-    if args.cutoff_hz is not None:
-        kin = replace(kin, cutoff_hz=args.cutoff_hz)
-    gates = GateConfig(seed=args.seed)
-    if args.alpha is not None:
-        gates = replace(gates, alpha=args.alpha)
-    cfg = WorkflowConfig(kinematics=kin, gates=gates)
+def workflow_options(args: argparse.Namespace) -> dict:
+    """The :class:`WorkflowConfig` mapping the command-line options give (defaults for the rest)."""
+    kinematics = {k: v for k, v in (("knot_dt", args.knot_dt), ("cutoff_hz", args.cutoff_hz)) if v is not None}
+    gates = {"seed": args.seed, **({"alpha": args.alpha} if args.alpha is not None else {})}
+    options: dict = {"kinematics": kinematics, "gates": gates}
     if args.effects:
-        cfg = replace(cfg, library=tuple(args.effects))
+        options["library"] = list(args.effects)
     if args.max_steps is not None:
-        cfg = replace(cfg, max_steps=args.max_steps)
+        options["max_steps"] = args.max_steps
+    return options
+
+
+def run(args: argparse.Namespace) -> int:
+    rig = load_rig(args.rig)
+    cfg = config_from_mapping(WorkflowConfig, workflow_options(args), "springgraph discover")
     result = discover_dirs(args.train, args.test, rig, cfg)
     write_report(result, args.out, plots=not args.no_plots)
     named = ", ".join(result.named) or "none"

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 
-HELP = "compare an estimated trajectory with a reference (APE, RPE, alignment)"
+from springgraph.atomic import atomic_output_file
+from springgraph.evaluate import evaluate_files
+from springgraph.plots import render_png, trajectory_figure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,9 +25,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from springgraph.atomic import atomic_output_file
-    from springgraph.evaluate import evaluate_files
-
     result = evaluate_files(
         args.ref,
         args.est,
@@ -39,8 +39,6 @@ def run(args: argparse.Namespace) -> int:
     json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.save_json else None
     png = None
     if args.plot:
-        from springgraph.plots import render_png, trajectory_figure
-
         fig = trajectory_figure(
             {"reference": result.ref_matched, f"estimate ({result.alignment.mode.value})": result.est_aligned},
             title=f"APE rmse {result.ape.trans.rmse:.4g} m",
@@ -56,6 +54,4 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _maybe(ctx, path):
-    import contextlib
-
     return ctx(path) if path else contextlib.nullcontext(None)

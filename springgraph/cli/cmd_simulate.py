@@ -4,19 +4,29 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
-HELP = "simulate a spring-mounted camera rig (mocap truth, optional video)"
+import numpy as np
+from tqdm import tqdm
+
+from springgraph.atomic import atomic_output_dir
+from springgraph.errors import ConfigError
+from springgraph.formats import CameraIntrinsics, read_intrinsics
+from springgraph.recorded_base import TUM_RGBD_CITATION, Mount, load_recorded_base
+from springgraph.render import render_video
+from springgraph.rig import load_rig
+from springgraph.simulator import EFFECTS, SimResult, simulate, write_simulation
+from springgraph.trajectory import Trajectory
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from springgraph.simulator import EFFECTS
-
     parser.add_argument("--pattern", default="C", help="base motion pattern: A (translation), B (rotation), "
                         "C (translation + vertical), D (rotation + vertical), rest")
-    parser.add_argument("--seconds", type=float, default=30.0, help="recording length [s]")
+    parser.add_argument("--seconds", type=float, default=None,
+                        help="recording length [s] (default 30; with --base-trajectory: the rest of the file)")
     parser.add_argument("--seed", type=int, default=1, help="random seed (motion content and noise)")
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--rig", default=None, help="rig YAML (default: configs/rig.yaml)")
+    parser.add_argument("--rig", default=None, help="rig YAML (default: the shipped rig.yaml)")
     parser.add_argument("--orientation", default="upright", help="base attitude: upright, side, inverted")
     parser.add_argument("--intensity", type=float, default=1.0, help="amplitude scale of the base motion")
     parser.add_argument("--handheld", type=float, default=1.0, help="non-smooth handheld excitation scale (0 = smooth)")
@@ -32,13 +42,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--intrinsics", default=None, help="camera intrinsics for --video (default 640x480, f=500)")
     parser.add_argument("--fps", type=float, default=30.0, help="video frame rate for --video")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--base-trajectory", default=None, metavar="FILE",
+                        help="replay a recorded platform trajectory (TUM or EuRoC poses) as the base motion, "
+                             "instead of --pattern/--intensity/--handheld (docs/real_base.md). The TUM RGB-D "
+                             f"ground truth in tests/data is from {TUM_RGBD_CITATION}")
+    parser.add_argument("--start", type=float, default=0.0,
+                        help="with --base-trajectory: window start [s after the file's first stamp]")
+    parser.add_argument("--mount", default=Mount.FIRST_POSE.value, choices=[m.value for m in Mount],
+                        help="with --base-trajectory: first-pose (world-frame motion, base upright at the "
+                             "start; default) or identity (recorded poses as they are)")
+    parser.add_argument("--knot-spacing", type=float, default=None, metavar="S",
+                        help="with --base-trajectory: spline knot spacing [s] (default 5 sample intervals)")
 
 
 def parse_effects(items: list[str]) -> dict:
     """``["damping=0.4", "com_offset=0,0,0.02"]`` -> ``{"damping": 0.4, "com_offset": [0, 0, 0.02]}``."""
-    from springgraph.errors import ConfigError
-    from springgraph.simulator import EFFECTS
-
     out: dict = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -56,25 +74,17 @@ def parse_effects(items: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from springgraph.errors import ConfigError
-    from springgraph.rig import load_rig
-    from springgraph.simulator import simulate, write_simulation
-
     effects = parse_effects(args.effect)
     rig = load_rig(args.rig)
-    if args.video:
-        try:
-            from springgraph.render import render_video  # noqa: F401
-        except ImportError:
-            raise ConfigError("--video is not available (springgraph.render missing)") from None
-
+    base_motion = None
+    seconds = 30.0 if args.seconds is None else args.seconds
+    if args.base_trajectory is not None:
+        base_motion = load_recorded_base(args.base_trajectory, args.start, args.seconds, args.mount,
+                                         knot_dt=args.knot_spacing)
+        seconds = base_motion.seconds
     bar = None
     progress = None
     if not args.no_progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=100, desc="simulate", unit="%", leave=False)
 
         def progress(frac: float) -> None:
@@ -82,15 +92,14 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         result = simulate(
-            rig, pattern=args.pattern, seconds=args.seconds, seed=args.seed, orientation=args.orientation,
+            rig, pattern=args.pattern, seconds=seconds, seed=args.seed, orientation=args.orientation,
             intensity=args.intensity, handheld=args.handheld, effects=effects, rate_hz=args.rate,
             mocap_noise=tuple(args.mocap_noise), substeps=args.substeps, progress=progress,
+            base_motion=base_motion,
         )
     finally:
         if bar is not None:
             bar.close()
-    from springgraph.atomic import atomic_output_dir
-
     out = Path(args.out)
     with atomic_output_dir(out) as stage:  # simulation and (default-placed) video appear together
         write_simulation(result, stage)
@@ -105,14 +114,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _render(args: argparse.Namespace, result, video_dir) -> str:
+def _render(args: argparse.Namespace, result: SimResult, video_dir: Path) -> str:
     """Render the noise-free camera trajectory into ``video_dir`` (video.mp4, intrinsics.yaml); returns the video path."""
-    import numpy as np
-
-    from springgraph.formats import CameraIntrinsics, read_intrinsics
-    from springgraph.render import render_video
-    from springgraph.trajectory import Trajectory
-
     intr = read_intrinsics(args.intrinsics) if args.intrinsics else CameraIntrinsics(
         500.0, 500.0, 319.5, 239.5, np.zeros(4), 640, 480)
     cam = Trajectory(result.t, result.arrays["T_w_c"], name="camera (truth)")

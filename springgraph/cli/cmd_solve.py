@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "estimate metric scale, gravity and base/camera trajectories from VO or video"
+from tqdm import tqdm
+
+from springgraph.estimator import SolveConfig, SpringProblem
+from springgraph.formats import read_trajectory
+from springgraph.models import SpringModel
+from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs
+from springgraph.rig import load_rig
+from springgraph.models.exact import ExactSpringModel
+from springgraph.training import load_model
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,23 +32,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
-def load_spring_model(model_path: str | None, exact_rig: str | None):
+def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringModel:
     """The spring model named on the command line (DFN file or the exact model of a rig YAML)."""
     if exact_rig:
-        from springgraph.rig import load_rig
-        from springgraph.spring_model import ExactSpringModel
-
         return ExactSpringModel(load_rig(exact_rig), damping=True)  # damped rigs: N(D, xi_D)
-    from springgraph.training import load_model
-
     return load_model(model_path)
 
 
 def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
-    from springgraph.estimator import SolveConfig
-    from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs
-
     model = load_spring_model(args.model, args.exact_rig)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
@@ -62,12 +62,6 @@ def run_video(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.video:
         return run_video(args)
-    from tqdm import tqdm
-
-    from springgraph.estimator import SolveConfig, SpringProblem
-    from springgraph.formats import read_trajectory
-    from springgraph.pipeline import ground_truth_metrics_from_dir, summary_lines, write_solve_outputs
-
     vo = read_trajectory(args.trajectory)
     model = load_spring_model(args.model, args.exact_rig)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()

@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "learn the spring model (DFN) from base + camera recordings"
+from springgraph.rig import load_rig
+from springgraph.training.config import load_config
+from springgraph.training.pipeline import train_from_recordings
+from springgraph.training.train import markdown_table
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,15 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from springgraph.training.config import load_config
-    from springgraph.training.pipeline import train_from_recordings
-    from springgraph.training.train import markdown_table
-
     cfg = load_config(args.config)
     fp = None
     if args.rig:
-        from springgraph.rig import load_rig
-
         fp = load_rig(args.rig).fingerprint()
     rep = train_from_recordings(args.recordings, args.out, cfg, seed=args.seed, progress=not args.no_progress,
                                 compare_direct=args.compare_direct, rig_fingerprint=fp, metrics_path=args.metrics)

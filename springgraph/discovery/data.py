@@ -1,8 +1,8 @@
 """Measured recordings prepared for equation-error fitting: splines, filtered specific force, sample grid.
 
-A recording folder holds ``base.tum`` (``T_w_b``) and ``camera.tum`` (``T_w_c``)
-from motion capture (``simulator.write_simulation`` writes this layout;
-``truth.json`` is ignored here). Both are smoothed by
+A recording folder (:mod:`springgraph.recording`) holds the base ``T_w_b`` and
+camera ``T_w_c`` poses from motion capture (its simulator truth is not used
+here). Both are smoothed by
 :func:`springgraph.spline.fit_pose_spline` (knots ``knot_dt``) and
 differentiated. The measured camera output is
 
@@ -18,14 +18,14 @@ samples decimated to ``fit_rate_hz`` with ``trim_s`` cut at both ends.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import signal
 
 from springgraph.errors import SpringgraphError
-from springgraph.formats import read_trajectory
+from springgraph.kinematics import specific_force_c
+from springgraph.recording import load_recording
 from springgraph.spline import PoseSplineSample, SplitPoseSpline, fit_pose_spline
 from springgraph.trajectory import Trajectory
 
@@ -66,12 +66,12 @@ def anti_alias_hz(cfg: KinematicsConfig) -> float:
 
 def output_from_sample(s: PoseSplineSample, g_w: np.ndarray) -> np.ndarray:
     """``[f_c; alpha_c]`` (N, 6) from a camera spline sample: ``f_c = R_w_c^T (a_w_c - g_w)``."""
-    f = np.einsum("nji,nj->ni", s.R_w_x, s.a_w - g_w)
+    f = specific_force_c(s.R_w_x, s.a_w, g_w)
     return np.concatenate([f, s.alpha_x], axis=1)
 
 
 @dataclass
-class Recording:
+class RecordingKinematics:
     """One measured recording, ready for equation-error fits.
 
     ``t`` (N,) fit sample times on the base clock [s] (whole overlap; ``mask``
@@ -110,14 +110,12 @@ class Recording:
             self._cam_cache[key] = self.camera_spline.evaluate(np.clip(self.t + tau, lo, hi))
         return self._cam_cache[key]
 
-    def with_cutoff(self, cutoff_hz: float) -> "Recording":
+    def with_cutoff(self, cutoff_hz: float) -> "RecordingKinematics":
         """Same recording compared in another band (measured output re-filtered; splines shared)."""
-        from dataclasses import replace as _replace
-
-        cfg = _replace(self.cfg, cutoff_hz=float(cutoff_hz))
+        cfg = replace(self.cfg, cutoff_hz=float(cutoff_hz))
         fs_hi = 1.0 / float(np.median(np.diff(self.t_hi)))
         y_hi = lowpass(self.y_raw_hi, fs_hi, anti_alias_hz(cfg), cfg.filter_order)
-        return _replace(self, cfg=cfg, y_hi=y_hi, _cam_cache=self._cam_cache)
+        return replace(self, cfg=cfg, y_hi=y_hi, _cam_cache=self._cam_cache)
 
     def measured_at(self, tau: float = 0.0) -> np.ndarray:
         """Band-limited measured ``[f_c; alpha_c]`` (N, 6) at camera-clock times ``t + tau``.
@@ -134,7 +132,7 @@ class Recording:
 
 def prepare_recording(
     base: Trajectory, camera: Trajectory, g_w: np.ndarray, cfg: KinematicsConfig, name: str = ""
-) -> Recording:
+) -> RecordingKinematics:
     """Fit splines to ``base`` (``T_w_b``) and ``camera`` (``T_w_c``) and build the fit grid."""
     if len(base) < 20 or len(camera) < 20:
         raise DiscoveryError(f"{name}: recording too short ({len(base)} base, {len(camera)} camera poses)")
@@ -150,7 +148,7 @@ def prepare_recording(
         raise DiscoveryError(f"{name}: base and camera overlap for less than {2.0 + 2 * cfg.trim_s} s")
     t = np.arange(lo, hi, 1.0 / cfg.fit_rate_hz)
     mask = (t >= lo + cfg.trim_s) & (t <= hi - cfg.trim_s)
-    return Recording(
+    return RecordingKinematics(
         name=name,
         base_spline=bs,
         camera_spline=cs,
@@ -166,13 +164,7 @@ def prepare_recording(
     )
 
 
-def load_recording(path: str | os.PathLike, g_w: np.ndarray, cfg: KinematicsConfig) -> Recording:
-    """Read ``path/base.tum`` and ``path/camera.tum`` (TUM, or any :func:`read_trajectory` format)."""
-    path = Path(path)
-    found = {}
-    for key in ("base", "camera"):
-        cands = [p for p in sorted(path.glob(f"{key}.*")) if p.suffix in (".tum", ".txt", ".csv")]
-        if not cands:
-            raise DiscoveryError(f"{path}: no {key}.tum (need base.tum and camera.tum)")
-        found[key] = read_trajectory(cands[0])
-    return prepare_recording(found["base"], found["camera"], g_w, cfg, name=str(path))
+def load_kinematics(path: str | os.PathLike, g_w: np.ndarray, cfg: KinematicsConfig) -> RecordingKinematics:
+    """:func:`prepare_recording` of the recording folder ``path`` (:func:`springgraph.recording.load_recording`)."""
+    rec = load_recording(path)
+    return prepare_recording(rec.base, rec.camera, g_w, cfg, name=rec.path)

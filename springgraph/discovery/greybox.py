@@ -1,8 +1,8 @@
 """Grey-box rig model: the simulator's physics with identifiable parameters, fitted by equation error.
 
-The physics is :func:`springgraph.simulator.camera_accelerations` (DESIGN.md
-section 4), never a copy: this module only maps a parameter vector ``x`` to a
-:class:`springgraph.simulator.Physics` and compares predicted with measured
+The physics is :func:`springgraph.physics.camera_accelerations`
+(docs/physics.md), never a copy: this module only maps a parameter vector ``x`` to a
+:class:`springgraph.physics.Physics` and compares predicted with measured
 camera outputs.
 
 Parameters (mass ``m`` and inertia ``J`` stay at the rig's values, so the
@@ -13,10 +13,9 @@ stiffness parameters are effectively mass-normalised ``K/m``, ``K/J``):
   translation-tilt coupling ratio). The lateral translation axes (``k_tx, k_ty``)
   are fitted only when the model keeps the lateral tip-force subspace in the
   metric (``lateral=True``; ``None`` decides by :func:`lateral_is_soft`; default
-  ``False``: measured on the coil rig, keeping the subspace raised the base-fit
-  alpha residual scale ~10x (the per-group metric then down-weights every
-  angular channel), and under narrow-band motion a free lateral scale ran off
-  until K6 lost definiteness; the projection stays the default). For a laterally stiff spring (the old short beam,
+  ``False``, the projection: keeping the subspace inflates the alpha residual
+  scale, which down-weights every angular channel, and under narrow-band motion
+  a free lateral scale can drive K6 indefinite). For a laterally stiff spring (the old short beam,
   ~1000 N/m) the predicted lateral force is dominated by mocap noise in the
   deflection (``K_lat sigma_p / m`` ~0.3 m/s^2 at 50 um, far above the measured
   force noise): that 2-D output subspace is then left out of the metric
@@ -28,7 +27,7 @@ stiffness parameters are effectively mass-normalised ``K/m``, ``K/J``):
   (the axial rest length stays the rig's geometry: see :mod:`.effects`, preload),
 - the parameters of every effect in the model (:data:`.effects.LIBRARY`).
 
-Equation error on the fit grid of each :class:`~.data.Recording`::
+Equation error on the fit grid of each :class:`~.data.RecordingKinematics`::
 
     r(t) = LP[y_meas](t + tau) - LP[y_pred(x; T_w_b(t), T_w_c(t + tau), twists)]      (N, 6)
 
@@ -46,11 +45,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from springgraph.discovery.data import Recording, lowpass
+from springgraph.discovery.data import RecordingKinematics, lowpass
 from springgraph.discovery.effects import spec
+from springgraph.errors import ConfigError
 from springgraph.lie import make_T
+from springgraph.physics import Physics, camera_accelerations, resolve_effects, rig_modes, state_from_pose
 from springgraph.rig import Rig
-from springgraph.simulator import Physics, camera_accelerations, resolve_effects, rig_modes
+from springgraph.simulator import CameraSim, simulate_camera
 
 BASE_PARAMS: tuple[str, ...] = ("k_rx", "k_ry", "k_rz", "k_tz", "e0_rx", "e0_ry", "e0_rz", "e0_tx", "e0_ty")
 BASE_UNITS: tuple[str, ...] = ("log",) * 4 + ("rad",) * 3 + ("m",) * 2
@@ -104,6 +105,12 @@ class GreyBoxModel:
     names: tuple[str, ...] = field(init=False)
     scales: np.ndarray = field(init=False)
     x0: np.ndarray = field(init=False)
+    #: derived in ``__post_init__``: nominal physics, fitted stiffness axes, base-parameter count, prior precision
+    _phys0: Physics = field(init=False, repr=False, compare=False)
+    k_axes: tuple[int, ...] = field(init=False, repr=False, compare=False)
+    n_k: int = field(init=False, repr=False, compare=False)
+    n_base: int = field(init=False, repr=False, compare=False)
+    prior_prec: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         present = present_effects(self.rig)
@@ -188,7 +195,7 @@ class GreyBoxModel:
         return out
 
     # --------------------------------------------------------------- prediction
-    def predict(self, rec: Recording, x: np.ndarray, phys: Physics | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, rec: RecordingKinematics, x: np.ndarray, phys: Physics | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(y_meas, y_pred)`` (N, 6) band-limited on ``rec``'s grid, time offset applied to the camera stream."""
         phys = self.physics(x) if phys is None else phys
         tau = phys.time_offset
@@ -198,7 +205,7 @@ class GreyBoxModel:
         y = lowpass(np.concatenate([f, a], axis=1), rec.fs, rec.cfg.cutoff_hz, rec.cfg.filter_order)
         return rec.measured_at(tau), y
 
-    def residuals(self, recs: Sequence[Recording], x: np.ndarray) -> list[np.ndarray]:
+    def residuals(self, recs: Sequence[RecordingKinematics], x: np.ndarray) -> list[np.ndarray]:
         """Residuals (N_i, 6) per recording, edges trimmed, referred to the COM.
 
         ``r = y_meas - y_pred`` at the optical centre, then ``r_f += r_c x r_alpha``
@@ -218,8 +225,6 @@ class GreyBoxModel:
     # ------------------------------------------------------------------ output
     def damping_ratio(self, x: np.ndarray, beta: float | None = None) -> float:
         """Simulator damping ratio ``zeta = beta omega_1 / 2`` (lowest undamped mode of the fitted rig, upright)."""
-        from springgraph.errors import ConfigError
-
         beta = self.value(x, "beta") if beta is None else beta
         phys = self.physics(x)
         undamped = Physics(**{**phys.__dict__, "beta": 0.0, "coulomb": 0.0})
@@ -276,10 +281,8 @@ class GreyBoxModel:
 NONNEGATIVE_EFFECTS = {"damping", "coulomb_friction", "air_drag", "cubic_stiffness"}
 
 
-def camera_state0(model: GreyBoxModel, x: np.ndarray, rec: Recording) -> np.ndarray:
+def camera_state0(model: GreyBoxModel, x: np.ndarray, rec: RecordingKinematics) -> np.ndarray:
     """Integrator state (13,) of the COM at the recording's first camera stamp, from the measured camera spline."""
-    from springgraph.simulator import state_from_pose
-
     phys = model.physics(x)
     lo, _ = rec.camera_spline.valid_range()
     s = rec.camera_spline.evaluate(np.array([max(rec.camera_traj.t[0], lo)]))
@@ -289,15 +292,14 @@ def camera_state0(model: GreyBoxModel, x: np.ndarray, rec: Recording) -> np.ndar
     return state_from_pose(T_w_k, v_w_k, s.omega_x[0])
 
 
-def forward_simulate(model: GreyBoxModel, x: np.ndarray, rec: Recording, seconds: float | None = None):
+def forward_simulate(model: GreyBoxModel, x: np.ndarray, rec: RecordingKinematics,
+                     seconds: float | None = None) -> CameraSim:
     """Camera simulated from the measured base motion (spline) with the fitted model (:func:`simulator.simulate_camera`).
 
     Starts at the first camera stamp from the measured camera state; returns the
     :class:`~springgraph.simulator.CameraSim` on a uniform grid from the first
     measured camera stamp at the median stamp interval (the first ``seconds`` s only, if given).
     """
-    from springgraph.simulator import simulate_camera
-
     t_meas = rec.camera_traj.t
     dt = float(np.median(np.diff(t_meas)))  # file stamps carry rounding: simulate on a uniform grid
     n = len(t_meas) if seconds is None else int(min(len(t_meas), round(seconds / dt) + 1))
@@ -384,7 +386,7 @@ def sample_loss(residuals: Sequence[np.ndarray], L: np.ndarray) -> list[np.ndarr
     return [np.sum((r @ L) ** 2, axis=1) for r in residuals]
 
 
-def time_groups(recs: Sequence[Recording], block_s: float, n_cols: int = 4) -> np.ndarray:
+def time_groups(recs: Sequence[RecordingKinematics], block_s: float, n_cols: int = 4) -> np.ndarray:
     """Block id of every residual entry (rows x ``n_cols`` metric channels, stacked like :func:`stack`)."""
     out = []
     base = 0

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from springgraph.discovery import stats
-from springgraph.discovery.data import Recording
+from springgraph.discovery.data import RecordingKinematics
 from springgraph.discovery.greybox import NONNEGATIVE, GreyBoxModel, stack, time_groups
 
 
@@ -50,12 +50,12 @@ def _clip(model: GreyBoxModel, x: np.ndarray) -> np.ndarray:
     return x
 
 
-def _resid(model: GreyBoxModel, recs: Sequence[Recording], x: np.ndarray, L: np.ndarray) -> np.ndarray:
+def _resid(model: GreyBoxModel, recs: Sequence[RecordingKinematics], x: np.ndarray, L: np.ndarray) -> np.ndarray:
     return stack(model.residuals(recs, x), L)
 
 
 def jacobian_columns(
-    model: GreyBoxModel, recs: Sequence[Recording], x: np.ndarray, L: np.ndarray, idx: Sequence[int],
+    model: GreyBoxModel, recs: Sequence[RecordingKinematics], x: np.ndarray, L: np.ndarray, idx: Sequence[int],
     r0: np.ndarray, step: float = 0.05,
 ) -> np.ndarray:
     """Forward-difference columns d r / d x_i (whitened residual) for ``i`` in ``idx``; step ``step * scale_i``.
@@ -116,7 +116,7 @@ def _finish(model, recs, x, L, r, J, block_s: float) -> Fit:
 
 
 def fit_full(
-    model: GreyBoxModel, recs: Sequence[Recording], L: np.ndarray, x_start: np.ndarray | None = None,
+    model: GreyBoxModel, recs: Sequence[RecordingKinematics], L: np.ndarray, x_start: np.ndarray | None = None,
     n_iter: int = 4, block_s: float = 1.0,
 ) -> Fit:
     """Fit all parameters of ``model`` (full Jacobian every iteration)."""
@@ -129,7 +129,7 @@ def fit_full(
     return _finish(model, recs, x, L, r, J, block_s)
 
 
-def fit_extended(fit: Fit, effect: str, recs: Sequence[Recording], n_iter: int = 3, block_s: float = 1.0) -> Fit:
+def fit_extended(fit: Fit, effect: str, recs: Sequence[RecordingKinematics], n_iter: int = 3, block_s: float = 1.0) -> Fit:
     """Joint refit of ``fit.model`` plus ``effect`` by the chord method (reuses ``fit.jac`` for old parameters)."""
     model = fit.model.extend(effect)
     x = fit.model.lift(fit.x, model)
@@ -149,7 +149,7 @@ def fit_extended(fit: Fit, effect: str, recs: Sequence[Recording], n_iter: int =
     return _finish(model, recs, x, fit.L, r, J, block_s)
 
 
-def heldout_residuals(fit: Fit, recs: Sequence[Recording]) -> list[np.ndarray]:
+def heldout_residuals(fit: Fit, recs: Sequence[RecordingKinematics]) -> list[np.ndarray]:
     """Raw residuals (N_i, 6) of the fitted model on (held-out) recordings."""
     return fit.model.residuals(recs, fit.x)
 

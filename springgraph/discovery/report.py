@@ -20,6 +20,7 @@ import yaml
 from matplotlib.figure import Figure
 
 from springgraph.atomic import atomic_output_dir
+from springgraph.config import config_to_mapping
 from springgraph.discovery import diagnostics, stats
 from springgraph.discovery.greybox import forward_simulate
 from springgraph.discovery.workflow import DiscoveryResult
@@ -49,8 +50,8 @@ def report_dict(result: DiscoveryResult) -> dict:
         "final_sigma": dict(zip(result.final_fit.model.names, map(float, result.final_fit.sigma))),
         "metric_sigma": result.metric.sigma.tolist(),
         "diagnostics": {"before": diagnostics.summarise(before, fs), "after": diagnostics.summarise(after, fs)},
-        "gates": {k: v for k, v in result.config.gates.__dict__.items()},
-        "kinematics": dict(result.config.kinematics.__dict__),
+        "gates": config_to_mapping(result.config.gates),
+        "kinematics": config_to_mapping(result.config.kinematics),
     })
     return to_jsonable(d, nonfinite_as_null=True)
 

@@ -1,4 +1,4 @@
-"""The model-discrepancy loop (DESIGN.md section 9): name -> add -> refit jointly -> score held out -> repeat.
+"""The model-discrepancy loop: name -> add -> refit jointly -> score held out -> repeat.
 
 1. Fit the base grey-box model (the rig with its own effects) on the training
    recordings; build the output metric (:func:`greybox.make_metric`).
@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy import stats as _st
 
 from springgraph.discovery import stats
-from springgraph.discovery.data import KinematicsConfig, Recording, load_recording
+from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, load_kinematics, prepare_recording
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
@@ -51,6 +52,13 @@ class WorkflowConfig:
     screen_gain: float = 0.01
     full_iter: int = 5
     base_iter: int = 4
+
+    def __post_init__(self) -> None:
+        for e in self.library:
+            try:
+                spec(e)
+            except KeyError as exc:
+                raise ValueError(f"library: {exc.args[0]}") from None
 
 
 @dataclass
@@ -104,8 +112,8 @@ class DiscoveryResult:
     base_fit: Fit
     final_fit: Fit
     metric: Metric
-    train: list[Recording]
-    test: list[Recording]
+    train: list[RecordingKinematics]
+    test: list[RecordingKinematics]
     rig_in: Rig
     rig_out: Rig
     config: WorkflowConfig
@@ -130,32 +138,26 @@ def f_rms(metric: Metric, residuals: Sequence[np.ndarray]) -> float:
 _REKNOT_CACHE: dict = {}
 
 
-def _reknotted(rec: Recording, factor: float, g_w: np.ndarray) -> Recording:
+def _reknotted(rec: RecordingKinematics, factor: float, g_w: np.ndarray) -> RecordingKinematics:
     """``rec`` re-differentiated with the spline knot spacing scaled by ``factor`` (cached per recording)."""
-    from dataclasses import replace as _replace
-
-    from springgraph.discovery.data import prepare_recording
-
     key = (id(rec), float(factor))
     hit = _REKNOT_CACHE.get(key)
     if hit is not None and hit[0] is rec:
         return hit[1]
     if len(_REKNOT_CACHE) > 64:
         _REKNOT_CACHE.clear()
-    cfg = _replace(rec.cfg, knot_dt=rec.cfg.knot_dt * factor)
+    cfg = replace(rec.cfg, knot_dt=rec.cfg.knot_dt * factor)
     out = prepare_recording(rec.base_traj, rec.camera_traj, g_w, cfg, name=rec.name)
     _REKNOT_CACHE[key] = (rec, out)
     return out
 
 
-def systematic_shift(fit: Fit, train: Sequence[Recording], cfg: WorkflowConfig) -> np.ndarray:
+def systematic_shift(fit: Fit, train: Sequence[RecordingKinematics], cfg: WorkflowConfig) -> np.ndarray:
     """Systematic sigma per parameter from refits under other processing choices (same metric).
 
     ``sqrt(d_band^2 + d_knot^2)``: ``d_band = |x(band edge * sys_cutoff_factor) - x|`` and
     ``d_knot = max_f |x(knot_dt * f) - x|`` over ``sys_knot_factors``. Two independent
     sources added in quadrature; each source's shift is one draw of that systematic.
-    On the coil rig the knot spacing moved the off-axis ``com_offset`` components by
-    2-4 um against a 1.5 um statistical sigma, the band edge by < 0.5 um.
     """
     total = np.zeros(len(fit.x))
     if cfg.sys_cutoff_factor:
@@ -203,11 +205,9 @@ class _Scorer:
         return Candidate(effect, fc, h, loss, gate, fc.model.effect_values(fc.x, fc.cov), f_rms(self.metric, h))
 
 
-def discover(train: Sequence[Recording], test: Sequence[Recording], rig: Rig, cfg: WorkflowConfig | None = None) -> DiscoveryResult:
+def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinematics], rig: Rig, cfg: WorkflowConfig | None = None) -> DiscoveryResult:
     """Run the workflow on prepared recordings (:func:`data.prepare_recording`) starting from ``rig``."""
     cfg = cfg or WorkflowConfig()
-    for e in cfg.library:
-        spec(e)
     train, test = list(train), list(test)
     model = GreyBoxModel(rig)
     metric = make_metric(model)
@@ -225,8 +225,6 @@ def discover(train: Sequence[Recording], test: Sequence[Recording], rig: Rig, cf
     rounds: list[list[dict]] = []
     excluded: set[str] = set()
     history = [f0]
-    from scipy import stats as _st
-
     n_blocks = sum(int(np.ceil(r.mask.sum() / max(1, round(cfg.gates.block_s * r.fs)))) for r in train)
     z = float(_st.t.ppf(1.0 - cfg.gates.alpha / 2.0, max(1, n_blocks - 1)))  # cluster-robust CI: t(G - 1)
     for _ in range(cfg.max_steps):
@@ -269,8 +267,8 @@ def discover_dirs(
 ) -> DiscoveryResult:
     """:func:`discover` on recording folders (``base.tum`` + ``camera.tum`` each)."""
     cfg = cfg or WorkflowConfig()
-    train = [load_recording(d, rig.g_w, cfg.kinematics) for d in train_dirs]
-    test = [load_recording(d, rig.g_w, cfg.kinematics) for d in test_dirs]
+    train = [load_kinematics(d, rig.g_w, cfg.kinematics) for d in train_dirs]
+    test = [load_kinematics(d, rig.g_w, cfg.kinematics) for d in test_dirs]
     return discover(train, test, rig, cfg)
 
 

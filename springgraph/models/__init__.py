@@ -1,5 +1,6 @@
 """Spring models: the protocol, the rig's exact analytic model and the shared operations."""
 
+from springgraph.models.exact import ExactSpringModel
 from springgraph.models.operations import (
     elastic_forward,
     equilibrium_deflection,
@@ -11,5 +12,5 @@ from springgraph.models.operations import (
 )
 from springgraph.models.protocol import SpringModel
 
-__all__ = ["SpringModel", "uses_rate", "model_forward", "elastic_forward", "nominal_deflection",
+__all__ = ["SpringModel", "ExactSpringModel", "uses_rate", "model_forward", "elastic_forward", "nominal_deflection",
            "model_jacobian", "invert_model", "equilibrium_deflection"]

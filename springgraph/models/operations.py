@@ -11,30 +11,26 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torch import nn
 
 from springgraph import lie_torch as LT
 from springgraph.constants import GRAVITY
-from springgraph.lie import inv_T, make_T, se3_exp
+from springgraph.models.protocol import SpringModel
 
 __all__ = ["uses_rate", "model_forward", "elastic_forward", "nominal_deflection", "model_jacobian",
            "invert_model", "equilibrium_deflection"]
 
 
-def uses_rate(model: nn.Module) -> bool:
+def uses_rate(model: SpringModel) -> bool:
     """True for damping-aware models ``N(D, xi_D)``."""
-    return bool(getattr(model, "uses_deformation_rate", False))
+    return bool(model.uses_deformation_rate)
 
 
-def model_forward(model: nn.Module, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
+def model_forward(model: SpringModel, D: torch.Tensor, xi_D: torch.Tensor | None = None) -> torch.Tensor:
     """``N(D[, xi_D])`` (N, 6) float64 for float64 ``D`` (N, 4, 4), in the model's own dtype.
 
     ``xi_D`` (N, 6) [rad/s; m/s] is required by damping-aware models and ignored by the others.
     """
-    dtype = getattr(model, "dtype", None)
-    if not isinstance(dtype, torch.dtype):
-        p = next(iter(model.parameters()), None) if hasattr(model, "parameters") else None
-        dtype = p.dtype if p is not None else torch.float64
+    dtype = model.dtype
     if uses_rate(model):
         if xi_D is None:
             raise ValueError("this spring model needs the deformation rate xi_D (use elastic_forward for the at-rest response)")
@@ -42,42 +38,25 @@ def model_forward(model: nn.Module, D: torch.Tensor, xi_D: torch.Tensor | None =
     return model(D.to(dtype)).to(torch.float64)
 
 
-def elastic_forward(model: nn.Module, D: torch.Tensor) -> torch.Tensor:
+def elastic_forward(model: SpringModel, D: torch.Tensor) -> torch.Tensor:
     """The at-rest response ``N(D, xi_D = 0)`` (statics, modes, initialisation); ``N(D)`` for D-only models."""
     xi0 = torch.zeros(D.shape[:-2] + (6,), dtype=torch.float64) if uses_rate(model) else None
     return model_forward(model, D, xi0)
 
 
-def nominal_deflection(model: nn.Module) -> np.ndarray:
-    """A typical deflection ``D`` (4, 4) for ``model``: its own hint, the rig's unloaded spring, or the input mean."""
-    if hasattr(model, "nominal_deflection"):
-        return np.asarray(model.nominal_deflection(), float)
-    rig = getattr(model, "rig", None)
-    if rig is not None and hasattr(rig, "T_b_root") and hasattr(rig, "T_c_tip"):
-        e0 = np.asarray(getattr(rig, "e0", np.zeros(6)), float)
-        return np.asarray(rig.T_b_root) @ se3_exp(e0) @ inv_T(np.asarray(rig.T_c_tip))
-    if hasattr(model, "T_root_b") and hasattr(model, "T_c_tip"):  # springgraph.spring_model.ExactSpringModel
-        e0 = model.e0.detach().cpu().numpy().astype(float) if hasattr(model, "e0") else np.zeros(6)
-        T_b_root = inv_T(model.T_root_b.detach().cpu().numpy().astype(float))
-        return T_b_root @ se3_exp(e0) @ inv_T(model.T_c_tip.detach().cpu().numpy().astype(float))
-    mean = getattr(model, "input_mean", None)
-    if mean is not None and int(np.prod(mean.shape)) in (9, 15):  # D features first (D-only or D+rate DFN)
-        m = mean.detach().cpu().numpy().astype(float).reshape(-1)[:9]
-        a, b = m[3:6], m[6:9]
-        x = a / np.linalg.norm(a)
-        y = b - x * (x @ b)
-        y /= np.linalg.norm(y)
-        return make_T(np.stack([x, y, np.cross(x, y)], 1), m[:3])
-    return np.eye(4)
+def nominal_deflection(model: SpringModel) -> np.ndarray:
+    """A typical deflection ``D`` (4, 4) for ``model`` (:meth:`SpringModel.nominal_deflection`:
+    the rig's unloaded spring for the exact model, the training input mean for a network)."""
+    return np.asarray(model.nominal_deflection(), float)
 
 
-def model_jacobian(model: nn.Module, D: torch.Tensor) -> np.ndarray:
+def model_jacobian(model: SpringModel, D: torch.Tensor) -> np.ndarray:
     """``d N(D Exp(delta)) / d delta`` at 0, (N, 6, 6), tangent ``[omega, v]`` (at-rest response, ``xi_D = 0``)."""
     J, _ = _jac_and_value(model, D)
     return J.numpy()
 
 
-def _jac_and_value(model: nn.Module, D: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _jac_and_value(model: SpringModel, D: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     D = D.to(torch.float64)
     delta = torch.zeros(D.shape[0], 6, dtype=torch.float64, requires_grad=True)
     y = elastic_forward(model, D @ LT.se3_exp(delta))
@@ -89,7 +68,7 @@ def _jac_and_value(model: nn.Module, D: torch.Tensor) -> tuple[torch.Tensor, tor
     return g.permute(1, 0, 2).detach(), y.detach()
 
 
-def invert_model(model: nn.Module, y_target: np.ndarray, D_init: np.ndarray, iterations: int = 12,
+def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, iterations: int = 12,
                  max_step: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
     """Solve ``N(D) = y_target`` (N, 6) per sample by damped Newton from ``D_init`` ((4,4) or (N,4,4)).
 
@@ -115,7 +94,7 @@ def invert_model(model: nn.Module, y_target: np.ndarray, D_init: np.ndarray, ite
     return D.numpy(), r.numpy()
 
 
-def equilibrium_deflection(model: nn.Module, iterations: int = 30, up_b: np.ndarray | None = None) -> np.ndarray:
+def equilibrium_deflection(model: SpringModel, iterations: int = 30, up_b: np.ndarray | None = None) -> np.ndarray:
     """Static-equilibrium deflection ``D`` (4, 4) of ``model`` (Gauss-Newton from :func:`nominal_deflection`).
 
     ``up_b`` None: the deflection closest to the nominal one with ``alpha_c = 0``

@@ -20,24 +20,22 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from springgraph import lie_torch as LT
 from springgraph.constants import GRAVITY
+from springgraph.estimator.config import SolveConfig
+from springgraph.estimator.knots import KnotGrid
+from springgraph.lie import inv_T, se3_adjoint, so3_exp
 from springgraph.models.operations import invert_model, model_jacobian, nominal_deflection
-from springgraph.lie import inv_T, make_T, se3_exp, so3_exp, so3_log
-from springgraph.spline import fit_pose_spline
+from springgraph.spline import SplitPoseSpline, cumulative_basis, fit_pose_spline, segment_index
 from springgraph.trajectory import Trajectory
 
-if TYPE_CHECKING:
-    from springgraph.estimator import SpringProblem
+__all__ = ["fibonacci_sphere", "align_up", "ImpliedBaseScorer", "InitialStart", "initial_candidates"]
 
-__all__ = ["nominal_deflection", "equilibrium_deflection", "model_jacobian", "invert_model",
-           "fibonacci_sphere", "align_up", "initial_candidates"]
 
 def fibonacci_sphere(n: int) -> np.ndarray:
     """(n, 3) nearly uniform unit vectors."""
@@ -66,53 +64,50 @@ def _cap(u: np.ndarray, n: int, radius: float) -> np.ndarray:
     return np.concatenate([u[None], g @ R.T], 0)
 
 
-def _rot_accel(R: np.ndarray, h: float) -> np.ndarray:
-    """(M, N-2) angular acceleration magnitudes^2 from second differences of rotations (M, N, 3, 3)."""
-    d = so3_log(np.swapaxes(R[:, :-1], -1, -2) @ R[:, 1:]) / h
-    return (np.diff(d, axis=1) / h) ** 2
+class ImpliedBaseScorer:
+    """Implied-base roughness for candidate (up direction ``u`` in VO, scale ``s``) pairs at the init samples.
 
+    Inputs: the spring ``model``, the stage-one ``camera_spline`` ``T_vo_c(t)``, the physics sample
+    times ``t_samples`` [s], the base knot grid ``knots`` and the ``config`` (``init_rate_hz``,
+    ``physics_sigma_lin`` / ``physics_sigma_ang``). The scores use a subset of the samples: at
+    ``rate_hz`` (default ``config.init_rate_hz``), at least 3 per base knot interval, at most
+    ``max_samples`` (a centred window).
+    """
 
-class _Scorer:
-    """Implied-base roughness for candidate (up direction u in VO, scale s) pairs at the init samples."""
-
-    def __init__(self, problem: "SpringProblem", rate_hz: float | None = None, max_samples: int = 240) -> None:
-        cfg = problem.config
-        self.model = problem.model
-        t_all = problem.t_samples
-        dt_vo = float(np.median(np.diff(t_all)))
+    def __init__(self, model: nn.Module, camera_spline: SplitPoseSpline, t_samples: np.ndarray, knots: KnotGrid,
+                 config: SolveConfig, rate_hz: float | None = None, max_samples: int = 240) -> None:
+        self.model = model
+        dt_vo = float(np.median(np.diff(t_samples)))
         # at least 3 samples per base knot interval, so the spline projection is a real smoother
-        rate = max(rate_hz or cfg.init_rate_hz, 3.0 / problem.base_dt)
+        rate = max(rate_hz or config.init_rate_hz, 3.0 / knots.dt)
         step = max(1, int(np.floor(1.0 / (rate * dt_vo))))
-        t = t_all[::step]
+        t = t_samples[::step]
         if len(t) > max_samples:  # a centred window keeps the cost bounded on long recordings
             a = (len(t) - max_samples) // 2
             t = t[a: a + max_samples]
         self.t = t
         self.h = float(np.median(np.diff(self.t)))
-        cam = problem.camera_spline.evaluate(self.t)
+        cam = camera_spline.evaluate(self.t)
         self.R_vo_c, self.p_vo_c = cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3]
         self.a_vo, self.alpha_c = cam.a_w, cam.alpha_x
         self.D0 = nominal_deflection(self.model)
-        self.sl, self.sa = cfg.physics_sigma_lin, cfg.physics_sigma_ang
+        self.sl, self.sa = config.physics_sigma_lin, config.physics_sigma_ang
         self.n_eval = 0
         # spline projection at the init samples (base knots), and the whitened model Jacobian
-        from springgraph.spline import cumulative_basis, segment_index
-
-        i, u = segment_index(self.t, problem.base_t0, problem.base_dt, problem.base_K, cfg.order)
-        lam = cumulative_basis(u, cfg.order, problem.base_dt)[0]
+        i, u = segment_index(self.t, knots.t0, knots.dt, knots.count, knots.order)
+        lam = cumulative_basis(u, knots.order, knots.dt)[0]
         Bw = lam - np.concatenate([lam[:, 1:], np.zeros((len(lam), 1))], 1)
-        Bm = np.zeros((len(self.t), problem.base_K))
-        for j in range(cfg.order):
+        Bm = np.zeros((len(self.t), knots.count))
+        for j in range(knots.order):
             Bm[np.arange(len(self.t)), i + j] = Bw[:, j]
         Bm = Bm[:, np.abs(Bm).sum(0) > 0]
         self.P = Bm @ np.linalg.pinv(Bm)
         J = model_jacobian(self.model, torch.as_tensor(self.D0[None]))[0]
         # deflection D = T_b^-1 T_c: a base error dx (base frame) changes D by ~ -Ad(D^-1) dx; magnitude only
-        from springgraph.lie import se3_adjoint
-
         self.WJ = (np.diag([1 / self.sl] * 3 + [1 / self.sa] * 3) @ J @ se3_adjoint(inv_T(self.D0)))
 
-    def implied_base(self, U: np.ndarray, s: np.ndarray | None, R_vo_c, p_vo_c, a_vo, alpha_c):
+    def implied_base(self, U: np.ndarray, s: np.ndarray | None, R_vo_c: np.ndarray, p_vo_c: np.ndarray,
+                     a_vo: np.ndarray, alpha_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Base poses (M, n, 4, 4) in the world (R_w_vo = align_up(u)) and inversion residuals (M, n).
 
         ``s`` None: quasi-static (no linear acceleration; rotations only are meaningful).
@@ -154,15 +149,25 @@ class _Scorer:
         return np.median((r**2).sum(-1), axis=1) + 1e3 * np.median(res, axis=1) ** 2
 
 
-def initial_candidates(problem: "SpringProblem") -> tuple[list[dict], dict]:
-    """LM starts ``[{scale, R_w_vo, base_T (K_b, 4, 4)}]`` and a summary ``info`` (module docstring).
+@dataclass(frozen=True)
+class InitialStart:
+    """One LM start: ``scale`` [m per VO unit], ``R_w_vo`` (3, 3), world base controls ``base_T`` (K_b, 4, 4)."""
+
+    scale: float
+    R_w_vo: np.ndarray
+    base_T: np.ndarray
+
+
+def initial_candidates(model: nn.Module, camera_spline: SplitPoseSpline, t_samples: np.ndarray, knots: KnotGrid,
+                       config: SolveConfig) -> tuple[list[InitialStart], dict]:
+    """LM starts, best first, and a summary ``info`` (module docstring); inputs as :class:`ImpliedBaseScorer`.
 
     Coordinate search: quasi-static gravity grid; scale scan over decades; then
     alternating refinement of gravity (caps of shrinking radius) and scale
     (finer log grids) with the full dynamic target.
     """
-    cfg = problem.config
-    sc = _Scorer(problem)
+    cfg = config
+    sc = ImpliedBaseScorer(model, camera_spline, t_samples, knots, config)
     U = fibonacci_sphere(cfg.gravity_candidates)
     g_scores = sc.score(U, None)
     u = U[int(np.argmin(g_scores))]
@@ -189,20 +194,20 @@ def initial_candidates(problem: "SpringProblem") -> tuple[list[dict], dict]:
         cands.append((best, s, uu))
     cands.sort(key=lambda c: c[0])
     # base controls for each start at the full sample rate
-    t_all = problem.t_samples
-    cam = problem.camera_spline.evaluate(t_all)
+    t_all = t_samples
+    cam = camera_spline.evaluate(t_all)
     starts = []
     for _, s, uu in cands:
         Tb, _ = sc.implied_base(uu[None], np.array([s]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3], cam.a_w,
                                 cam.alpha_x)
-        sp = fit_pose_spline(Trajectory(t_all, Tb[0]), problem.base_dt, cfg.order, max_nfev=5)
-        starts.append(dict(scale=s, R_w_vo=align_up(uu), base_T=sp.T_ctrl))
+        sp = fit_pose_spline(Trajectory(t_all, Tb[0]), knots.dt, cfg.order, max_nfev=5)
+        starts.append(InitialStart(scale=s, R_w_vo=align_up(uu), base_T=sp.T_ctrl))
     info = dict(up_vo=[c[2].tolist() for c in cands], scale_candidates=[c[1] for c in cands],
                 scores=[c[0] for c in cands], n_scored=sc.n_eval)
     return starts, info
 
 
-def _refine_u(sc: _Scorer, u: np.ndarray, s: float | None, radii: tuple[float, ...]) -> np.ndarray:
+def _refine_u(sc: ImpliedBaseScorer, u: np.ndarray, s: float | None, radii: tuple[float, ...]) -> np.ndarray:
     for radius in radii:
         for _ in range(2):
             U2 = _cap(u, 8, radius)

@@ -1,132 +1,28 @@
-"""Monocular VO front end: video -> camera poses ``T_w_c`` (arbitrary scale) with container timestamps.
+"""KLT back end of the VO front end: OpenCV corners, pyramidal Lucas-Kanade, PnP.
 
-Two methods behind one call, :func:`run_vo`:
+Essential-matrix initialisation, PnP against triangulated landmarks, periodic
+multi-view re-triangulation and a final pose/structure alternation. Fast, less
+accurate than COLMAP.
 
-- ``colmap``: pycolmap SIFT extraction with the given intrinsics (one camera,
-  intrinsics fixed), sequential matching, incremental mapping; the largest
-  model is the trajectory, the other models are reported as ``segments``.
-  Every pycolmap call of springgraph lives in this module (its API changes
-  between versions; written against pycolmap 4.2.1).
-- ``klt``: OpenCV corners tracked with pyramidal Lucas-Kanade, essential-matrix
-  initialisation, PnP against triangulated landmarks, periodic multi-view
-  re-triangulation and a final pose/structure alternation. Fast, less accurate.
-
-Frames: ``w`` is the VO's own world (for ``klt`` the first registered
-camera; for ``colmap`` COLMAP's), scale arbitrary; ``c`` is the OpenCV
-optical camera frame (x right, y down, z forward); ``T_w_c`` maps camera
-coordinates into ``w``. Times are the container's, in seconds.
-
-Results are cached under ``cache_dir`` by the SHA-256 of the video bytes and
-the settings, so a rerun skips VO.
+Frames: ``w`` is the first registered camera, scale arbitrary; ``c`` the
+OpenCV optical camera frame; the tracker keeps ``T_c_w`` per frame slot and
+returns ``T_w_c``. Times are the container's, in seconds.
 """
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import enum
-import hashlib
-import json
-import os
-import shutil
-import tempfile
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
-from springgraph.atomic import atomic_output_file
-from springgraph.errors import FormatError, VOError
-from springgraph.formats import CameraIntrinsics, read_intrinsics
+from springgraph.formats import CameraIntrinsics
 from springgraph.lie import inv_T
-from springgraph.trajectory import Trajectory
-from springgraph.video import Resize, file_sha256, iter_frames, output_size, probe_video, scale_intrinsics
-
-CACHE_VERSION = 1
-DEFAULT_CACHE_DIR = Path("~/.cache/springgraph/vo")
-
-
-class VOMethod(str, enum.Enum):
-    """VO back ends."""
-
-    COLMAP = "colmap"
-    KLT = "klt"
-
-
-@dataclass
-class VOResult:
-    """VO output.
-
-    ``trajectory``: ``T_w_c`` of the registered frames of the main model
-    (container times [s], arbitrary scale). ``registered_fraction``: its frames
-    over ``num_frames`` (frames handed to VO after stride and ``max_frames``).
-    ``segments``: the other models (each in its own frame and scale).
-    ``timings``: seconds per stage. ``info``: method-specific facts (models
-    found, frame where tracking was lost, ...).
-    """
-
-    trajectory: Trajectory
-    registered_fraction: float
-    num_frames: int
-    segments: list[Trajectory]
-    timings: dict[str, float]
-    method: str
-    settings: dict
-    info: dict = field(default_factory=dict)
-    from_cache: bool = False
-
-    def to_dict(self) -> dict:
-        """JSON-ready dict (poses as nested lists, row-major 4x4)."""
-
-        def traj(tr: Trajectory) -> dict:
-            return {"t": tr.t.tolist(), "T_w_c": tr.T.tolist(), "name": tr.name}
-
-        return {
-            "version": CACHE_VERSION,
-            "method": self.method,
-            "settings": self.settings,
-            "num_frames": self.num_frames,
-            "registered_fraction": self.registered_fraction,
-            "trajectory": traj(self.trajectory),
-            "segments": [traj(s) for s in self.segments],
-            "timings": self.timings,
-            "info": self.info,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "VOResult":
-        def traj(x: dict) -> Trajectory:
-            return Trajectory(np.array(x["t"], float), np.array(x["T_w_c"], float).reshape(-1, 4, 4), x.get("name", ""))
-
-        return cls(
-            trajectory=traj(d["trajectory"]),
-            registered_fraction=float(d["registered_fraction"]),
-            num_frames=int(d["num_frames"]),
-            segments=[traj(s) for s in d["segments"]],
-            timings={k: float(v) for k, v in d["timings"].items()},
-            method=d["method"],
-            settings=d["settings"],
-            info=d.get("info", {}),
-        )
-
-
-@dataclass(frozen=True)
-class ColmapOptions:
-    """pycolmap settings that worked on rendered 640x480 video here (DESIGN.md section 8)."""
-
-    max_num_features: int = 1024
-    first_octave: int = 0
-    overlap: int = 5
-    quadratic_overlap: bool = True
-    init_min_tri_angle_deg: float = 4.0
-    min_model_size: int = 3
-    num_threads: int = -1
-    random_seed: int = 0
-    extraction_chunk: int = 16
+from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
+from springgraph.vo.video import VideoFrame
 
 
 @dataclass(frozen=True)
@@ -150,273 +46,9 @@ class KLTOptions:
     refine_iterations: int = 10
 
 
-# --------------------------------------------------------------------------- entry point
-
-
-def run_vo(
-    video_path: str | os.PathLike,
-    intrinsics: CameraIntrinsics | str | os.PathLike | None,
-    method: str | VOMethod = "colmap",
-    stride: int = 1,
-    resize: Resize = None,
-    max_frames: int | None = None,
-    cache_dir: str | os.PathLike | None = None,
-    progress: bool = True,
-    min_registered_fraction: float = 0.5,
-    use_cache: bool = True,
-    colmap_options: ColmapOptions | None = None,
-    klt_options: KLTOptions | None = None,
-) -> VOResult:
-    """Camera poses ``T_w_c`` from a video (see the module docstring for frames and methods).
-
-    ``intrinsics``: of the video's native size (a :class:`CameraIntrinsics`
-    or a file ``read_intrinsics`` reads); rescaled when ``resize`` is given.
-    ``stride``: use every ``stride``-th frame; ``max_frames``: at most that many.
-    Raises :class:`VOError` for an unreadable video, missing or mismatched
-    intrinsics, VO that finds no model or loses track, and when less than
-    ``min_registered_fraction`` of the frames are registered (the message
-    gives the fraction). Results (also failing ones) are cached, so a rerun
-    with the same video bytes and settings returns at once.
-    """
-    try:
-        method = VOMethod(method)
-    except ValueError:
-        raise VOError(f"unknown VO method {method!r} (choose from {', '.join(m.value for m in VOMethod)})") from None
-    info = probe_video(video_path)
-    intr = _load_intrinsics(intrinsics, info.width, info.height)
-    size = output_size(info.width, info.height, resize)
-    intr_vo = scale_intrinsics(intr, *size)
-    copts = colmap_options or ColmapOptions()
-    kopts = klt_options or KLTOptions()
-    settings = {
-        "method": method.value,
-        "stride": int(stride),
-        "resize": list(size),
-        "max_frames": max_frames,
-        "intrinsics": _intrinsics_dict(intr_vo),
-        "options": dataclasses.asdict(copts if method is VOMethod.COLMAP else kopts),
-        "backend": _backend_version(method),
-    }
-    cache_path = None
-    if use_cache:
-        root = Path(cache_dir).expanduser() if cache_dir is not None else DEFAULT_CACHE_DIR.expanduser()
-        cache_path = root / f"{_cache_key(video_path, settings)}.json"
-        if cache_path.is_file():
-            with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
-                result = VOResult.from_dict(json.loads(cache_path.read_text()))
-                result.from_cache = True
-                _check_registered(result, video_path, min_registered_fraction)
-                return result
-    frames = iter_frames(video_path, stride=stride, resize=None if size == (info.width, info.height) else size,
-                         max_frames=max_frames)
-    total = _expected_frames(info.num_frames, stride, max_frames)
-    if method is VOMethod.COLMAP:
-        result = _run_colmap(frames, total, intr_vo, copts, progress, str(video_path))
-    else:
-        result = _run_klt(frames, total, intr_vo, kopts, progress, str(video_path))
-    result.settings = settings
-    if cache_path is not None:
-        with contextlib.suppress(OSError):
-            with atomic_output_file(cache_path) as tmp:
-                tmp.write_text(json.dumps(result.to_dict()))
-    _check_registered(result, video_path, min_registered_fraction)
-    return result
-
-
-def _check_registered(result: VOResult, video_path, min_fraction: float) -> None:
-    if len(result.trajectory) < 2 or result.registered_fraction < min_fraction:
-        extra = f"; {result.info['diagnosis']}" if result.info.get("diagnosis") else ""
-        raise VOError(
-            f"{video_path}: VO ({result.method}) registered {len(result.trajectory)} of {result.num_frames} frames "
-            f"({100 * result.registered_fraction:.0f}%), below the required {100 * min_fraction:.0f}%{extra}"
-        )
-
-
-def _load_intrinsics(intrinsics, width: int, height: int) -> CameraIntrinsics:
-    if intrinsics is None:
-        raise VOError("camera intrinsics are required for VO (none given)")
-    if not isinstance(intrinsics, CameraIntrinsics):
-        path = Path(intrinsics)
-        if not path.is_file():
-            raise VOError(f"{path}: intrinsics file not found")
-        try:
-            intrinsics = read_intrinsics(path)
-        except (FormatError, ValueError) as exc:
-            raise VOError(f"cannot read intrinsics: {exc}") from exc
-    if intrinsics.width is None or intrinsics.height is None:
-        return dataclasses.replace(intrinsics, width=width, height=height)
-    if (intrinsics.width, intrinsics.height) != (width, height):
-        raise VOError(
-            f"intrinsics are for {intrinsics.width}x{intrinsics.height} images but the video is {width}x{height}"
-        )
-    return intrinsics
-
-
-def _intrinsics_dict(intr: CameraIntrinsics) -> dict:
-    return {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "dist": [float(d) for d in intr.dist],
-            "width": intr.width, "height": intr.height}
-
-
-def _backend_version(method: VOMethod) -> str:
-    if method is VOMethod.COLMAP:
-        import pycolmap
-
-        return f"pycolmap {pycolmap.__version__}"
+def backend_version() -> str:
+    """The OpenCV version (part of the VO cache key)."""
     return f"opencv {cv2.__version__}"
-
-
-def _cache_key(video_path, settings: dict) -> str:
-    h = hashlib.sha256()
-    h.update(file_sha256(video_path).encode())
-    h.update(json.dumps(settings, sort_keys=True).encode())
-    h.update(str(CACHE_VERSION).encode())
-    return h.hexdigest()[:32]
-
-
-def _expected_frames(n_container: int, stride: int, max_frames: int | None) -> int | None:
-    if n_container <= 0:
-        return max_frames
-    n = (n_container + stride - 1) // stride
-    return min(n, max_frames) if max_frames is not None else n
-
-
-def _trajectory(t: list[float], T_w_c: list[np.ndarray], name: str) -> Trajectory:
-    if not t:
-        return Trajectory(np.zeros(0), np.zeros((0, 4, 4)), name)
-    order = np.argsort(t)
-    return Trajectory(np.asarray(t)[order], np.asarray(T_w_c)[order], name)
-
-
-# --------------------------------------------------------------------------- COLMAP
-
-
-@contextlib.contextmanager
-def _quiet_colmap() -> Iterator[None]:
-    """Keep glog INFO lines of COLMAP off the terminal (warnings still show)."""
-    import pycolmap
-
-    old = pycolmap.logging.minloglevel
-    pycolmap.logging.minloglevel = 2
-    try:
-        yield
-    finally:
-        pycolmap.logging.minloglevel = old
-
-
-def _run_colmap(frames, total, intr: CameraIntrinsics, opts: ColmapOptions, progress: bool, label: str) -> VOResult:
-    import pycolmap
-
-    timings: dict[str, float] = {}
-    work = Path(tempfile.mkdtemp(prefix="springgraph-colmap-"))
-    try:
-        image_dir = work / "images"
-        image_dir.mkdir()
-        t0 = time.perf_counter()
-        names, stamps = [], {}
-        for fr in tqdm(frames, total=total, desc="vo: decode", unit="frame", disable=not progress):
-            name = f"frame_{fr.index:07d}.png"
-            cv2.imwrite(str(image_dir / name), fr.image)
-            names.append(name)
-            stamps[name] = fr.t
-        timings["decode"] = time.perf_counter() - t0
-        n = len(names)
-        database = work / "database.db"
-        device = pycolmap.Device.cpu
-        with _quiet_colmap():
-            # 1. SIFT extraction, one fixed camera from the given intrinsics, in chunks for progress
-            t0 = time.perf_counter()
-            model, params = _colmap_camera(intr)
-            ext = pycolmap.FeatureExtractionOptions()
-            ext.sift.max_num_features = opts.max_num_features
-            ext.sift.first_octave = opts.first_octave
-            ext.num_threads = opts.num_threads
-            bar = tqdm(total=n, desc="vo: SIFT extraction", unit="frame", disable=not progress)
-            for i in range(0, n, opts.extraction_chunk):
-                reader = pycolmap.ImageReaderOptions(camera_model=model, camera_params=params)
-                if i > 0:
-                    reader.existing_camera_id = 1
-                chunk = names[i : i + opts.extraction_chunk]
-                pycolmap.extract_features(
-                    database, image_dir, image_names=chunk, camera_mode=pycolmap.CameraMode.SINGLE,
-                    reader_options=reader, extraction_options=ext, device=device,
-                )
-                bar.update(len(chunk))
-            bar.close()
-            timings["extraction"] = time.perf_counter() - t0
-            # 2. sequential matching (one call: pycolmap reports no per-pair progress)
-            t0 = time.perf_counter()
-            bar = tqdm(total=1, desc="vo: sequential matching", unit="stage", disable=not progress)
-            matching = pycolmap.FeatureMatchingOptions()
-            matching.num_threads = opts.num_threads
-            pairing = pycolmap.SequentialPairingOptions(overlap=opts.overlap, quadratic_overlap=opts.quadratic_overlap)
-            pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, device=device)
-            bar.update(1)
-            bar.close()
-            timings["matching"] = time.perf_counter() - t0
-            # 3. incremental mapping, intrinsics fixed; progress per registered image
-            t0 = time.perf_counter()
-            mapping = pycolmap.IncrementalPipelineOptions()
-            mapping.ba_refine_focal_length = False
-            mapping.ba_refine_principal_point = False
-            mapping.ba_refine_extra_params = False
-            mapping.mapper.abs_pose_refine_focal_length = False
-            mapping.mapper.abs_pose_refine_extra_params = False
-            mapping.mapper.init_min_tri_angle = opts.init_min_tri_angle_deg
-            mapping.min_model_size = min(opts.min_model_size, max(n, 2))
-            mapping.num_threads = opts.num_threads
-            mapping.random_seed = opts.random_seed
-            mapping.multiple_models = True
-            bar = tqdm(total=n, desc="vo: incremental mapping", unit="frame", disable=not progress)
-            sparse = work / "sparse"
-            sparse.mkdir()
-            recs = pycolmap.incremental_mapping(
-                database, image_dir, sparse, mapping,
-                initial_image_pair_callback=lambda: bar.update(2),
-                next_image_callback=lambda: bar.update(1),
-            )
-            bar.close()
-            timings["mapping"] = time.perf_counter() - t0
-        models = []
-        for rec in recs.values():
-            t_list, T_list = [], []
-            for image in rec.images.values():
-                if not image.has_pose or image.name not in stamps:
-                    continue
-                T_c_w = np.eye(4)
-                T_c_w[:3, :] = image.cam_from_world().matrix()
-                t_list.append(stamps[image.name])
-                T_list.append(inv_T(T_c_w))
-            models.append(_trajectory(t_list, T_list, f"{label} (colmap)"))
-        models.sort(key=len, reverse=True)
-        main = models[0] if models else _trajectory([], [], f"{label} (colmap)")
-        info = {"num_models": len(models), "model_sizes": [len(m) for m in models]}
-        if not models:
-            info["diagnosis"] = "COLMAP found no initial image pair (no model)"
-        elif len(models) > 1:
-            info["diagnosis"] = f"the reconstruction split into {len(models)} models of {info['model_sizes']} frames"
-        return VOResult(
-            trajectory=main,
-            registered_fraction=len(main) / max(n, 1),
-            num_frames=n,
-            segments=models[1:],
-            timings=timings,
-            method=VOMethod.COLMAP.value,
-            settings={},
-            info=info,
-        )
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-
-
-def _colmap_camera(intr: CameraIntrinsics) -> tuple[str, str]:
-    """COLMAP camera model name and parameter string for the intrinsics."""
-    base = [intr.fx, intr.fy, intr.cx, intr.cy]
-    if np.any(intr.dist != 0):
-        return "OPENCV", ",".join(repr(float(v)) for v in [*base, *intr.dist])
-    return "PINHOLE", ",".join(repr(float(v)) for v in base)
-
-
-# --------------------------------------------------------------------------- KLT + PnP
 
 
 class _KLTTracker:
@@ -683,7 +315,9 @@ def _ray_angle_deg(X: np.ndarray, c0: np.ndarray, c1: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def _run_klt(frames, total, intr: CameraIntrinsics, opts: KLTOptions, progress: bool, label: str) -> VOResult:
+def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTOptions,
+            progress: bool, label: str) -> VOResult:
+    """KLT VO over ``frames`` (``total``: expected count for the progress bar); ``settings`` left empty."""
     timings = {"decode": 0.0, "tracking": 0.0, "refinement": 0.0}
     trk = _KLTTracker(intr, opts)
     stamps: list[float] = []
@@ -744,7 +378,7 @@ def _run_klt(frames, total, intr: CameraIntrinsics, opts: KLTOptions, progress: 
     timings["refinement"] = time.perf_counter() - t0
     n = len(stamps)
     slots = sorted(trk.T_c_w)
-    traj = _trajectory([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots], f"{label} (klt)")
+    traj = trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots], f"{label} (klt)")
     info = {"num_landmarks": len(trk.X_w)}
     if not trk.T_c_w and failure is None:
         failure = f"KLT found no initial pair with {opts.init_min_angle_deg} deg median parallax"

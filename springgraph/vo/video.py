@@ -1,9 +1,7 @@
-"""Frames and timestamps from any video OpenCV opens (stride, resize, container time)."""
+"""Frames and timestamps from any video OpenCV opens (stride, resize, container time [s])."""
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -13,7 +11,6 @@ import cv2
 import numpy as np
 
 from springgraph.errors import VOError
-from springgraph.formats import CameraIntrinsics
 
 Resize = tuple[int, int] | float | None
 """``(width, height)`` in pixels, a scale factor, or ``None`` (keep the size)."""
@@ -83,27 +80,6 @@ def output_size(width: int, height: int, resize: Resize) -> tuple[int, int]:
     return w, h
 
 
-def scale_intrinsics(intr: CameraIntrinsics, width: int, height: int) -> CameraIntrinsics:
-    """Intrinsics for the image resized from ``intr.width x intr.height`` to ``width x height`` [px].
-
-    Pixel centres stay consistent: ``c' = (c + 0.5) s - 0.5``. Distortion is unchanged.
-    """
-    if intr.width is None or intr.height is None:
-        raise ValueError("intrinsics need width and height to be rescaled")
-    if (width, height) == (intr.width, intr.height):
-        return intr
-    sx, sy = width / intr.width, height / intr.height
-    return dataclasses.replace(
-        intr,
-        fx=intr.fx * sx,
-        fy=intr.fy * sy,
-        cx=(intr.cx + 0.5) * sx - 0.5,
-        cy=(intr.cy + 0.5) * sy - 0.5,
-        width=width,
-        height=height,
-    )
-
-
 def iter_frames(
     path: str | os.PathLike,
     stride: int = 1,
@@ -151,12 +127,3 @@ def iter_frames(
         cap.release()
     if emitted == 0:
         raise VOError(f"{path}: no decodable frames")
-
-
-def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """Hex SHA-256 of the file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()

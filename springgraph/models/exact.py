@@ -2,7 +2,7 @@
 
 The stand-in for the learned DFN with the same interface (``forward(D) -> (N, 6)``,
 ``predict``). For a camera at rest relative to nothing in particular, Newton-Euler
-with the spring wrench of :mod:`springgraph.simulator` gives, in the camera frame::
+with the spring wrench of :mod:`springgraph.physics.dynamics` gives, in the camera frame::
 
     xi      = Log(T_b_root^-1 D T_c_tip),  e = xi - e0,   D = T_w_b^-1 T_w_c
     W_tip   = -J_r(xi)^-T dU/de                            (elastic part only)
@@ -19,6 +19,8 @@ are off, the optical centre is at the COM (no ``com_offset``) and ``J`` is isotr
 twist relative to the root, from the deformation rate ``xi_D = vee(D^-1 dD/dt)``
 (:mod:`springgraph.deformation`); the model then needs ``xi_D``
 (``uses_deformation_rate``). Friction and air drag are always ignored.
+
+Implements the :class:`springgraph.models.protocol.SpringModel` protocol.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ import torch
 from torch import nn
 
 from springgraph import lie_torch as LT
-from springgraph.lie import se3_adjoint
+from springgraph.lie import inv_T, se3_adjoint, se3_exp
+from springgraph.physics.effects import resolve_effects
 from springgraph.rig import Rig
 
 __all__ = ["ExactSpringModel"]
@@ -41,8 +44,6 @@ class ExactSpringModel(nn.Module):
 
     def __init__(self, rig: Rig, damping: bool = False) -> None:
         super().__init__()
-        from springgraph.simulator import resolve_effects
-
         self.uses_deformation_rate = bool(damping and rig.beta > 0)
         phys = resolve_effects(rig if self.uses_deformation_rate else rig.replace(beta=0.0), {})
         dt = torch.float64
@@ -56,6 +57,7 @@ class ExactSpringModel(nn.Module):
         self.register_buffer("J", torch.tensor(phys.J, dtype=dt))
         self.register_buffer("J_inv", torch.tensor(np.linalg.inv(phys.J), dtype=dt))
         self.mass = float(phys.mass)
+        self._gravity = float(rig.gravity)
         self.preload = float(phys.preload)
         self.isotropic_J = bool(np.allclose(phys.J, phys.J[0, 0] * np.eye(3), rtol=1e-9, atol=0))
         self.rig_fingerprint = rig.fingerprint()
@@ -69,6 +71,22 @@ class ExactSpringModel(nn.Module):
             "rig_fingerprint": self.rig_fingerprint,
             "ignored": self.ignored_effects,
         }
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """The model computes in float64."""
+        return self.K6.dtype
+
+    @property
+    def gravity(self) -> float:
+        """The rig's gravity magnitude [m/s^2]."""
+        return self._gravity
+
+    def nominal_deflection(self) -> np.ndarray:
+        """The unloaded spring's deflection ``D = T_b_root Exp(e0) T_c_tip^-1`` (4, 4)."""
+        e0 = self.e0.detach().cpu().numpy().astype(float)
+        T_b_root = inv_T(self.T_root_b.detach().cpu().numpy().astype(float))
+        return T_b_root @ se3_exp(e0) @ inv_T(self.T_c_tip.detach().cpu().numpy().astype(float))
 
     def forward(self, D: torch.Tensor, xi_D: torch.Tensor | None = None,
                 omega_c: torch.Tensor | None = None) -> torch.Tensor:

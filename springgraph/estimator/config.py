@@ -1,0 +1,172 @@
+"""Estimator settings (:class:`SolveConfig`, ``configs/solve.yaml``), its option Enums, and the
+result schema (:class:`SolveResult`). Units: s, m, rad; VO quantities in VO units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from pathlib import Path
+
+import numpy as np
+
+from springgraph.config import config_from_mapping, config_to_mapping, read_yaml_mapping
+from springgraph.errors import ConfigError
+from springgraph.jsonable import to_jsonable
+from springgraph.observability import GRAVITY_SIGMA_WARN_DEG, SCALE_REL_SIGMA_WARN
+from springgraph.trajectory import Trajectory
+
+__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SolveConfig", "SolveResult"]
+
+
+class Formulation(StrEnum):
+    """Graph formulation."""
+
+    TWO_STAGE = "two_stage"  # camera spline fitted to VO first (the seed's), then physics
+    JOINT = "joint"  # camera-spline controls and VO factors in the physics graph
+
+
+class Backend(StrEnum):
+    """Levenberg-Marquardt implementation (:mod:`springgraph.lm`)."""
+
+    PYTHON = "python"  # the python LM loop
+    GTSAM = "gtsam"  # GTSAM's C++ LevenbergMarquardtOptimizer
+
+
+class PhysicsNoise(StrEnum):
+    """Noise model of the physics residuals."""
+
+    DIAGONAL = "diagonal"  # physics_sigma_lin / physics_sigma_ang on every sample
+    DEFLECTION = "deflection"  # Sigma_i = J_i Sigma_D J_i^T + diag(sl^2, sa^2), per sample
+
+
+class FactorGrouping(StrEnum):
+    """How physics samples are grouped into GTSAM factors."""
+
+    SAMPLE = "sample"  # one factor per sample: the physics Huber acts per sample
+    RUN = "run"  # one factor per run of samples on the same spline segment
+
+
+def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
+    """``value`` (an Enum member or its string) as a member of ``cls``; :class:`ConfigError` otherwise."""
+    try:
+        return cls(value)
+    except ValueError:
+        raise ConfigError(f"{name} must be one of {[m.value for m in cls]}, got {value!r}") from None
+
+
+@dataclass
+class SolveConfig:
+    """Estimator settings; units in the comments, meaning in docs/estimator.md.
+
+    String options are Enums (their YAML / JSON form is the value string); ``camera_smoothing``
+    is a number, ``"auto"`` or ``None``. Build from a mapping with :meth:`from_dict`, from a
+    file with :meth:`from_yaml`; :meth:`to_dict` gives plain data again.
+    """
+
+    formulation: Formulation = Formulation.TWO_STAGE
+    order: int = 6  # base spline order (6 quintic; 4 cubic)
+    camera_order: int = 4  # camera spline order (fitted to VO)
+    base_knot_spacing: float | None = None  # s; None: chosen from the spring modes (choose_base_knot_spacing)
+    base_knot_factor: float = 0.30  # dt_b = factor / f_mode_min (upright equilibrium) when chosen from data
+    base_knot_factor_noisy: float = 0.45  # the same when the VO is visibly noisy (GCV smooths the camera spline)
+    knot_systematic: bool = True  # re-solve at knot_systematic_ratio x the spacing; the change is a systematic sigma
+    knot_systematic_ratio: float = 1.25
+    gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
+    gravity_profile_iterations: int = 30
+    camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
+    camera_smoothing: float | str | None = "auto"  # lambda (unitless ratio); "auto": GCV (choose_camera_smoothing); None/0: off
+    camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
+    camera_smoothing_per_channel: bool = True  # "auto": GCV's own lambda for rotation and for position
+    huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
+    vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
+    vo_sigma_trans: float | None = None  # VO units; None: estimated
+    physics_huber_k: float | None = 1.345  # Huber on each physics factor (whitened units); None: Gaussian
+    physics_sigma_lin: float = 0.3  # m/s^2 (initial; re-estimated when reweight)
+    physics_sigma_ang: float = 3.0  # rad/s^2
+    physics_noise: PhysicsNoise = PhysicsNoise.DIAGONAL
+    deflection_sigma_rot: float = 1e-3  # rad, Sigma_D rotation part (base misfit / deflection uncertainty)
+    deflection_sigma_trans: float = 2e-4  # m, Sigma_D translation part
+    reweight: bool = True  # re-estimate physics sigmas from residuals and re-solve
+    correlation_inflation: bool = True  # inflate marginals by the residual autocorrelation time
+    jerk_psd_trans: float | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off)
+    jerk_psd_rot: float | None = None  # rad^2/s^5
+    scale_prior: float | None = None  # m per VO unit (None: off)
+    scale_prior_sigma_rel: float = 0.01
+    yaw_sigma: float = 1e-3  # rad, gauge prior on R_w_vo's yaw
+    scale_min: float = 1e-3  # scale search range, m per VO unit
+    scale_max: float = 1e3
+    scale_grid: int = 13  # log-spaced scale candidates scored before the LM starts
+    n_starts: int = 2  # LM starts (best scale candidates, at least a factor 3 apart)
+    start_iterations: int = 6
+    gravity_candidates: int = 24  # directions on the sphere for the gravity search
+    init_rate_hz: float = 10.0  # sample rate of the initialisation scores
+    max_iterations: int = 100
+    backend: Backend = Backend.PYTHON
+    factor_grouping: FactorGrouping = FactorGrouping.SAMPLE
+    edge_trim: float = 0.1  # s dropped at both ends (spline end effects)
+    scale_rel_warn: float = SCALE_REL_SIGMA_WARN
+    gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
+
+    def __post_init__(self) -> None:
+        """Accept the option strings in the constructor too (``SolveConfig(formulation="joint")``)."""
+        self.formulation = _as_enum(Formulation, self.formulation, "formulation")
+        self.physics_noise = _as_enum(PhysicsNoise, self.physics_noise, "physics_noise")
+        self.backend = _as_enum(Backend, self.backend, "backend")
+        self.factor_grouping = _as_enum(FactorGrouping, self.factor_grouping, "factor_grouping")
+        if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":
+            raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {self.camera_smoothing!r}")
+
+    @classmethod
+    def from_dict(cls, d: dict | None, where: str = "solve config") -> "SolveConfig":
+        """Config from a mapping of options (missing ones keep their defaults); :class:`ConfigError` on bad input."""
+        return config_from_mapping(cls, d, where)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "SolveConfig":
+        """Config from a YAML file of options (``configs/solve.yaml``); the error names the file."""
+        return cls.from_dict(read_yaml_mapping(path, "solve"), str(path))
+
+    def to_dict(self) -> dict:
+        """Plain data (Enums as their strings): YAML / JSON ready, ``from_dict(to_dict())`` gives an equal config."""
+        return config_to_mapping(self)
+
+
+@dataclass
+class SolveResult:
+    """Everything the estimator reports. Frames: world ``w`` gravity-aligned (z up), VO frame ``vo``."""
+
+    base: Trajectory  # T_w_b at the VO timestamps [m]
+    camera: Trajectory  # T_w_c at the VO timestamps [m]
+    scale: float  # m per VO unit
+    scale_sigma: float  # m per VO unit, 1 sigma
+    R_w_vo: np.ndarray  # (3, 3)
+    gravity_vo: np.ndarray  # (3,) unit, direction of gravity in the VO frame
+    gravity_sigma_deg: float  # deg, 1 sigma (observability module)
+    cost: float  # final graph error (1/2 sum of squared whitened residuals, robust)
+    iterations: int
+    converged: bool
+    warnings: list[str]
+    knot_spacing: float  # base spline knot spacing [s]
+    camera_knot_spacing: float  # s
+    formulation: str  # a Formulation value
+    sigma_inflation: float = 1.0  # sqrt(autocorrelation time) applied to the marginals
+    physics_sigmas: tuple[float, float] = (0.0, 0.0)  # (m/s^2, rad/s^2) after re-estimation
+    vo_sigmas: tuple[float, float] = (0.0, 0.0)  # (rad, VO units)
+    timings: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+    residual_t: np.ndarray | None = None  # (N,) s, physics sample times
+    physics_residuals: np.ndarray | None = None  # (N, 6) [m/s^2, rad/s^2]
+    vo_residuals: np.ndarray | None = None  # (M, 6) [rad, VO units] at the VO timestamps
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary with stable field names (no trajectories or residual arrays)."""
+        return dict(
+            scale=float(self.scale), scale_sigma=float(self.scale_sigma),
+            R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist(),
+            gravity_sigma_deg=float(self.gravity_sigma_deg), cost=float(self.cost),
+            iterations=int(self.iterations), converged=bool(self.converged), warnings=list(self.warnings),
+            knot_spacing=float(self.knot_spacing), camera_knot_spacing=float(self.camera_knot_spacing),
+            formulation=str(self.formulation), sigma_inflation=float(self.sigma_inflation),
+            physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],
+            timings={k: float(v) for k, v in self.timings.items()}, info=to_jsonable(self.info),
+        )

@@ -1,0 +1,81 @@
+"""What goes into the estimator's factor graph (:class:`GraphSpec`) and the one function that builds it.
+
+Order of the factors: physics (one per sample or per run), VO (joint formulation only), base
+jerk prior, yaw gauge prior on ``R_w_vo``, known-scale prior, extra (user) factors. Keys:
+:mod:`springgraph.factors`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from springgraph.estimator.config import SolveConfig
+from springgraph.factors import G, S
+from springgraph.factors.batch import TorchFactorBatch
+from springgraph.factors.priors import jerk_sigma, scale_prior, yaw_prior
+from springgraph.factors.vo import vo_noise_model
+
+__all__ = ["GraphSpec", "build_graph"]
+
+
+@dataclass(frozen=True, eq=False)
+class GraphSpec:
+    """Everything that goes into the graph (:func:`build_graph`), in its order.
+
+    ``physics``: the physics batch (whitened by ``whitening`` (N, 6, 6) when that is set:
+    ``physics_noise: deflection``, unit noise then; else ``physics_sigmas`` (m/s^2, rad/s^2));
+    ``vo``: the VO batch (joint formulation) with ``vo_sigmas`` (rad, VO units); ``jerk``: the
+    base jerk prior batch; ``yaw_R0``: the ``R_w_vo`` whose yaw the gauge prior holds;
+    ``extra_factors``: user factors, last. ``config`` supplies the Huber thresholds, the prior
+    sigmas and the scale prior; ``base_dt`` [s] the jerk prior's spacing.
+    """
+
+    config: SolveConfig
+    physics: TorchFactorBatch
+    vo: TorchFactorBatch | None
+    jerk: TorchFactorBatch | None
+    physics_sigmas: tuple[float, float]
+    whitening: np.ndarray | None
+    vo_sigmas: tuple[float, float]
+    base_dt: float
+    yaw_R0: np.ndarray
+    extra_factors: tuple[gtsam.NonlinearFactor, ...] = ()
+
+
+def build_graph(spec: GraphSpec) -> gtsam.NonlinearFactorGraph:
+    """The factor graph of ``spec``: physics, VO (joint), jerk prior, yaw gauge, scale prior, extra factors."""
+    cfg = spec.config
+    g = gtsam.NonlinearFactorGraph()
+    sl, sa = spec.physics_sigmas
+
+    def phys_noise(n: int) -> gtsam.noiseModel.Base:
+        if spec.whitening is not None:
+            base = gtsam.noiseModel.Unit.Create(6 * n)
+        else:
+            base = gtsam.noiseModel.Diagonal.Sigmas(np.tile([sl] * 3 + [sa] * 3, n))
+        if cfg.physics_huber_k is None:
+            return base
+        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.physics_huber_k), base)
+
+    for f in spec.physics.factors(phys_noise):
+        g.add(f)
+    if spec.vo is not None:
+        sr, st = spec.vo_sigmas
+        for f in spec.vo.factors(lambda n: vo_noise_model(sr, st, cfg.huber_k)):
+            g.add(f)
+    if spec.jerk is not None:
+        h = spec.base_dt
+        s_rot = jerk_sigma(cfg.jerk_psd_rot, h) if cfg.jerk_psd_rot else 1e3
+        s_tr = jerk_sigma(cfg.jerk_psd_trans, h) if cfg.jerk_psd_trans else 1e3
+        for f in spec.jerk.factors(lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.array([s_rot] * 3 + [s_tr] * 3))):
+            g.add(f)
+    _, f_yaw = yaw_prior(G(0), spec.yaw_R0, cfg.yaw_sigma)
+    g.add(f_yaw)
+    if cfg.scale_prior is not None:
+        g.add(scale_prior(S(0), cfg.scale_prior, cfg.scale_prior_sigma_rel))
+    for f in spec.extra_factors:
+        g.add(f)
+    return g

@@ -1,0 +1,165 @@
+"""The solve loop of a :class:`~springgraph.estimator.problem.SpringProblem`.
+
+1. Start: given, or the multi-start initialisation (:mod:`~springgraph.estimator.initialisation`:
+   gravity and scale search, a few LM steps from each start, the lowest cost kept).
+2. Levenberg-Marquardt (:mod:`springgraph.lm`, GTSAM semantics).
+3. Noise re-estimation and re-solve: variance components of the physics residual
+   (``physics_noise: diagonal``), or the deflection noise model re-linearised at the
+   solution and rescaled (``deflection``).
+4. The result: marginals, autocorrelation inflation, trajectories
+   (:func:`build_result`), then the optional gravity profile and knot systematic term
+   (:mod:`~springgraph.estimator.uncertainty`).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import gtsam
+import numpy as np
+
+from springgraph.errors import EstimationError
+from springgraph.estimator.camera_fit import vo_residuals
+from springgraph.estimator.config import PhysicsNoise, SolveResult
+from springgraph.estimator.initialisation import initial_candidates
+from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
+from springgraph.factors import G, S
+from springgraph.lm import LMReport
+from springgraph.observability import observability_warnings, scale_gravity_sigmas
+from springgraph.trajectory import Trajectory
+
+if TYPE_CHECKING:  # type hints only: problem.py imports this module
+    from springgraph.estimator.problem import SpringProblem
+
+__all__ = ["initial_start", "solve_problem", "build_result"]
+
+
+def initial_start(problem: "SpringProblem") -> tuple[gtsam.Values, np.ndarray]:
+    """The lowest-cost initialisation start after ``start_iterations`` LM steps, and its ``R_w_vo`` (3, 3) yaw
+    reference (the start's own, before the LM steps); ``problem``'s graph is left on that reference."""
+    cfg = problem.config
+    t0 = time.perf_counter()
+    problem.progress("initialising (gravity and scale search)")
+    cands, init_info = initial_candidates(problem.model, problem.camera_spline, problem.t_samples, problem.knots, cfg)
+    problem.info["init"] = init_info
+    best = None
+    starts = []
+    for c in cands:
+        problem.set_yaw_reference(c.R_w_vo)
+        v = problem.values_from(c.scale, c.R_w_vo, c.base_T)
+        v, rep = problem.lm(v, cfg.start_iterations)
+        starts.append(dict(scale0=c.scale, scale=float(np.exp(v.atVector(S(0))[0])), cost=rep.final_error))
+        if best is None or rep.final_error < best[0]:
+            best = (rep.final_error, v, c.R_w_vo)
+    if best is None:
+        raise EstimationError("initialisation found no start")
+    problem.set_yaw_reference(best[2])
+    problem.info["starts"] = starts
+    problem.timings["initialisation"] = time.perf_counter() - t0
+    return best[1], best[2]
+
+
+def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
+                  yaw_reference: np.ndarray | None = None) -> SolveResult:
+    """Solve ``problem`` from ``initial`` (default: :func:`initial_start`); module docstring, steps 1-4.
+
+    ``yaw_reference`` (3, 3): the ``R_w_vo`` whose yaw the gauge prior holds; default: ``initial``'s
+    ``G(0)``, or the initialisation start's.
+    """
+    cfg = problem.config
+    t_all = time.perf_counter()
+    if initial is None:
+        values, R_ref = initial_start(problem)
+    else:
+        values, R_ref = initial, initial.atRot3(G(0)).matrix()
+    problem.set_yaw_reference(R_ref if yaw_reference is None else yaw_reference)
+    problem.progress("solving")
+    t0 = time.perf_counter()
+    deflection = cfg.physics_noise is PhysicsNoise.DEFLECTION
+    if deflection:
+        problem.update_whitening(values)
+    values, rep = problem.lm(values, cfg.max_iterations)
+    reports = [rep]
+    if deflection:  # re-linearise the noise model at the solution, rescale it (variance factor), re-solve
+        for _ in range(2 if cfg.reweight else 1):
+            r_w, _ = problem.physics.evaluate(values, jacobians=False)
+            c = float(np.sqrt(np.mean(r_w ** 2))) if cfg.reweight else 1.0
+            problem.update_whitening(values, c)
+            values, rep = problem.lm(values, cfg.max_iterations)
+            reports.append(rep)
+            if abs(np.log(c)) < 0.1:
+                break
+    elif cfg.reweight:
+        for _ in range(2):
+            r = problem.physics_residuals(values)
+            s_lin, s_ang = problem.physics_sigmas
+            sl = s_lin * np.sqrt(np.mean((r[:, :3] / s_lin) ** 2))
+            sa = s_ang * np.sqrt(np.mean((r[:, 3:] / s_ang) ** 2))
+            change = max(abs(np.log(sl / s_lin)), abs(np.log(sa / s_ang)))
+            problem.set_physics_sigmas((float(sl), float(sa)))
+            values, rep = problem.lm(values, cfg.max_iterations)
+            reports.append(rep)
+            if change < 0.1:
+                break
+    problem.timings["solve"] = time.perf_counter() - t0
+    result = build_result(problem, values, reports, time.perf_counter() - t_all)
+    if cfg.gravity_profile:
+        add_gravity_profile(problem, result)
+    if cfg.knot_systematic:
+        add_knot_systematic(problem, result)
+    return result
+
+
+def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[LMReport],
+                 total: float) -> SolveResult:
+    """The :class:`SolveResult` at the solution ``values``: marginal sigmas inflated by the residuals'
+    autocorrelation time, trajectories at the VO timestamps, residuals, timings [s] and info."""
+    cfg = problem.config
+    t0 = time.perf_counter()
+    sig = scale_gravity_sigmas(problem.graph, values, S(0), G(0))
+    problem.timings["marginals"] = time.perf_counter() - t0
+    r_phys = problem.physics_residuals(values)
+    infl = np.sqrt(autocorr_time(r_phys)) if cfg.correlation_inflation else 1.0
+    scale = float(np.exp(values.atVector(S(0))[0]))
+    R_w_vo = values.atRot3(G(0)).matrix()
+    g_vo = R_w_vo.T @ np.array([0.0, 0.0, -1.0])
+    scale_sigma = sig["scale_sigma"] * infl
+    grav_sigma = sig["gravity_sigma_deg"] * infl
+    warnings = observability_warnings(scale, scale_sigma, grav_sigma, cfg.scale_rel_warn, cfg.gravity_warn_deg)
+    last = reports[-1]
+    if not last.converged:
+        warnings.append(f"LM did not converge in {last.iterations} iterations")
+    # trajectories at the VO timestamps (base spline clamped to its valid range)
+    base_sp = problem.base_spline(values)
+    lo, hi = base_sp.valid_range()
+    t_vo = problem.vo.t
+    T_w_b = base_sp.pose(np.clip(t_vo, lo, hi))
+    cam_sp = problem.camera_spline_vo(values)
+    T_vo_c = cam_sp.pose(np.clip(t_vo, *cam_sp.valid_range()))
+    T_w_c = T_vo_c.copy()
+    T_w_c[:, :3, :3] = R_w_vo @ T_vo_c[:, :3, :3]
+    T_w_c[:, :3, 3] = scale * T_vo_c[:, :3, 3] @ R_w_vo.T
+    lin_s = [r.linearize_seconds for r in reports]
+    lin = [x for xs in lin_s for x in xs]
+    its = [x for r in reports for x in r.iteration_seconds]
+    problem.timings.update(
+        total=total, lm_seconds=sum(r.total_seconds for r in reports),
+        linearize_mean=float(np.mean(lin)) if lin else float("nan"),
+        iteration_mean=float(np.mean(its)) if its else float("nan"),
+    )
+    problem.info.update(n_physics_factors=len(problem.physics.factor_ranges), n_samples=len(problem.t_samples),
+                        n_base_knots=problem.knots.count, n_factors=int(problem.graph.size()),
+                        lm_iterations_per_round=[r.iterations for r in reports],
+                        log_scale_sigma=sig["log_scale_sigma"] * infl,
+                        gravity_cov_vo=sig["gravity_cov_vo"] * infl**2)
+    return SolveResult(
+        base=Trajectory(t_vo, T_w_b, "base"), camera=Trajectory(t_vo, T_w_c, "camera"),
+        scale=scale, scale_sigma=float(scale_sigma), R_w_vo=R_w_vo, gravity_vo=g_vo,
+        gravity_sigma_deg=float(grav_sigma), cost=float(last.final_error),
+        iterations=int(sum(r.iterations for r in reports)), converged=bool(last.converged), warnings=warnings,
+        knot_spacing=problem.knots.dt, camera_knot_spacing=problem.camera_spline.dt,
+        formulation=cfg.formulation.value, sigma_inflation=float(infl), physics_sigmas=problem.physics_sigmas,
+        vo_sigmas=problem.vo_sigmas, timings=dict(problem.timings), info=dict(problem.info),
+        residual_t=problem.t_samples.copy(), physics_residuals=r_phys, vo_residuals=vo_residuals(cam_sp, problem.vo),
+    )

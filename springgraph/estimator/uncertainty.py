@@ -1,0 +1,195 @@
+"""Uncertainty of scale and gravity beyond the raw marginals (docs/estimator.md).
+
+- :func:`autocorr_time`: the physics residuals of a spline fit are not independent;
+  the marginals (:func:`springgraph.observability.scale_gravity_sigmas`) are inflated
+  by the square root of their integrated autocorrelation time.
+- :func:`add_gravity_profile` (``gravity_profile: true``): the gravity sigma from the
+  profile likelihood, where that is wider than the marginal.
+- :func:`add_knot_systematic` (``knot_systematic: true``): the change of scale and
+  gravity when the base knot spacing changes, added to their sigmas in quadrature.
+
+Both post-solve stages re-solve a variant of the problem (same VO, model, stage-one
+fit and user factors) and update the result in place (sigmas, warnings, timings, info).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+import gtsam
+import numpy as np
+
+from springgraph.estimator.config import SolveResult
+from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
+from springgraph.estimator.graph import build_graph
+from springgraph.factors import B, G
+from springgraph.lie import so3_exp
+from springgraph.observability import observability_warnings
+from springgraph.spline import PoseSplineSample, fit_pose_spline
+from springgraph.trajectory import Trajectory
+
+if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
+    from springgraph.estimator.problem import SpringProblem
+
+__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic"]
+
+
+def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
+    """Integrated autocorrelation time ``1 + 2 sum rho_k`` (summed while rho_k > 0), per column, averaged."""
+    taus = []
+    for c in range(x.shape[1]):
+        y = x[:, c] - x[:, c].mean()
+        v = float(np.dot(y, y))
+        if v <= 0 or len(y) < 4:
+            continue
+        tau = 1.0
+        for k in range(1, min(max_lag, len(y) - 1)):
+            rho = float(np.dot(y[:-k], y[k:])) / v
+            if rho <= 0:
+                break
+            tau += 2 * rho
+        taus.append(tau)
+    return float(np.mean(taus)) if taus else 1.0
+
+
+def _set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: float, gravity_sigma_deg: float) -> None:
+    """Replace ``result``'s sigmas and its observability warnings with those of the new sigmas (in place)."""
+    cfg = problem.config
+    old = set(observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                     cfg.scale_rel_warn, cfg.gravity_warn_deg))
+    result.scale_sigma, result.gravity_sigma_deg = float(scale_sigma), float(gravity_sigma_deg)
+    rest = [w for w in result.warnings if w not in old]
+    result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                             cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
+
+
+def _record_stage(problem: "SpringProblem", result: SolveResult, name: str, t0: float) -> float:
+    """Time of the post-solve stage ``name`` begun at ``t0`` into both timings, added to the total; returns it."""
+    dt = time.perf_counter() - t0
+    problem.timings[name] = result.timings[name] = dt
+    result.timings["total"] = result.timings.get("total", 0.0) + dt
+    return dt
+
+
+def _profile_cost(alt: "SpringProblem", scorer: ImpliedBaseScorer, cam: PoseSplineSample, scale: float,
+                  R_w_vo: np.ndarray) -> float:
+    """Cost of ``alt`` re-optimised (base and scale) with gravity held at ``R_w_vo``'s (profile likelihood).
+
+    The base starts from the model-implied base at that gravity and ``scale`` (as the
+    initialisation builds it; ``cam``: the camera spline evaluated at ``alt.t_samples``), so each
+    point gets its own start, not the solution's base. ``alt`` itself is left unchanged.
+    """
+    hold = gtsam.PriorFactorRot3(G(0), gtsam.Rot3(R_w_vo), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
+    graph = build_graph(replace(alt.spec, yaw_R0=R_w_vo, extra_factors=alt.spec.extra_factors + (hold,)))
+    u = R_w_vo.T @ np.array([0.0, 0.0, 1.0])
+    T_b, _ = scorer.implied_base(u[None], np.array([scale]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3],
+                                 cam.a_w, cam.alpha_x)
+    A = R_w_vo @ align_up(u).T  # implied_base's world has R_w_vo = align_up(u): same up, other yaw
+    T = T_b[0].copy()
+    T[:, :3, :3] = A @ T[:, :3, :3]
+    T[:, :3, 3] = T[:, :3, 3] @ A.T
+    sp = fit_pose_spline(Trajectory(alt.t_samples, T), alt.knots.dt, alt.config.order, max_nfev=5)
+    values, rep = alt.lm(alt.values_from(scale, R_w_vo, sp.T_ctrl), alt.config.gravity_profile_iterations, graph)
+    return float(rep.final_error)
+
+
+def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
+    """Widen the gravity sigma to the profile likelihood's where that is wider (in place).
+
+    Under VO noise the physics cost is nearly flat in gravity and not quadratic, and the
+    Hessian at the solution (the marginal) can understate the spread (docs/BENCH.md). Along
+    both principal tilt directions ``d_k`` of the marginal gravity covariance, the problem is
+    re-solved with gravity held at ``0, +delta, -delta`` (``delta`` = 2 marginal sigmas, clipped
+    to [1, 10] deg), base and scale free, same noise model. A quadratic through the three costs
+    ``C`` (half chi^2) gives ``sigma_k = delta / sqrt(C+ + C- - 2 C0)`` and the offset of its
+    minimum ``delta (C- - C+) / (2 (C+ + C- - 2 C0))``; the gravity sigma becomes ``max(marginal,
+    infl * max_k hypot(sigma_k, offset_k))`` (``infl``: the residual autocorrelation inflation the
+    marginal carries too). No positive curvature: ``delta`` is doubled (twice at most, up to 30
+    deg); still none: infinite (gravity undetermined).
+    """
+    cfg = problem.config
+    t0 = time.perf_counter()
+    cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False,
+                        physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+    alt = problem.variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
+    scorer = ImpliedBaseScorer(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt.config)
+    cam = alt.camera_spline.evaluate(alt.t_samples)
+
+    def cost_at(R_w_vo: np.ndarray) -> float:
+        return _profile_cost(alt, scorer, cam, result.scale, R_w_vo)
+
+    g = result.gravity_vo
+    P = np.asarray(problem.info["gravity_cov_vo"], float)
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    dirs = [V[:, j] for j in np.argsort(w)[::-1][:2]]  # the two tilt directions (the third is along g)
+    delta = float(np.radians(np.clip(2.0 * result.gravity_sigma_deg, 1.0, 10.0)))
+    c0 = cost_at(result.R_w_vo)
+    axes = []
+    for d in dirs:
+        d = d - (d @ g) * g
+        d /= np.linalg.norm(d)
+        axis = np.cross(g, d)
+        step = delta
+        for _ in range(3):  # no curvature within +-step: the profile is flatter than that, probe twice as far
+            costs = []
+            for sign in (1.0, -1.0):
+                R_rot = so3_exp((sign * step * axis)[None])[0]  # VO frame: turns g towards +-d by step
+                costs.append(cost_at(result.R_w_vo @ R_rot.T))
+            curv = costs[0] + costs[1] - 2.0 * c0
+            if curv > 0 or step >= np.radians(30.0):
+                break
+            step = min(2.0 * step, np.radians(30.0))
+        if curv <= 0:
+            sig, off = float("inf"), float("nan")
+        else:
+            sig = step / np.sqrt(curv)
+            off = step * (costs[1] - costs[0]) / (2.0 * curv)
+        axes.append(dict(direction_vo=d.tolist(), step_deg=float(np.degrees(step)), cost_plus=costs[0],
+                         cost_minus=costs[1], sigma_deg=float(np.degrees(sig)), offset_deg=float(np.degrees(off)),
+                         total_deg=float(np.degrees(np.hypot(sig, off))) if np.isfinite(sig) else float("inf")))
+    # the profile is as sharpened by correlated residuals as the marginal: the same inflation applies
+    prof = max(a["total_deg"] for a in axes) * result.sigma_inflation
+    marginal = result.gravity_sigma_deg
+    _set_sigmas(problem, result, result.scale_sigma, max(marginal, prof))
+    seconds = _record_stage(problem, result, "gravity_profile", t0)
+    result.info["gravity_profile"] = dict(delta_deg=float(np.degrees(delta)), cost_0=c0, axes=axes,
+                                          marginal_sigma_deg=marginal, profile_sigma_deg=prof, seconds=seconds)
+
+
+def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
+    """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
+
+    The base knot spacing is a modelling choice (docs/estimator.md) to which scale and gravity
+    can be more sensitive than their statistical (marginal) sigmas say. The problem is solved
+    again at ``knot_systematic_ratio`` x the spacing, warm-started from this solution (no new
+    initialisation), and the changes ``|ds|`` and ``angle(g, g')`` enter as systematic terms:
+    ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature sum of a statistical and a
+    systematic uncertainty). Skipped, and said so in ``info``, when user factors reference base
+    controls (their meaning changes with the spacing).
+    """
+    cfg = problem.config
+    t0 = time.perf_counter()
+    info = dict(scale_sigma_stat=result.scale_sigma, gravity_sigma_stat_deg=result.gravity_sigma_deg)
+    b_chr = gtsam.Symbol(B(0)).chr()
+    if any(gtsam.Symbol(k).chr() == b_chr for f in problem.user_factors for k in f.keys()):
+        info["skipped"] = "user factors on base controls"
+        result.info["knot_systematic"] = info
+        return
+    dt_alt = problem.knots.dt * cfg.knot_systematic_ratio
+    # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
+    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False,
+                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+    alt = problem.variant(alt_cfg)
+    base = result.base
+    sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
+    sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
+    r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl))  # yaw reference: result.R_w_vo
+    d_s = abs(r_alt.scale - result.scale)
+    d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
+    _set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
+    info.update(alt_knot_spacing=dt_alt, alt_scale=r_alt.scale, scale_delta=d_s, gravity_delta_deg=d_g,
+                alt_converged=r_alt.converged)
+    result.info["knot_systematic"] = info
+    _record_stage(problem, result, "knot_systematic", t0)

@@ -1,0 +1,29 @@
+"""Monocular VO front end: video -> camera poses ``T_w_c`` (arbitrary scale) with container timestamps.
+
+Two back ends behind one call, :func:`run_vo` (:mod:`springgraph.vo.frontend`):
+
+- ``colmap`` (:mod:`springgraph.vo.colmap`): pycolmap SIFT extraction with the
+  given intrinsics (one camera, fixed), sequential matching, incremental
+  mapping; the largest model is the trajectory, the others are ``segments``.
+  Every pycolmap call of springgraph lives in that module.
+- ``klt`` (:mod:`springgraph.vo.klt`): OpenCV corners tracked with pyramidal
+  Lucas-Kanade, essential-matrix initialisation, PnP against triangulated
+  landmarks, periodic re-triangulation and a final pose/structure
+  alternation. Fast, less accurate.
+
+Frames: ``w`` is the VO's own world (for ``klt`` the first registered camera;
+for ``colmap`` COLMAP's), scale arbitrary; ``c`` is the OpenCV optical camera
+frame (x right, y down, z forward); ``T_w_c`` maps camera coordinates into
+``w``. Times are the container's, in seconds (:mod:`springgraph.vo.video`).
+
+Results are cached under ``cache_dir`` by the SHA-256 of the video bytes and
+the settings (:mod:`springgraph.vo.cache`), so a rerun skips VO.
+"""
+
+from springgraph.vo.cache import DEFAULT_CACHE_DIR
+from springgraph.vo.colmap import ColmapOptions
+from springgraph.vo.frontend import run_vo
+from springgraph.vo.klt import KLTOptions
+from springgraph.vo.result import CACHE_VERSION, VOMethod, VOResult
+
+__all__ = ["run_vo", "VOMethod", "VOResult", "ColmapOptions", "KLTOptions", "CACHE_VERSION", "DEFAULT_CACHE_DIR"]

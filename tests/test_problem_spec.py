@@ -1,0 +1,98 @@
+"""SpringProblem: graph built from an explicit spec, all state made in __init__, public solve from given values."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+import torch
+
+import springgraph.estimator as estimator_pkg
+from springgraph.bench_sim import make_vo
+from springgraph.estimator import SolveConfig, SpringProblem
+from springgraph.estimator.graph import build_graph
+from springgraph.factors import S
+from springgraph.models.exact import ExactSpringModel
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate
+from springgraph.spline import fit_pose_spline
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15,
+            knot_systematic=False)
+
+
+@pytest.fixture(scope="module")
+def case():
+    torch.set_num_threads(1)
+    rig = load_rig(ROOT / "configs" / "rig.yaml")
+    sim = simulate(rig, "C", seconds=4.0, seed=2, handheld=0.0)
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    vo, truth = make_vo(cam, (0.05, 0.005), 0.0, 0.0, np.random.default_rng(2))
+    model = ExactSpringModel(rig)
+    prob = SpringProblem(vo, model, SolveConfig(**FAST))
+    # the true start in the estimator's world (origin at the VO origin, yaw of R_w_vo)
+    sp = fit_pose_spline(sim.base.subset(np.searchsorted(sim.base.t, prob.t_samples)), prob.base_dt, prob.config.order)
+    R_w_vo = truth["R_vo_w"].T
+    T = sp.T_ctrl.copy()
+    T[:, :3, 3] += truth["scale"] * (vo.positions[0] @ R_w_vo.T) - cam.positions[0]
+    return dict(vo=vo, model=model, prob=prob, scale=truth["scale"], R_w_vo=R_w_vo, base_T=T)
+
+
+def _same(a, b) -> None:
+    assert a.scale == b.scale and a.cost == b.cost and a.iterations == b.iterations
+    assert np.array_equal(a.R_w_vo, b.R_w_vo) and np.array_equal(a.base.T, b.base.T)
+    assert a.scale_sigma == b.scale_sigma and a.gravity_sigma_deg == b.gravity_sigma_deg
+
+
+def test_fresh_problem_solves_from_given_values(case):
+    """A fresh problem solved from ``values_from`` of a known start holds the yaw of that start (no private call):
+    the same answer, bit for bit, as with the yaw reference set first (the initialisation's internal path)."""
+    fresh = case["prob"]
+    r_fresh = fresh.solve(fresh.values_from(case["scale"], case["R_w_vo"], case["base_T"]))
+    assert np.array_equal(fresh.spec.yaw_R0, case["R_w_vo"])
+    internal = SpringProblem(case["vo"], case["model"], fresh.config, camera_fit=fresh.camera_fit)
+    internal.set_yaw_reference(case["R_w_vo"])
+    r_internal = internal.solve(internal.values_from(case["scale"], case["R_w_vo"], case["base_T"]),
+                                yaw_reference=case["R_w_vo"])
+    _same(r_fresh, r_internal)
+
+
+def test_public_path_reproduces_the_initialised_solve(case):
+    """``solve()`` equals ``solve(values, yaw_reference)`` from the public ``initial_start()``."""
+    cfg = case["prob"].config
+    a = SpringProblem(case["vo"], case["model"], cfg, camera_fit=case["prob"].camera_fit)
+    b = SpringProblem(case["vo"], case["model"], cfg, camera_fit=case["prob"].camera_fit)
+    values, R_ref = b.initial_start()
+    _same(a.solve(), b.solve(values, yaw_reference=R_ref))
+
+
+def test_state_is_made_in_init_and_graph_follows_the_spec(case):
+    prob = SpringProblem(case["vo"], case["model"], case["prob"].config, camera_fit=case["prob"].camera_fit)
+    names = set(vars(prob))
+    n = prob.graph.size()
+    assert build_graph(prob.spec).size() == n
+    f = gtsam.PriorFactorVector(S(0), np.array([np.log(case["scale"])]), gtsam.noiseModel.Isotropic.Sigma(1, 0.05))
+    prob.add_factor(f)
+    assert prob.graph.size() == n + 1 and prob.user_factors == (f,)
+    alt = prob.variant(prob.config)
+    assert alt.user_factors == (f,) and alt.graph.size() == n + 1
+    prob.solve(prob.values_from(case["scale"], case["R_w_vo"], case["base_T"]))
+    assert set(vars(prob)) == names  # no attribute created on the fly
+
+
+def _self_attr_probes(tree: ast.AST) -> list[int]:
+    """Lines calling ``getattr(self, ...)`` / ``hasattr(self, ...)``."""
+    return [node.lineno for node in ast.walk(tree)
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("getattr", "hasattr")
+            and node.args and isinstance(node.args[0], ast.Name) and node.args[0].id == "self"]
+
+
+def test_estimator_modules_are_small_and_probe_no_attributes():
+    for path in sorted(Path(estimator_pkg.__file__).parent.glob("*.py")):
+        text = path.read_text()
+        assert len(text.splitlines()) <= 400, path.name
+        assert not _self_attr_probes(ast.parse(text)), path.name
