@@ -132,13 +132,17 @@ def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics
 
 
 def summary_lines(result: SolveResult, metrics: dict | None = None) -> list[str]:
-    """Human-readable lines for the CLI."""
-    lines = [
+    """Human-readable lines for the CLI; an unreliable result says so first, with its reasons."""
+    lines = []
+    if not result.reliable:
+        reasons = [w[len("unreliable: "):] for w in result.warnings if w.startswith("unreliable: ")]
+        lines.append("UNRELIABLE RESULT (reliable: false): " + "; ".join(reasons))
+    lines += [
         f"scale {result.scale:.6g} +- {result.scale_sigma:.2g} m/VO unit, gravity_vo "
         f"{np.round(result.gravity_vo, 4).tolist()} +- {result.gravity_sigma_deg:.2g} deg",
         f"base knot spacing {result.knot_spacing:.3g} s, {result.iterations} LM iterations, converged {result.converged}",
     ]
-    lines += [f"warning: {w}" for w in result.warnings]
+    lines += [f"warning: {w}" for w in result.warnings if not w.startswith("unreliable: ")]
     if metrics is not None:
         lines.append(f"err_s {metrics['err_s']:.4g}, err_G {metrics['err_G_deg']:.3g} deg, "
                      f"APE base {metrics['ape_base_m']['rmse']:.4g} m, APE camera {metrics['ape_camera_m']['rmse']:.4g} m")

@@ -5,7 +5,7 @@ with a window ``[start, start + seconds]`` of a real recording, re-based to ``t 
 (``start`` counts from the file's first stamp). See ``docs/real_base.md``.
 
 - Fit: a cubic (order 4, C2) :class:`~springgraph.spline.SplitPoseSpline`, least squares
-  (:func:`~springgraph.spline.fit_pose_spline`), knot spacing ``knot_dt`` (default
+  (:func:`~springgraph.spline_fit.fit_pose_spline`), knot spacing ``knot_dt`` (default
   :data:`SAMPLES_PER_KNOT` = 5 median sample intervals: 0.05 s at 100 Hz; finer knots fit
   the mocap noise, whose second derivative then dominates the base acceleration above 10 Hz).
   Pose, body ``omega_b``/``alpha_b`` and world ``v_w``/``a_w`` are the spline's exact values.
@@ -39,7 +39,8 @@ from springgraph.errors import ConfigError, FormatError
 from springgraph.formats import read_trajectory, read_tum
 from springgraph.lie import make_T, so3_log
 from springgraph.motion import BaseState
-from springgraph.spline import SplitPoseSpline, fit_pose_spline
+from springgraph.spline import SplitPoseSpline
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 __all__ = [

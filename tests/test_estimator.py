@@ -19,7 +19,7 @@ from springgraph.lie import make_T
 from springgraph.models.exact import ExactSpringModel
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
-from springgraph.spline import fit_pose_spline
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,6 +130,9 @@ def test_smooth_motion_recovers_scale_and_gravity_without_the_answer(rig):
     assert err_s < 0.015, (err_s, res.scale_sigma / res.scale)
     assert g_err < 1.5, (g_err, res.gravity_sigma_deg)
     assert err_s <= 3 * res.scale_sigma / res.scale and g_err <= 3 * res.gravity_sigma_deg
+    # no false alarm of the consistency checks on a right answer: the flipped-gravity mode is far worse
+    assert res.reliable, res.warnings
+    assert res.info["consistency"]["gravity_mode"]["lr"] > res.info["consistency"]["gravity_mode"]["threshold"]
     print(f"err_s {err_s:.4f} (sigma {res.scale_sigma / res.scale:.4f}), err_G {g_err:.3f} deg (sigma {res.gravity_sigma_deg:.3f})")
 
 

@@ -18,7 +18,7 @@ from springgraph.factors import S
 from springgraph.models.exact import ExactSpringModel
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
-from springgraph.spline import fit_pose_spline
+from springgraph.spline_fit import fit_pose_spline
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15,

@@ -32,7 +32,7 @@ from springgraph.simulator import (
     static_equilibrium,
     write_simulation,
 )
-from springgraph.spline import fit_pose_spline
+from springgraph.spline_fit import fit_pose_spline
 
 RATE = 360.0
 

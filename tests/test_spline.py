@@ -10,17 +10,8 @@ import torch
 from springgraph import lie as L
 from springgraph import lie_torch as LT
 from springgraph import spline_torch as ST
-from springgraph.spline import (
-    R3Spline,
-    SE3Spline,
-    SO3Spline,
-    SplineError,
-    SplitPoseSpline,
-    cumulative_basis,
-    cumulative_blending_matrix,
-    fit_pose_spline,
-    segment_index,
-)
+from springgraph.spline import R3Spline, SE3Spline, SO3Spline, SplineError, SplitPoseSpline, cumulative_basis, cumulative_blending_matrix, segment_index
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 torch.set_num_threads(1)

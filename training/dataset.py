@@ -7,7 +7,7 @@ gravity-aligned world frame, z up; simulated recordings also hold
 noise-free poses at the stamps).
 
 Per recording: fit an SO(3) x R^3 cubic spline to each stream
-(:func:`springgraph.spline.fit_pose_spline`), evaluate both at the camera
+(:func:`springgraph.spline_fit.fit_pose_spline`), evaluate both at the camera
 stamps inside both valid ranges (minus ``trim_s`` at the ends, where a
 least-squares spline is poorly constrained), every ``round(rate / sample_rate_hz)``-th
 stamp, and build
@@ -52,7 +52,7 @@ from springgraph.kinematics import specific_force_c
 from springgraph.lie import inv_T
 from springgraph.motion import make_base_motion
 from springgraph.recording import Recording, load_recording
-from springgraph.spline import fit_pose_spline
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.training.config import DatasetConfig
 from springgraph.training.samples import SampleSet
 

@@ -25,6 +25,8 @@ def run(args: argparse.Namespace) -> int:
     m, r = report.metrics, report.result
     print("springgraph demo: default rig, pattern {p}, {s:g} s, seed {seed}, VO {vo}".format(
         p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))
+    if not r.get("reliable", True):
+        print("  UNRELIABLE RESULT (reliable: false): the estimator's consistency checks failed (warnings below)")
     print(f"  scale       {r['scale']:.5g} +- {r['scale_sigma']:.2g} m/VO unit (truth {m['scale_gt']:.5g})")
     print(f"  err_s       {m['err_s']:.4f}  (|s_gt - s| / s_gt)")
     print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {r['gravity_sigma_deg']:.3f} deg)")

@@ -3,7 +3,7 @@
 A recording folder (:mod:`springgraph.recording`) holds the base ``T_w_b`` and
 camera ``T_w_c`` poses from motion capture (its simulator truth is not used
 here). Both are smoothed by
-:func:`springgraph.spline.fit_pose_spline` (knots ``knot_dt``) and
+:func:`springgraph.spline_fit.fit_pose_spline` (knots ``knot_dt``) and
 differentiated. The measured camera output is
 
     y_c = [f_c; alpha_c],  f_c = R_w_c^T (a_w_c - g_w)  [m/s^2],  alpha_c  [rad/s^2]  (camera frame)
@@ -26,7 +26,8 @@ from scipy import signal
 from springgraph.errors import SpringgraphError
 from springgraph.kinematics import specific_force_c
 from springgraph.recording import load_recording
-from springgraph.spline import PoseSplineSample, SplitPoseSpline, fit_pose_spline
+from springgraph.spline import PoseSplineSample, SplitPoseSpline
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 

@@ -23,15 +23,8 @@ from springgraph.factors import C
 from springgraph.factors.vo import vo_batch, vo_noise_model
 from springgraph.lie import so3_exp, so3_log
 from springgraph.lm import LMParams, levenberg_marquardt
-from springgraph.spline import (
-    SplitPoseSpline,
-    _basis_matrix,
-    _fit_positions,
-    _second_difference,
-    cumulative_basis,
-    fit_pose_spline,
-    segment_index,
-)
+from springgraph.spline import SplitPoseSpline, cumulative_basis, segment_index
+from springgraph.spline_fit import basis_matrix, fit_pose_spline, fit_positions, second_difference
 from springgraph.trajectory import Trajectory
 
 __all__ = ["CameraFit", "fit_stage_one", "fit_camera_spline", "choose_camera_smoothing", "camera_smoothing_weight",
@@ -130,7 +123,7 @@ def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.
 
     The camera spline minimises ``sum |B P - y|^2 + lambda |D2 P|^2`` (positions, VO
     units; rotations alike on the rotation increments, see
-    :func:`springgraph.spline.fit_pose_spline`): a smoothing spline whose
+    :func:`springgraph.spline_fit.fit_pose_spline`): a smoothing spline whose
     penalty is a discrete acceleration prior, i.e. the MMSE estimate of the
     trajectory under that prior with ``lambda = sigma_noise^2 / sigma_prior^2``. GCV
     estimates that ratio from the data (no noise level needed); the MMSE
@@ -155,8 +148,8 @@ def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.
     K = max(1, int(np.ceil((t[-1] - t0) / dt - 1e-9))) + order - 1
     i, u = segment_index(t, t0, dt, K, order)
     lam_b = cumulative_basis(u, order, dt)[0]
-    B = _basis_matrix(i, lam_b, K).toarray()
-    D2 = _second_difference(K).toarray()
+    B = basis_matrix(i, lam_b, K).toarray()
+    D2 = second_difference(K).toarray()
     BtB, DtD = B.T @ B, D2.T @ D2
     N = len(t)
     ys = dict(pos=v.positions - v.positions.mean(0), rot=_unwrapped_rotvec(v.rotations))
@@ -201,8 +194,8 @@ def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: in
     t0 = float(v.t[0])
     K = rot.num_knots
     i, u = segment_index(v.t, t0, dt, K, order)
-    B = _basis_matrix(i, cumulative_basis(u, order, dt)[0], K)
-    P = _fit_positions(B, v.positions, 1.0 / s_tr, lam_pos / s_tr ** 2, huber_k, K)
+    B = basis_matrix(i, cumulative_basis(u, order, dt)[0], K)
+    P = fit_positions(B, v.positions, 1.0 / s_tr, lam_pos / s_tr ** 2, huber_k, K)
     return SplitPoseSpline(t0, dt, rot.R_ctrl, P, order)
 
 
@@ -228,7 +221,7 @@ def fit_camera_spline(
 ) -> tuple[SplitPoseSpline, dict]:
     """Stage one: camera spline ``T_vo_c(t)`` through the VO poses with Huber VO factors.
 
-    Knots: ``t0 = vo.t[0]``, spacing ``dt`` [s] (as :func:`springgraph.spline.fit_pose_spline`).
+    Knots: ``t0 = vo.t[0]``, spacing ``dt`` [s] (as :func:`springgraph.spline_fit.fit_pose_spline`).
     Initial controls from a least-squares fit to the VO poses with coarse outliers
     replaced by neighbours; sigmas (if not given) by the median absolute residual.
     With Huber, poses whose whitened residual norm exceeds ``50 sqrt(6)`` (and the

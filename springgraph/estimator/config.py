@@ -73,6 +73,9 @@ class SolveConfig:
     knot_systematic_ratio: float = 1.25
     gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30
+    consistency_check: bool = True  # post-solve checks (estimator/consistency.py): reliable false with reasons
+    consistency_alpha: float = 1e-3  # false-alarm rate of the gravity-mode likelihood-ratio test
+    consistency_knot_z: float | None = None  # knot-spacing shift [statistical sigmas] above which unreliable; None: off
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (unitless ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
@@ -157,6 +160,7 @@ class SolveResult:
     residual_t: np.ndarray | None = None  # (N,) s, physics sample times
     physics_residuals: np.ndarray | None = None  # (N, 6) [m/s^2, rad/s^2]
     vo_residuals: np.ndarray | None = None  # (M, 6) [rad, VO units] at the VO timestamps
+    reliable: bool = True  # False when a consistency check failed (reasons first in warnings)
 
     def to_dict(self) -> dict:
         """JSON-ready summary with stable field names (no trajectories or residual arrays)."""
@@ -164,7 +168,8 @@ class SolveResult:
             scale=float(self.scale), scale_sigma=float(self.scale_sigma),
             R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist(),
             gravity_sigma_deg=float(self.gravity_sigma_deg), cost=float(self.cost),
-            iterations=int(self.iterations), converged=bool(self.converged), warnings=list(self.warnings),
+            iterations=int(self.iterations), converged=bool(self.converged), reliable=bool(self.reliable),
+            warnings=list(self.warnings),
             knot_spacing=float(self.knot_spacing), camera_knot_spacing=float(self.camera_knot_spacing),
             formulation=str(self.formulation), sigma_inflation=float(self.sigma_inflation),
             physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],

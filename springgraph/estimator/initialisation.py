@@ -31,10 +31,11 @@ from springgraph.estimator.config import SolveConfig
 from springgraph.estimator.knots import KnotGrid
 from springgraph.lie import inv_T, se3_adjoint, so3_exp
 from springgraph.models.operations import invert_model, model_jacobian, nominal_deflection
-from springgraph.spline import SplitPoseSpline, cumulative_basis, fit_pose_spline, segment_index
+from springgraph.spline import SplitPoseSpline, cumulative_basis, segment_index
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
-__all__ = ["fibonacci_sphere", "align_up", "ImpliedBaseScorer", "InitialStart", "initial_candidates"]
+__all__ = ["starts_for_up", "fibonacci_sphere", "align_up", "ImpliedBaseScorer", "InitialStart", "initial_candidates"]
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -181,10 +182,35 @@ def initial_candidates(model: nn.Module, camera_spline: SplitPoseSpline, t_sampl
             chosen.append(int(i))
         if len(chosen) >= cfg.n_starts:
             break
+    cands = _refined_candidates(sc, u, [float(scales[i]) for i in chosen], scales, config)
+    starts = _starts_from(sc, cands, camera_spline, t_samples, knots, config)
+    info = dict(up_vo=[c[2].tolist() for c in cands], scale_candidates=[c[1] for c in cands],
+                scores=[c[0] for c in cands], n_scored=sc.n_eval)
+    return starts, info
+
+
+def starts_for_up(model: nn.Module, camera_spline: SplitPoseSpline, t_samples: np.ndarray, knots: KnotGrid,
+                  config: SolveConfig, up_vo: np.ndarray) -> list[InitialStart]:
+    """LM starts, best first, with the up direction held near ``up_vo`` (3,) (VO frame): the scale scan
+    and refinement of :func:`initial_candidates` without its gravity search (the consistency check's
+    alternative gravity mode, :mod:`~springgraph.estimator.consistency`)."""
+    cfg = config
+    sc = ImpliedBaseScorer(model, camera_spline, t_samples, knots, config)
+    u = np.asarray(up_vo, float) / np.linalg.norm(up_vo)
+    scales = np.exp(np.linspace(np.log(cfg.scale_min), np.log(cfg.scale_max), cfg.scale_grid))
+    s_scores = sc.score(np.broadcast_to(u, (len(scales), 3)), scales)
+    best = [float(scales[int(np.argmin(s_scores))])]
+    cands = _refined_candidates(sc, u, best, scales, config)
+    return _starts_from(sc, cands, camera_spline, t_samples, knots, config)
+
+
+def _refined_candidates(sc: ImpliedBaseScorer, u: np.ndarray, chosen_scales: list[float], scales: np.ndarray,
+                        config: SolveConfig) -> list[tuple[float, float, np.ndarray]]:
+    """``(score, scale, up_vo)`` per chosen scale after one gravity-cap and scale-grid refinement, best first."""
     step = np.log(scales[1] / scales[0]) if len(scales) > 1 else 0.5
     cands = []
-    for i in chosen:
-        s, uu = float(scales[i]), u.copy()
+    for s in chosen_scales:
+        uu = u.copy()
         for radius, width in ((0.15, step),):
             uu = _refine_u(sc, uu, s, (radius,))
             grid = s * np.exp(np.linspace(-width, width, 9))
@@ -193,18 +219,20 @@ def initial_candidates(model: nn.Module, camera_spline: SplitPoseSpline, t_sampl
         best = float(sc.score(uu[None], np.array([s]))[0])
         cands.append((best, s, uu))
     cands.sort(key=lambda c: c[0])
-    # base controls for each start at the full sample rate
-    t_all = t_samples
-    cam = camera_spline.evaluate(t_all)
+    return cands
+
+
+def _starts_from(sc: ImpliedBaseScorer, cands: list[tuple[float, float, np.ndarray]], camera_spline: SplitPoseSpline,
+                 t_samples: np.ndarray, knots: KnotGrid, config: SolveConfig) -> list[InitialStart]:
+    """Base controls for each candidate from the implied base at the full sample rate."""
+    cam = camera_spline.evaluate(t_samples)
     starts = []
     for _, s, uu in cands:
         Tb, _ = sc.implied_base(uu[None], np.array([s]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3], cam.a_w,
                                 cam.alpha_x)
-        sp = fit_pose_spline(Trajectory(t_all, Tb[0]), knots.dt, cfg.order, max_nfev=5)
+        sp = fit_pose_spline(Trajectory(t_samples, Tb[0]), knots.dt, config.order, max_nfev=5)
         starts.append(InitialStart(scale=s, R_w_vo=align_up(uu), base_T=sp.T_ctrl))
-    info = dict(up_vo=[c[2].tolist() for c in cands], scale_candidates=[c[1] for c in cands],
-                scores=[c[0] for c in cands], n_scored=sc.n_eval)
-    return starts, info
+    return starts
 
 
 def _refine_u(sc: ImpliedBaseScorer, u: np.ndarray, s: float | None, radii: tuple[float, ...]) -> np.ndarray:

@@ -8,7 +8,8 @@
    solution and rescaled (``deflection``).
 4. The result: marginals, autocorrelation inflation, trajectories
    (:func:`build_result`), then the optional gravity profile and knot systematic term
-   (:mod:`~springgraph.estimator.uncertainty`).
+   (:mod:`~springgraph.estimator.uncertainty`), then the consistency checks
+   (:mod:`~springgraph.estimator.consistency`: ``reliable``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from springgraph.errors import EstimationError
 from springgraph.estimator.camera_fit import vo_residuals
 from springgraph.estimator.config import PhysicsNoise, SolveResult
+from springgraph.estimator.consistency import check_consistency
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
 from springgraph.factors import G, S
@@ -108,6 +110,8 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
         add_gravity_profile(problem, result)
     if cfg.knot_systematic:
         add_knot_systematic(problem, result)
+    if cfg.consistency_check:
+        check_consistency(problem, result)
     return result
 
 

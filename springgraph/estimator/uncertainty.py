@@ -27,7 +27,8 @@ from springgraph.estimator.graph import build_graph
 from springgraph.factors import B, G
 from springgraph.lie import so3_exp
 from springgraph.observability import observability_warnings
-from springgraph.spline import PoseSplineSample, fit_pose_spline
+from springgraph.spline import PoseSplineSample
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
@@ -111,7 +112,7 @@ def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
     """
     cfg = problem.config
     t0 = time.perf_counter()
-    cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False,
+    cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
                         physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
     alt = problem.variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
     scorer = ImpliedBaseScorer(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt.config)
@@ -179,7 +180,7 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
         return
     dt_alt = problem.knots.dt * cfg.knot_systematic_ratio
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
-    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False,
+    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False, consistency_check=False,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
     alt = problem.variant(alt_cfg)
     base = result.base

@@ -1,0 +1,108 @@
+"""Post-solve consistency checks: is the answer right, or honestly uncertain, or neither?
+
+A solve can converge, with tight sigmas, on a wrong answer when the model cannot
+explain the data (a broadband base that the base spline cannot follow pushes the
+misfit into scale and gravity, docs/estimator.md, "Consistency checks"). The checks
+here look for the signatures of that and set ``result.reliable = False`` with the
+reasons first in ``result.warnings``:
+
+1. **Gravity mode.** The problem is re-solved from the opposite gravity (up and down
+   swapped in the VO frame; scale and base re-initialised for it by the implied-base
+   scan, :func:`~springgraph.estimator.initialisation.starts_for_up`), with the
+   solution's noise model. If that solve reaches a different gravity whose cost is
+   not worse by a likelihood-ratio margin, the data do not tell the two apart:
+   ``2 (C_alt - C) / tau < chi2_2(1 - alpha)`` (``C`` half chi^2, ``tau`` the
+   physics residuals' integrated autocorrelation time, the same inflation the
+   marginals carry, 2 degrees of freedom for the gravity tilt). A lower alternative
+   cost means the solve missed the better mode. Either way the reported gravity is
+   not reliable: no gravity flip is ever reported as reliable.
+2. **Convergence.** LM stopped without converging.
+3. **Stability under the base model** (with ``knot_systematic``): the change of scale
+   or gravity when the base knot spacing is made coarser, in units of the
+   statistical sigma, above ``consistency_knot_z``: the base model, not the data,
+   decides the answer.
+
+Each check's numbers are in ``result.info["consistency"]``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.stats import chi2
+
+from springgraph.estimator.config import SolveResult
+from springgraph.estimator.initialisation import starts_for_up
+
+if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
+    from springgraph.estimator.problem import SpringProblem
+
+__all__ = ["check_consistency", "gravity_mode_check"]
+
+SAME_MODE_DEG = 30.0
+"""An alternative solve that ends within this angle [deg] of the solution found the same mode."""
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))))
+
+
+def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
+    """Re-solve from the opposite gravity with the solution's noise model (module docstring, check 1).
+
+    Returns ``passed``, the alternative's ``gravity_vo``, ``scale``, ``angle_deg`` to the solution,
+    ``cost`` and ``cost_solution`` (half chi^2), the test statistic ``lr = 2 dC / tau`` and its
+    ``threshold``.
+    """
+    cfg = problem.config
+    alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
+                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+    alt = problem.variant(alt_cfg)
+    up_alt = np.asarray(result.gravity_vo, float)  # the solution's down becomes the start's up
+    starts = starts_for_up(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt_cfg, up_alt)
+    start = starts[0]
+    r_alt = alt.solve(alt.values_from(start.scale, start.R_w_vo, start.base_T))
+    tau = max(result.sigma_inflation ** 2, 1.0)
+    lr = 2.0 * (r_alt.cost - result.cost) / tau
+    threshold = float(chi2.ppf(1.0 - cfg.consistency_alpha, 2))
+    angle = _angle_deg(r_alt.gravity_vo, result.gravity_vo)
+    same_mode = angle < SAME_MODE_DEG
+    return dict(passed=bool(same_mode or lr > threshold), same_mode=bool(same_mode), angle_deg=angle,
+                gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
+                cost=float(r_alt.cost), cost_solution=float(result.cost), tau=float(tau), lr=float(lr),
+                threshold=threshold, converged=bool(r_alt.converged))
+
+
+def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
+    """Run the checks of the module docstring and update ``result`` in place (``reliable``, ``warnings``, ``info``)."""
+    cfg = problem.config
+    t0 = time.perf_counter()
+    reasons: list[str] = []
+    info: dict = {}
+    if not result.converged:
+        reasons.append("LM did not converge")
+    mode = gravity_mode_check(problem, result)
+    info["gravity_mode"] = mode
+    if not mode["passed"]:
+        if mode["lr"] < 0:
+            reasons.append(f"a solution with gravity {mode['angle_deg']:.0f} deg away fits better "
+                           f"(likelihood ratio {mode['lr']:.1f}): gravity ambiguous")
+        else:
+            reasons.append(f"a solution with gravity {mode['angle_deg']:.0f} deg away fits nearly as well "
+                           f"(likelihood ratio {mode['lr']:.1f} < {mode['threshold']:.1f}): gravity ambiguous")
+    knot = result.info.get("knot_systematic", {})
+    if "scale_delta" in knot:
+        z_s = knot["scale_delta"] / max(knot["scale_sigma_stat"], 1e-300)
+        z_g = knot["gravity_delta_deg"] / max(knot["gravity_sigma_stat_deg"], 1e-300)
+        info["knot_stability"] = dict(z_scale=float(z_s), z_gravity=float(z_g), threshold=cfg.consistency_knot_z)
+        if cfg.consistency_knot_z is not None and max(z_s, z_g) > cfg.consistency_knot_z:
+            reasons.append(f"the answer depends on the base knot spacing: a {cfg.knot_systematic_ratio:g}x coarser "
+                           f"base moves scale by {z_s:.1f} and gravity by {z_g:.1f} statistical sigmas")
+    info["reasons"] = reasons
+    result.reliable = not reasons
+    result.warnings[:0] = [f"unreliable: {r}" for r in reasons]
+    result.info["consistency"] = info
+    result.timings["consistency"] = time.perf_counter() - t0

@@ -1,0 +1,57 @@
+"""Consistency checks: a broadband (hand-held) base never yields a confidently reported gravity flip.
+
+The README's route (``springgraph simulate`` with its default footfall excitation, VO from
+``camera.tum`` at 30 Hz, ``springgraph solve``) on a short recording converges, with a small
+gravity sigma, on a solution whose gravity is upside down: the base spline cannot follow the
+footfalls and the misfit favours the flipped mode (docs/estimator.md, "Consistency checks").
+The estimator must then say ``reliable: false``.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from springgraph.cli.main import main
+from springgraph.formats import write_tum
+from springgraph.resources import config_path
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate, write_simulation
+
+@pytest.fixture(scope="module")
+def handheld_route(tmp_path_factory):
+    """``simulate --pattern C --seconds 4 --seed 1`` (default hand-held footfalls) and 30 Hz VO from its camera."""
+    torch.set_num_threads(1)
+    rig = load_rig()
+    sim = simulate(rig, "C", seconds=4.0, seed=1)
+    out = tmp_path_factory.mktemp("route")
+    write_simulation(sim, out / "sim")
+    vo = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    write_tum(out / "vo.tum", vo)
+    return rig, sim, vo, out
+
+
+def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
+    """``springgraph solve --trajectory vo.tum --exact-rig rig.yaml --gt sim/``: a flip is flagged, printed first."""
+    _, _, _, out = handheld_route
+    rc = main(["solve", "--trajectory", str(out / "vo.tum"), "--exact-rig", str(config_path("rig.yaml")),
+               "--gt", str(out / "sim"), "--out", str(out / "solve"), "--no-plots"])
+    assert rc == 0
+    printed = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
+    result = json.loads((out / "solve" / "result.json").read_text())
+    metrics = json.loads((out / "solve" / "metrics.json").read_text())
+    err_s, err_G = metrics["err_s"], metrics["err_G_deg"]
+    mode = result["info"]["consistency"]["gravity_mode"]
+    print(f"err_s {err_s:.3f}, err_G {err_G:.1f} deg (sigma {result['gravity_sigma_deg']:.2f}), reliable "
+          f"{result['reliable']}, alternative mode {mode['angle_deg']:.0f} deg away, likelihood ratio {mode['lr']:.1f}")
+    assert isinstance(result["reliable"], bool)
+    if err_G > 90.0:  # a flip (this case today) must be flagged, with the reason first in the file and on screen
+        assert result["reliable"] is False
+        assert result["warnings"][0].startswith("unreliable: ") and "gravity ambiguous" in result["warnings"][0]
+        assert printed[0].startswith("UNRELIABLE RESULT (reliable: false)")
+    if result["reliable"]:  # never confidently wrong
+        assert err_G <= 3 * result["gravity_sigma_deg"]
+        assert err_s <= 3 * result["scale_sigma"] / result["scale"]
