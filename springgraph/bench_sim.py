@@ -68,6 +68,19 @@ class BenchRow:
     seconds: float
     converged: bool
     warnings: int
+    reliable: bool = True  # the estimator's own consistency verdict (SolveResult.reliable)
+
+    @property
+    def max_sigmas(self) -> float:
+        """The larger of the scale and gravity errors in reported sigmas."""
+        z_s = self.err_s / self.scale_rel_sigma if self.scale_rel_sigma > 0 else float("inf")
+        z_g = self.err_G_deg / self.gravity_sigma_deg if self.gravity_sigma_deg > 0 else float("inf")
+        return float(max(z_s, z_g))
+
+    @property
+    def confidently_wrong(self) -> bool:
+        """Reported reliable, yet the truth is outside its 3 sigma."""
+        return bool(self.reliable and not (self.covered_s and self.covered_G))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -206,7 +219,7 @@ def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, second
     m["covered_G"] = bool(m["err_G_deg"] <= 3 * res.gravity_sigma_deg)
     row = BenchRow(noise_pct, outlier_pct, seed, m["err_s"], m["err_G_deg"], m["ape_base_m"]["rmse"],
                    res.scale_sigma / res.scale if res.scale > 0 else float("inf"), res.gravity_sigma_deg, m["covered_s"], m["covered_G"], dt,
-                   res.converged, len(res.warnings))
+                   res.converged, len(res.warnings), res.reliable)
     return row, dict(metrics=m, result=res.to_dict(), swing_rms=swing)
 
 

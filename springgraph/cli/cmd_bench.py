@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import csv
 import io
 import json
@@ -26,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--seeds", type=int, default=6)
     s.add_argument("--seconds", type=float, default=30.0)
     s.add_argument("--quick", action="store_true", help="2 seeds, 10 s, rows 0%% and 3%% noise and 5%% outliers")
+    s.add_argument("--noise", metavar="P,P,...", help="only these noise rows (%%, no outliers), e.g. 0,3,10")
     s.add_argument("--config", help="solve.yaml")
     s.add_argument("--out", default="bench_sim", help="folder for table.md, rows.csv, rows.json")
     s.add_argument("--handheld", type=float, default=0.0,
@@ -45,68 +47,57 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--out", default="bench_timing")
 
 
-def _table(rows, seeds, seconds, setting: str = "", bases: list[str] | None = None) -> str:
-    if bases is not None:
-        return _base_table(rows, seeds, seconds, setting, bases)
-    lines = [
-        f"springgraph bench sim: pattern C ({setting}), {seconds:g} s, VO 30 Hz from camera truth with a random "
-        f"Sim(3), {seeds} seeds per row.",
-        "Noise unit: level p = per-axis Gaussian noise whose RMS norm is p% of the RMS spring swing "
-        "(rotation and translation separately). Outliers: random poses.",
-        "",
-        "| noise % | outliers % | APE mean / median / std [m] (seed) | err_s mean (seed) | err_G mean [deg] (seed) "
-        "| 3-sigma coverage s / G | median rel. sigma_s | median sigma_G [deg] | s/solve |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    keys = sorted({(r.noise_pct, r.outlier_pct) for r in rows}, key=lambda k: (k[1], k[0]))
-    cov_all = []
-    for k in keys:
-        rr = [r for r in rows if (r.noise_pct, r.outlier_pct) == k]
-        a = np.array([r.ape_m for r in rr])
-        es = np.array([r.err_s for r in rr])
-        eg = np.array([r.err_G_deg for r in rr])
-        cs = np.mean([r.covered_s for r in rr])
-        cg = np.mean([r.covered_G for r in rr])
-        cov_all += [r.covered_s and r.covered_G for r in rr]
-        sd = SEED_TABLE.get(k, (np.nan, np.nan, np.nan))
-        lines.append(
-            f"| {k[0]:g} | {k[1]:g} | {a.mean():.3f} / {np.median(a):.3f} / {a.std():.3f} ({sd[0]:.3f}) | "
-            f"{es.mean():.4f} ({sd[1]:.3f}) | {eg.mean():.2f} ({sd[2]:.2f}) | {cs:.0%} / {cg:.0%} | "
+_COLUMNS = ("| noise % | outliers % | APE mean / median / std [m] (seed) | err_s mean (seed) | err_G mean [deg] (seed) "
+            "| 3-sigma coverage s / G | median rel. sigma_s | median sigma_G [deg] | reliable | reliable but outside 3 sigma "
+            "| worst reliable error [sigma] | s/solve |")
+
+
+def _row_cells(k: tuple[float, float], rr: list) -> str:
+    """The table cells of the runs ``rr`` at (noise %, outlier %) ``k``."""
+    a = np.array([r.ape_m for r in rr])
+    sd = SEED_TABLE.get(k, (np.nan, np.nan, np.nan))
+    return (f"{k[0]:g} | {k[1]:g} | {a.mean():.3f} / {np.median(a):.3f} / {a.std():.3f} ({sd[0]:.3f}) | "
+            f"{np.mean([r.err_s for r in rr]):.4f} ({sd[1]:.3f}) | {np.mean([r.err_G_deg for r in rr]):.2f} ({sd[2]:.2f}) | "
+            f"{np.mean([r.covered_s for r in rr]):.0%} / {np.mean([r.covered_G for r in rr]):.0%} | "
             f"{np.median([r.scale_rel_sigma for r in rr]):.3g} | {np.median([r.gravity_sigma_deg for r in rr]):.3g} | "
-            f"{np.mean([r.seconds for r in rr]):.1f} |")
-    lines.append("")
-    lines.append(f"Overall 3-sigma coverage (scale and gravity both): {np.mean(cov_all):.0%} of {len(cov_all)} runs.")
-    return "\n".join(lines) + "\n"
+            f"{sum(r.reliable for r in rr)}/{len(rr)} | {sum(r.confidently_wrong for r in rr)} | "
+            f"{_worst(rr)} | {np.mean([r.seconds for r in rr]):.1f} |")
 
 
-def _base_table(rows, seeds, seconds, setting: str, bases: list[str]) -> str:
-    """:func:`_table` with a base column: ``bases[i]`` names the base kind of ``rows[i]``."""
+def _worst(rr: list) -> str:
+    """The largest error in reported sigmas among the runs reported reliable ("-" if none)."""
+    z = [r.max_sigmas for r in rr if r.reliable]
+    return f"{max(z):.1f}" if z else "-"
+
+
+def _footer(rows: list) -> list[str]:
+    cov = [r.covered_s and r.covered_G for r in rows]
+    rel = [r for r in rows if r.reliable]
+    return ["", f"Overall 3-sigma coverage (scale and gravity both): {np.mean(cov):.0%} of {len(cov)} runs; "
+                f"{len(rel)} reported reliable, of which {sum(r.confidently_wrong for r in rel)} outside their 3 sigma "
+                f"and {sum(r.max_sigmas > 10 for r in rel)} off by more than 10 sigma."]
+
+
+def _table(rows, seeds, seconds, setting: str = "", bases: list[str] | None = None) -> str:
+    """Markdown table of the bench rows, one line per (base, noise, outliers); ``bases[i]`` names ``rows[i]``'s base."""
+    with_base = bases is not None
+    labels = bases if with_base else [""] * len(rows)
+    what = f"bases {', '.join(dict.fromkeys(bases))}" if with_base else "pattern C"
     lines = [
-        f"springgraph bench sim: bases {', '.join(dict.fromkeys(bases))} ({setting}), {seconds:g} s, VO 30 Hz from "
-        f"camera truth with a random Sim(3), {seeds} seeds per row (pattern C for the simulated bases).",
+        f"springgraph bench sim: {what} ({setting}), {seconds:g} s, VO 30 Hz from camera truth with a random "
+        f"Sim(3), {seeds} seeds per row" + (" (pattern C for the simulated bases)." if with_base else "."),
         "Noise unit: level p = per-axis Gaussian noise whose RMS norm is p% of the RMS spring swing "
         "(rotation and translation separately). Outliers: random poses.",
         "",
-        "| base | noise % | outliers % | APE mean / median / std [m] (seed) | err_s mean (seed) "
-        "| err_G mean [deg] (seed) | 3-sigma coverage s / G | median rel. sigma_s | median sigma_G [deg] | s/solve |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        ("| base " if with_base else "") + _COLUMNS,
+        "|---" * (12 + with_base) + "|",
     ]
-    cov_all = []
-    for b in dict.fromkeys(bases):
-        mine = [r for r, rb in zip(rows, bases) if rb == b]
+    for b in dict.fromkeys(labels):
+        mine = [r for r, rb in zip(rows, labels) if rb == b]
         for k in sorted({(r.noise_pct, r.outlier_pct) for r in mine}, key=lambda k: (k[1], k[0])):
             rr = [r for r in mine if (r.noise_pct, r.outlier_pct) == k]
-            a = np.array([r.ape_m for r in rr])
-            cov_all += [r.covered_s and r.covered_G for r in rr]
-            sd = SEED_TABLE.get(k, (np.nan, np.nan, np.nan))
-            lines.append(
-                f"| {b} | {k[0]:g} | {k[1]:g} | {a.mean():.3f} / {np.median(a):.3f} / {a.std():.3f} ({sd[0]:.3f}) | "
-                f"{np.mean([r.err_s for r in rr]):.4f} ({sd[1]:.3f}) | {np.mean([r.err_G_deg for r in rr]):.2f} "
-                f"({sd[2]:.2f}) | {np.mean([r.covered_s for r in rr]):.0%} / {np.mean([r.covered_G for r in rr]):.0%} | "
-                f"{np.median([r.scale_rel_sigma for r in rr]):.3g} | {np.median([r.gravity_sigma_deg for r in rr]):.3g} | "
-                f"{np.mean([r.seconds for r in rr]):.1f} |")
-    lines.append("")
-    lines.append(f"Overall 3-sigma coverage (scale and gravity both): {np.mean(cov_all):.0%} of {len(cov_all)} runs.")
+            lines.append(("| " + b + " | " if with_base else "| ") + _row_cells(k, rr))
+    lines += _footer(rows)
     return "\n".join(lines) + "\n"
 
 
@@ -177,6 +168,15 @@ def run(args: argparse.Namespace) -> int:
         if args.quick:
             seeds, seconds = min(seeds, 2), min(seconds, 10.0)
             cases = [(0.0, 0.0), (3.0, 0.0), (3.0, 5.0)]
+        if args.noise:
+            try:
+                cases = [(float(p), 0.0) for p in args.noise.split(",")]
+            except ValueError:
+                print(f"springgraph bench: --noise must be comma-separated numbers, got {args.noise!r}", file=sys.stderr)
+                return 2
+            if any(not (0.0 <= p < 1000.0) for p, _ in cases):
+                print(f"springgraph bench: --noise levels must be in [0, 1000) %, got {args.noise!r}", file=sys.stderr)
+                return 2
         if args.base is not None:
             return _run_sim_bases(args, rig, model, model_name, cfg, seeds, seconds, cases)
         rows, details = [], []

@@ -162,13 +162,15 @@ def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
 def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
 
-    The base knot spacing is a modelling choice (docs/estimator.md) to which scale and gravity
-    can be more sensitive than their statistical (marginal) sigmas say. The problem is solved
-    again at ``knot_systematic_ratio`` x the spacing, warm-started from this solution (no new
-    initialisation), and the changes ``|ds|`` and ``angle(g, g')`` enter as systematic terms:
-    ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature sum of a statistical and a
-    systematic uncertainty). Skipped, and said so in ``info``, when user factors reference base
-    controls (their meaning changes with the spacing).
+    The base knot spacing is a modelling choice (docs/estimator.md, "Systematic sigma terms") to
+    which scale and gravity can be more sensitive than their statistical (marginal) sigmas say.
+    The problem is solved again at ``knot_systematic_ratio`` x the spacing and, with
+    ``knot_systematic_fine``, at ``1 / knot_systematic_ratio`` x (a base that can follow faster
+    motion: on a broadband base this is the side that moves the answer), each warm-started from
+    this solution (no new initialisation). The largest changes ``|ds|`` and ``angle(g, g')``
+    enter as systematic terms: ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature sum
+    of a statistical and a systematic uncertainty). Skipped, and said so in ``info``, when user
+    factors reference base controls (their meaning changes with the spacing).
     """
     cfg = problem.config
     t0 = time.perf_counter()
@@ -178,7 +180,22 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
         info["skipped"] = "user factors on base controls"
         result.info["knot_systematic"] = info
         return
-    dt_alt = problem.knots.dt * cfg.knot_systematic_ratio
+    ratios = (cfg.knot_systematic_ratio, 1.0 / cfg.knot_systematic_ratio) if cfg.knot_systematic_fine \
+        else (cfg.knot_systematic_ratio,)
+    resolves = [_knot_resolve(problem, result, problem.knots.dt * r) for r in ratios]
+    d_s = max(r["scale_delta"] for r in resolves)
+    d_g = max(r["gravity_delta_deg"] for r in resolves)
+    _set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
+    first = resolves[0]
+    info.update(alt_knot_spacing=first["knot_spacing"], alt_scale=first["scale"], scale_delta=d_s,
+                gravity_delta_deg=d_g, alt_converged=all(r["converged"] for r in resolves), resolves=resolves)
+    result.info["knot_systematic"] = info
+    _record_stage(problem, result, "knot_systematic", t0)
+
+
+def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) -> dict:
+    """Re-solve at base knot spacing ``dt_alt`` [s] from ``result`` with its noise model; the changes."""
+    cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
     alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False, consistency_check=False,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
@@ -187,10 +204,6 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
     sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
     r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl))  # yaw reference: result.R_w_vo
-    d_s = abs(r_alt.scale - result.scale)
     d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
-    _set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
-    info.update(alt_knot_spacing=dt_alt, alt_scale=r_alt.scale, scale_delta=d_s, gravity_delta_deg=d_g,
-                alt_converged=r_alt.converged)
-    result.info["knot_systematic"] = info
-    _record_stage(problem, result, "knot_systematic", t0)
+    return dict(knot_spacing=float(dt_alt), scale=float(r_alt.scale), scale_delta=float(abs(r_alt.scale - result.scale)),
+                gravity_delta_deg=d_g, converged=bool(r_alt.converged))
