@@ -178,3 +178,17 @@ def test_per_channel_smoothing_handles_translation_only_noise(rig):
 
     shared, per = accel_error(False), accel_error(True)
     assert per < 0.5 * shared, (per, shared)  # measured: 0.52 vs 4.6 VO units/s^2
+
+
+def test_knot_systematic_takes_the_larger_of_coarser_and_finer_base(rig):
+    """E12: sigma = hypot(sigma_stat, max delta) over the 1.25x coarser and 1.25x finer re-solves."""
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=0.0, handheld=0.0)
+    res = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, **FAST)).solve()
+    ks = res.info["knot_systematic"]
+    spacings = sorted(r["knot_spacing"] for r in ks["resolves"])
+    assert spacings == pytest.approx([res.knot_spacing / 1.25, res.knot_spacing * 1.25])
+    d_s = max(r["scale_delta"] for r in ks["resolves"])
+    d_g = max(r["gravity_delta_deg"] for r in ks["resolves"])
+    assert ks["scale_delta"] == d_s and ks["gravity_delta_deg"] == d_g
+    assert res.scale_sigma == pytest.approx(np.hypot(ks["scale_sigma_stat"], d_s), rel=1e-12)
+    assert res.gravity_sigma_deg == pytest.approx(np.hypot(ks["gravity_sigma_stat_deg"], d_g), rel=1e-12)

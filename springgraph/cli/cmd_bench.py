@@ -126,17 +126,23 @@ def _run_sim_bases(args: argparse.Namespace, rig, model, model_name: str, cfg, s
         table += "\nRecorded windows (s after the file's first stamp; first-pose mount): " + "; ".join(windows) + ".\n"
         cites = sorted({k.source["citation"] for k in kinds if k.source.get("citation")})
         table += "".join(f"Recording source: {c}.\n" for c in cites)
+    _write_bench(args.out, table, rows, details, labels)
+    return 0
+
+
+def _write_bench(out: str, table: str, rows: list, details: list, labels: list[str] | None = None) -> None:
+    """``table.md``, ``rows.csv`` (with a ``base`` column when ``labels`` are given) and ``rows.json`` in
+    ``out``, all or nothing; the table is printed."""
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["base", *rows[0].to_dict()])
+    w = csv.DictWriter(buf, fieldnames=(["base"] if labels is not None else []) + list(rows[0].to_dict()))
     w.writeheader()
-    for lab, r in zip(labels, rows):
-        w.writerow({"base": lab, **r.to_dict()})
-    with atomic_output_dir(args.out) as stage:
+    for i, r in enumerate(rows):
+        w.writerow(({"base": labels[i]} if labels is not None else {}) | r.to_dict())
+    with atomic_output_dir(out) as stage:
         (stage / "table.md").write_text(table, encoding="utf-8")
         (stage / "rows.csv").write_text(buf.getvalue(), encoding="utf-8")
         (stage / "rows.json").write_text(json.dumps(details, indent=1, default=float) + "\n", encoding="utf-8")
     print(table)
-    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -188,16 +194,6 @@ def run(args: argparse.Namespace) -> int:
                 details.append(dict(row=row.to_dict(), **det))
         setting = (f"handheld {args.handheld:g}, {'undamped' if args.undamped else 'damped'} rig {rig.name}, "
                    f"spring model {model_name}")
-        table = _table(rows, seeds, seconds, setting)
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=list(rows[0].to_dict()))
-        w.writeheader()
-        for r in rows:
-            w.writerow(r.to_dict())
-        with atomic_output_dir(args.out) as stage:
-            (stage / "table.md").write_text(table, encoding="utf-8")
-            (stage / "rows.csv").write_text(buf.getvalue(), encoding="utf-8")
-            (stage / "rows.json").write_text(json.dumps(details, indent=1, default=float) + "\n", encoding="utf-8")
-        print(table)
+        _write_bench(args.out, _table(rows, seeds, seconds, setting), rows, details)
         return 0
     return 2
