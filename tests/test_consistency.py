@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from springgraph.cli.main import main
+from springgraph.estimator.consistency import vuong_z
 from springgraph.formats import write_tum
 from springgraph.resources import config_path
 from springgraph.rig import load_rig
@@ -55,3 +56,21 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
     if result["reliable"]:  # never confidently wrong
         assert err_G <= 3 * result["gravity_sigma_deg"]
         assert err_s <= 3 * result["scale_sigma"] / result["scale"]
+
+
+def test_vuong_z_needs_a_consistent_difference_not_a_few_samples():
+    """The same total cost difference: spread over the recording it rejects the alternative, piled
+    into a few samples (what a misfit burst does) it does not; autocorrelated noise lowers z."""
+    rng = np.random.default_rng(0)
+    n = 2000
+    base = rng.normal(size=n)
+    spread = base + 0.5                      # alternative worse by 0.5 per sample, total 1000
+    burst = base.copy()
+    burst[:10] += 100.0                      # the same total in 10 samples
+    z_spread, z_burst = vuong_z(spread, base), vuong_z(burst, base)
+    assert z_spread > 20 and abs(z_burst) < 3.09, (z_spread, z_burst)
+    # positively correlated differences carry fewer independent samples: smaller z for the same mean
+    white = rng.normal(size=n)
+    corr = np.convolve(white, np.ones(20) / np.sqrt(20), mode="same")
+    assert vuong_z(base + 0.2 + corr, base) < vuong_z(base + 0.2 + white, base)
+    assert vuong_z(base - 0.5, base) < -20  # the alternative fits better: strongly negative

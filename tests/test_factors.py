@@ -63,6 +63,7 @@ class SmoothModel(nn.Module):
     """Stand-in spring model: a fixed smooth nonlinear map D -> (N, 6) (float64), a ``SpringModel``."""
 
     uses_deformation_rate = False
+    target_frame = "camera"
     dtype = torch.float64
     gravity = 9.81
 

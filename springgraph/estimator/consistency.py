@@ -9,13 +9,22 @@ reasons first in ``result.warnings``:
 1. **Gravity mode.** The problem is re-solved from the opposite gravity (up and down
    swapped in the VO frame; scale and base re-initialised for it by the implied-base
    scan, :func:`~springgraph.estimator.initialisation.starts_for_up`), with the
-   solution's noise model. If that solve reaches a different gravity whose cost is
-   not worse by a likelihood-ratio margin, the data do not tell the two apart:
-   ``2 (C_alt - C) / tau < chi2_2(1 - alpha)`` (``C`` half chi^2, ``tau`` the
-   physics residuals' integrated autocorrelation time, the same inflation the
-   marginals carry, 2 degrees of freedom for the gravity tilt). A lower alternative
-   cost means the solve missed the better mode. Either way the reported gravity is
-   not reliable: no gravity flip is ever reported as reliable.
+   solution's noise model. If that solve reaches a different gravity that the data do
+   not reject, the two cannot be told apart. Two tests, both must reject it:
+
+   - the likelihood ratio ``LR = 2 (C_alt - C) / tau > chi2_2(1 - alpha)`` (``C`` half
+     chi^2, ``tau`` the physics residuals' integrated autocorrelation time, the same
+     inflation the marginals carry, 2 degrees of freedom for the gravity tilt);
+   - since the model is misspecified where this matters (a base it cannot follow), the
+     misspecification-robust form of the same comparison (Vuong 1989, "Likelihood ratio
+     tests for model selection and non-nested hypotheses", Econometrica 57): with
+     ``d_i = rho(|w_alt,i|) - rho(|w_i|)`` the per-sample robust cost differences of the
+     whitened physics residuals, ``z = sum d_i / sqrt(n var(d) tau_d) > Phi^-1(1 - alpha)``
+     (``tau_d`` the integrated autocorrelation time of ``d``): the alternative must be
+     worse consistently over the recording, not by a few samples.
+
+   A lower alternative cost means the solve missed the better mode. Either way the
+   reported gravity is not reliable.
 2. **Convergence.** LM stopped without converging.
 3. **Stability under the base model** (with ``knot_systematic``): the change of scale
    or gravity when the base knot spacing is made coarser, in units of the
@@ -32,15 +41,16 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
 
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.initialisation import starts_for_up
+from springgraph.estimator.uncertainty import autocorr_time
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["check_consistency", "gravity_mode_check"]
+__all__ = ["check_consistency", "gravity_mode_check", "vuong_z"]
 
 SAME_MODE_DEG = 30.0
 """An alternative solve that ends within this angle [deg] of the solution found the same mode."""
@@ -68,12 +78,38 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     tau = max(result.sigma_inflation ** 2, 1.0)
     lr = 2.0 * (r_alt.cost - result.cost) / tau
     threshold = float(chi2.ppf(1.0 - cfg.consistency_alpha, 2))
+    z = vuong_z(_sample_costs(r_alt, result.physics_sigmas, cfg.physics_huber_k),
+                _sample_costs(result, result.physics_sigmas, cfg.physics_huber_k))
+    z_threshold = float(norm.ppf(1.0 - cfg.consistency_alpha))
     angle = _angle_deg(r_alt.gravity_vo, result.gravity_vo)
     same_mode = angle < SAME_MODE_DEG
-    return dict(passed=bool(same_mode or lr > threshold), same_mode=bool(same_mode), angle_deg=angle,
-                gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
+    return dict(passed=bool(same_mode or (lr > threshold and z > z_threshold)), same_mode=bool(same_mode),
+                angle_deg=angle, gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
                 cost=float(r_alt.cost), cost_solution=float(result.cost), tau=float(tau), lr=float(lr),
-                threshold=threshold, converged=bool(r_alt.converged))
+                threshold=threshold, z=float(z), z_threshold=z_threshold, converged=bool(r_alt.converged))
+
+
+def _sample_costs(result: SolveResult, sigmas: tuple[float, float], huber_k: float | None) -> np.ndarray:
+    """Per-sample robust cost ``rho(|w_i|)`` (N,) of the physics residuals whitened by ``sigmas``
+    (m/s^2, rad/s^2): Huber at ``huber_k`` (GTSAM's, on the factor's whitened norm), else ``|w|^2 / 2``."""
+    w = result.physics_residuals / np.repeat(np.asarray(sigmas, float), 3)
+    x = np.linalg.norm(w, axis=1)
+    if huber_k is None:
+        return 0.5 * x ** 2
+    k = float(huber_k)
+    return np.where(x <= k, 0.5 * x ** 2, k * x - 0.5 * k ** 2)
+
+
+def vuong_z(cost_alt: np.ndarray, cost: np.ndarray) -> float:
+    """``z = sum d / sqrt(n var(d) tau_d)`` for per-sample cost differences ``d = cost_alt - cost`` (N,):
+    how consistently the alternative is worse, in standard errors (autocorrelation aware)."""
+    d = np.asarray(cost_alt, float) - np.asarray(cost, float)
+    n = len(d)
+    var = float(np.var(d))
+    if n < 2 or var <= 0:
+        return float("inf") if d.sum() > 0 else float("-inf")
+    tau_d = max(autocorr_time(d[:, None]), 1.0)
+    return float(d.sum() / np.sqrt(n * var * tau_d))
 
 
 def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
@@ -92,7 +128,8 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
                            f"(likelihood ratio {mode['lr']:.1f}): gravity ambiguous")
         else:
             reasons.append(f"a solution with gravity {mode['angle_deg']:.0f} deg away fits nearly as well "
-                           f"(likelihood ratio {mode['lr']:.1f} < {mode['threshold']:.1f}): gravity ambiguous")
+                           f"(likelihood ratio {mode['lr']:.1f}, threshold {mode['threshold']:.1f}; robust z "
+                           f"{mode['z']:.1f}, threshold {mode['z_threshold']:.1f}): gravity ambiguous")
     knot = result.info.get("knot_systematic", {})
     if "scale_delta" in knot:
         z_s = knot["scale_delta"] / max(knot["scale_sigma_stat"], 1e-300)

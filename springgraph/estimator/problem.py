@@ -68,7 +68,7 @@ class SpringProblem:
         self.progress: Callable[[str], None] = progress or (lambda msg: None)
         self.timings: dict[str, float] = {}
         self.info: dict[str, Any] = {}
-        if getattr(model, "target_frame", "camera") != "camera":
+        if model.target_frame != "camera":
             raise EstimationError("the estimator needs a camera-frame spring model (target_frame 'camera')")
         if len(vo) < 10:
             raise EstimationError(f"need at least 10 VO poses, got {len(vo)}")

@@ -45,6 +45,7 @@ class ExactSpringModel(nn.Module):
     def __init__(self, rig: Rig, damping: bool = False) -> None:
         super().__init__()
         self.uses_deformation_rate = bool(damping and rig.beta > 0)
+        self.target_frame = "camera"  # y = [f_c; alpha_c] in the camera frame
         phys = resolve_effects(rig if self.uses_deformation_rate else rig.replace(beta=0.0), {})
         dt = torch.float64
         self.register_buffer("T_root_b", torch.tensor(np.linalg.inv(phys.T_b_root), dtype=dt))

@@ -26,6 +26,10 @@ class SpringModel(Protocol):
     uses_deformation_rate: bool
     """True for viscous (damping-aware) models that need ``xi_D``."""
 
+    target_frame: str
+    """Frame of the predicted ``y``: ``"camera"`` (what the estimator uses) or ``"world"`` (the
+    un-normalised training ablation)."""
+
     @property
     def dtype(self) -> torch.dtype:
         """Floating dtype the model computes in (inputs are cast to it)."""
