@@ -96,3 +96,17 @@ def test_estimator_modules_are_small_and_probe_no_attributes():
         text = path.read_text()
         assert len(text.splitlines()) <= 400, path.name
         assert not _self_attr_probes(ast.parse(text)), path.name
+
+
+def test_base_trajectory_is_held_outside_the_physics_samples(case):
+    """Past the first / last physics sample the base spline's edge controls are unconstrained: the reported
+    base holds the pose at the edge sample instead of extrapolating them (on 30 s windows they ran off by metres)."""
+    prob = case["prob"]
+    res = prob.solve(prob.values_from(case["scale"], case["R_w_vo"], case["base_T"]))
+    t = res.base.t
+    t0, t1 = prob.t_samples[0], prob.t_samples[-1]
+    assert np.any(t > t1) and np.any(t < t0)
+    i0, i1 = int(np.searchsorted(t, t0)), int(np.searchsorted(t, t1))
+    assert t[i0] == t0 and t[i1] == t1
+    np.testing.assert_allclose(res.base.T[t < t0], np.broadcast_to(res.base.T[i0], res.base.T[t < t0].shape), atol=1e-12)
+    np.testing.assert_allclose(res.base.T[t > t1], np.broadcast_to(res.base.T[i1], res.base.T[t > t1].shape), atol=1e-12)

@@ -134,9 +134,11 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
     last = reports[-1]
     if not last.converged:
         warnings.append(f"LM did not converge in {last.iterations} iterations")
-    # trajectories at the VO timestamps (base spline clamped to its valid range)
+    # trajectories at the VO timestamps; the base is clamped to the span the physics samples constrain
+    # (past the last sample the spline's trailing controls are free and can run away on long windows)
     base_sp = problem.base_spline(values)
     lo, hi = base_sp.valid_range()
+    lo, hi = max(lo, float(problem.t_samples[0])), min(hi, float(problem.t_samples[-1]))
     t_vo = problem.vo.t
     T_w_b = base_sp.pose(np.clip(t_vo, lo, hi))
     cam_sp = problem.camera_spline_vo(values)
