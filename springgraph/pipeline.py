@@ -19,6 +19,7 @@ from springgraph.atomic import atomic_output_dir
 from springgraph.bench_sim import ground_truth_metrics
 from springgraph.errors import VOError
 from springgraph.estimator import SolveConfig, SolveResult, SpringProblem
+from springgraph.estimator.consistency import UNRELIABLE_PREFIX
 from springgraph.formats import CameraIntrinsics, read_trajectory, write_tum
 from springgraph.models import SpringModel
 from springgraph.plots import render_png, trajectory_figure
@@ -135,14 +136,14 @@ def summary_lines(result: SolveResult, metrics: dict | None = None) -> list[str]
     """Human-readable lines for the CLI; an unreliable result says so first, with its reasons."""
     lines = []
     if not result.reliable:
-        reasons = [w[len("unreliable: "):] for w in result.warnings if w.startswith("unreliable: ")]
+        reasons = [w[len(UNRELIABLE_PREFIX):] for w in result.warnings if w.startswith(UNRELIABLE_PREFIX)]
         lines.append("UNRELIABLE RESULT (reliable: false): " + "; ".join(reasons))
     lines += [
         f"scale {result.scale:.6g} +- {result.scale_sigma:.2g} m/VO unit, gravity_vo "
         f"{np.round(result.gravity_vo, 4).tolist()} +- {result.gravity_sigma_deg:.2g} deg",
         f"base knot spacing {result.knot_spacing:.3g} s, {result.iterations} LM iterations, converged {result.converged}",
     ]
-    lines += [f"warning: {w}" for w in result.warnings if not w.startswith("unreliable: ")]
+    lines += [f"warning: {w}" for w in result.warnings if not w.startswith(UNRELIABLE_PREFIX)]
     if metrics is not None:
         lines.append(f"err_s {metrics['err_s']:.4g}, err_G {metrics['err_G_deg']:.3g} deg, "
                      f"APE base {metrics['ape_base_m']['rmse']:.4g} m, APE camera {metrics['ape_camera_m']['rmse']:.4g} m")

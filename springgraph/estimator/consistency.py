@@ -46,18 +46,18 @@ from scipy.stats import chi2, norm
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.uncertainty import autocorr_time
+from springgraph.metrics import gravity_error_deg
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["check_consistency", "gravity_mode_check", "vuong_z"]
+__all__ = ["UNRELIABLE_PREFIX", "check_consistency", "gravity_mode_check", "vuong_z"]
+
+UNRELIABLE_PREFIX = "unreliable: "
+"""Prefix of the warnings that give the reasons of ``reliable: false`` (they come first)."""
 
 SAME_MODE_DEG = 30.0
 """An alternative solve that ends within this angle [deg] of the solution found the same mode."""
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))))
 
 
 def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
@@ -81,7 +81,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     z = vuong_z(_sample_costs(r_alt, result.physics_sigmas, cfg.physics_huber_k),
                 _sample_costs(result, result.physics_sigmas, cfg.physics_huber_k))
     z_threshold = float(norm.ppf(1.0 - cfg.consistency_alpha))
-    angle = _angle_deg(r_alt.gravity_vo, result.gravity_vo)
+    angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
     same_mode = angle < SAME_MODE_DEG
     return dict(passed=bool(same_mode or (lr > threshold and z > z_threshold)), same_mode=bool(same_mode),
                 angle_deg=angle, gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
@@ -140,6 +140,6 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
                            f"base moves scale by {z_s:.1f} and gravity by {z_g:.1f} statistical sigmas")
     info["reasons"] = reasons
     result.reliable = not reasons
-    result.warnings[:0] = [f"unreliable: {r}" for r in reasons]
+    result.warnings[:0] = [UNRELIABLE_PREFIX + r for r in reasons]
     result.info["consistency"] = info
     result.timings["consistency"] = time.perf_counter() - t0

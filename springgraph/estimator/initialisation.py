@@ -173,7 +173,7 @@ def initial_candidates(model: nn.Module, camera_spline: SplitPoseSpline, t_sampl
     g_scores = sc.score(U, None)
     u = U[int(np.argmin(g_scores))]
     u = _refine_u(sc, u, None, (0.35,))
-    scales = np.exp(np.linspace(np.log(cfg.scale_min), np.log(cfg.scale_max), cfg.scale_grid))
+    scales = _scale_grid(cfg)
     s_scores = sc.score(np.broadcast_to(u, (len(scales), 3)), scales)
     order = np.argsort(s_scores)
     chosen: list[int] = []
@@ -197,7 +197,7 @@ def starts_for_up(model: nn.Module, camera_spline: SplitPoseSpline, t_samples: n
     cfg = config
     sc = ImpliedBaseScorer(model, camera_spline, t_samples, knots, config)
     u = np.asarray(up_vo, float) / np.linalg.norm(up_vo)
-    scales = np.exp(np.linspace(np.log(cfg.scale_min), np.log(cfg.scale_max), cfg.scale_grid))
+    scales = _scale_grid(cfg)
     s_scores = sc.score(np.broadcast_to(u, (len(scales), 3)), scales)
     best = [float(scales[int(np.argmin(s_scores))])]
     cands = _refined_candidates(sc, u, best, scales, config)
@@ -233,6 +233,11 @@ def _starts_from(sc: ImpliedBaseScorer, cands: list[tuple[float, float, np.ndarr
         sp = fit_pose_spline(Trajectory(t_samples, Tb[0]), knots.dt, config.order, max_nfev=5)
         starts.append(InitialStart(scale=s, R_w_vo=align_up(uu), base_T=sp.T_ctrl))
     return starts
+
+
+def _scale_grid(config: SolveConfig) -> np.ndarray:
+    """``scale_grid`` log-spaced scale candidates over ``[scale_min, scale_max]`` [m per VO unit]."""
+    return np.exp(np.linspace(np.log(config.scale_min), np.log(config.scale_max), config.scale_grid))
 
 
 def _refine_u(sc: ImpliedBaseScorer, u: np.ndarray, s: float | None, radii: tuple[float, ...]) -> np.ndarray:
