@@ -53,6 +53,11 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
         assert result["reliable"] is False
         assert result["warnings"][0].startswith("unreliable: ") and "gravity ambiguous" in result["warnings"][0]
         assert printed[0].startswith("UNRELIABLE RESULT (reliable: false)")
+    if not mode["passed"]:  # an unrejected mode is folded into the sigmas (E16): honestly uncertain
+        assert result["gravity_sigma_deg"] >= mode["angle_deg"] > mode["gravity_sigma_before_deg"]
+        assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
+        if err_G > 90.0:  # the flip's error is inside the widened sigma
+            assert err_G <= 3 * result["gravity_sigma_deg"]
     if result["reliable"]:  # never confidently wrong
         assert err_G <= 3 * result["gravity_sigma_deg"]
         assert err_s <= 3 * result["scale_sigma"] / result["scale"]

@@ -108,6 +108,7 @@ class SolveConfig:
     backend: Backend = Backend.PYTHON
     factor_grouping: FactorGrouping = FactorGrouping.SAMPLE
     edge_trim: float = 0.1  # s dropped at both ends (spline end effects)
+    physics_sample_rate: float | None = None  # Hz; physics samples on a uniform grid (collocation); None: at the VO stamps
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 

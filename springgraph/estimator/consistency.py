@@ -24,7 +24,9 @@ reasons first in ``result.warnings``:
      worse consistently over the recording, not by a few samples.
 
    A lower alternative cost means the solve missed the better mode. Either way the
-   reported gravity is not reliable.
+   reported gravity is not reliable, and the two modes' separation enters the sigmas as a
+   systematic term (``sigma = sqrt(sigma^2 + delta^2)``, as the knot-spacing term does): the
+   result is then honestly uncertain, not confidently wrong, whichever mode is the right one.
 2. **Convergence.** LM stopped without converging.
 3. **Stability under the base model** (with ``knot_systematic``): the change of scale
    or gravity when the base knot spacing is made coarser, in units of the
@@ -45,7 +47,7 @@ from scipy.stats import chi2, norm
 
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.initialisation import starts_for_up
-from springgraph.estimator.uncertainty import autocorr_time
+from springgraph.estimator.uncertainty import autocorr_time, set_sigmas
 from springgraph.metrics import gravity_error_deg
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
@@ -112,6 +114,20 @@ def vuong_z(cost_alt: np.ndarray, cost: np.ndarray) -> float:
     return float(d.sum() / np.sqrt(n * var * tau_d))
 
 
+def widen_for_mode(problem: "SpringProblem", result: SolveResult, mode: dict) -> None:
+    """Fold an unrejected gravity mode into the sigmas (in place; module docstring, check 1).
+
+    ``sigma_s = sqrt(sigma_s^2 + |s_alt - s|^2)`` [m/VO unit], ``sigma_G = sqrt(sigma_G^2 +
+    angle^2)`` [deg]; the sigmas before are kept in ``mode`` (``scale_sigma_before``,
+    ``gravity_sigma_before_deg``).
+    """
+    mode["scale_sigma_before"] = float(result.scale_sigma)
+    mode["gravity_sigma_before_deg"] = float(result.gravity_sigma_deg)
+    d_s = abs(float(mode["scale"]) - float(result.scale))
+    set_sigmas(problem, result, float(np.hypot(result.scale_sigma, d_s)),
+               float(np.hypot(result.gravity_sigma_deg, mode["angle_deg"])))
+
+
 def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
     """Run the checks of the module docstring and update ``result`` in place (``reliable``, ``warnings``, ``info``)."""
     cfg = problem.config
@@ -123,6 +139,7 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
     mode = gravity_mode_check(problem, result)
     info["gravity_mode"] = mode
     if not mode["passed"]:
+        widen_for_mode(problem, result, mode)
         if mode["lr"] < 0:
             reasons.append(f"a solution with gravity {mode['angle_deg']:.0f} deg away fits better "
                            f"(likelihood ratio {mode['lr']:.1f}): gravity ambiguous")

@@ -98,8 +98,12 @@ class SpringProblem:
             base_dt = float(cfg.base_knot_spacing)
             self.info["knot_spacing_source"] = "config"
         trim = cfg.edge_trim
-        sel = (vo.t >= vo.t[0] + trim) & (vo.t <= vo.t[-1] - trim)
-        self.t_samples: np.ndarray = vo.t[sel]
+        if cfg.physics_sample_rate:  # collocation grid, independent of the VO stamps
+            n = int(np.floor((vo.t[-1] - vo.t[0] - 2 * trim) * cfg.physics_sample_rate + 1e-9)) + 1
+            self.t_samples: np.ndarray = vo.t[0] + trim + np.arange(n) / cfg.physics_sample_rate
+        else:
+            sel = (vo.t >= vo.t[0] + trim) & (vo.t <= vo.t[-1] - trim)
+            self.t_samples = vo.t[sel]
         self.knots = KnotGrid.covering(self.t_samples, base_dt, cfg.order)
         self.base_keys = np.array([B(j) for j in range(self.knots.count)])
         self.cam_keys = np.array([C(j) for j in range(self.camera_spline.num_knots)])

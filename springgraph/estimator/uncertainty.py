@@ -34,7 +34,7 @@ from springgraph.trajectory import Trajectory
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic"]
+__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "set_sigmas"]
 
 
 def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
@@ -55,7 +55,7 @@ def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
     return float(np.mean(taus)) if taus else 1.0
 
 
-def _set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: float, gravity_sigma_deg: float) -> None:
+def set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: float, gravity_sigma_deg: float) -> None:
     """Replace ``result``'s sigmas and its observability warnings with those of the new sigmas (in place)."""
     cfg = problem.config
     old = set(observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
@@ -153,7 +153,7 @@ def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
     # the profile is as sharpened by correlated residuals as the marginal: the same inflation applies
     prof = max(a["total_deg"] for a in axes) * result.sigma_inflation
     marginal = result.gravity_sigma_deg
-    _set_sigmas(problem, result, result.scale_sigma, max(marginal, prof))
+    set_sigmas(problem, result, result.scale_sigma, max(marginal, prof))
     seconds = _record_stage(problem, result, "gravity_profile", t0)
     result.info["gravity_profile"] = dict(delta_deg=float(np.degrees(delta)), cost_0=c0, axes=axes,
                                           marginal_sigma_deg=marginal, profile_sigma_deg=prof, seconds=seconds)
@@ -185,7 +185,7 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     resolves = [_knot_resolve(problem, result, problem.knots.dt * r) for r in ratios]
     d_s = max(r["scale_delta"] for r in resolves)
     d_g = max(r["gravity_delta_deg"] for r in resolves)
-    _set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
+    set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
     first = resolves[0]
     info.update(alt_knot_spacing=first["knot_spacing"], alt_scale=first["scale"], scale_delta=d_s,
                 gravity_delta_deg=d_g, alt_converged=all(r["converged"] for r in resolves), resolves=resolves)
