@@ -1,10 +1,13 @@
 """The embedded default job: simulate the default rig, render a clip, run VO, solve, score.
 
 Library entry point :func:`run_demo` (the CLI ``springgraph demo`` is a thin
-wrapper). Everything is seeded; outputs go to ``out_dir``:
+wrapper). Everything is seeded; outputs go to ``out_dir``, all or nothing (a demo
+that fails leaves nothing behind; an existing non-empty ``out_dir`` is refused
+unless ``overwrite``, which replaces it whole):
 
 - ``sim/``: mocap truth (``base.tum``, ``camera.tum``, ``truth.json``, ``truth.npz``)
 - ``video/``: ``video.mp4`` and ``intrinsics.yaml``
+- ``vo_cache/``: the VO result of the clip (``solve --video ... --vo-cache OUT/vo_cache`` reuses it)
 - ``solve/``: what ``springgraph solve --video`` writes (``base.tum``, ``camera.tum``,
   ``vo.tum``, ``result.json``, ``metrics.json``, plots)
 """
@@ -17,7 +20,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from springgraph.atomic import atomic_output_dir
+from springgraph.demo_settings import DemoSettings
+from springgraph.errors import SpringgraphError
 from springgraph.formats import CameraIntrinsics
+from springgraph.outputs import check_output_dir
 from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, write_solve_outputs
 from springgraph.render import render_video
 from springgraph.rig import load_rig
@@ -26,69 +33,67 @@ from springgraph.training import default_model_path, load_model
 
 
 @dataclass
-class DemoSettings:
-    """Demo knobs: a short handheld clip, small enough for VO on two CPU cores."""
-
-    pattern: str = "C"
-    seconds: float = 12.0
-    seed: int = 1
-    handheld: float = 0.0  # smooth base: the regime the estimator handles today (README, issue notes)
-    width: int = 320
-    height: int = 240
-    focal_px: float = 250.0
-    fps: float = 30.0  # the bench's VO rate; at 20 fps the rig's ~9 Hz lateral-tilt modes sit at Nyquist
-    vo_method: str = "colmap"
-
-
-@dataclass
 class DemoReport:
-    """What the demo measured; ``timings`` in seconds per stage."""
+    """What the demo measured; ``timings`` in seconds per stage; ``warnings``: plots that failed
+    (the results were written without them)."""
 
     metrics: dict
     result: dict
     paths: dict
     timings: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
 
 def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path: str | Path | None = None,
-             model_path: str | Path | None = None, progress: bool = True) -> DemoReport:
+             model_path: str | Path | None = None, progress: bool = True, overwrite: bool = False) -> DemoReport:
     """Simulate -> render -> VO -> solve -> metrics against the simulator's truth.
 
     ``rig_path``: rig YAML (default: the shipped ``rig.yaml``); ``model_path``:
-    spring model file (default: the shipped DFN).
+    spring model file (default: the shipped DFN). ``out_dir`` is checked before
+    anything loads and written all or nothing (see the module docstring).
     """
     s = settings or DemoSettings()
     out = Path(out_dir)
+    check_output_dir(out, overwrite, inputs=[rig_path, model_path])
     timings: dict[str, float] = {}
     rig = load_rig(rig_path or None)
     model = load_model(model_path or default_model_path(), expected_rig_fingerprint=rig.fingerprint())
 
-    t0 = time.perf_counter()
-    with tqdm(total=100, desc="simulate", unit="%", disable=not progress, leave=False) as bar:
-        sim = simulate(rig, s.pattern, seconds=s.seconds, seed=s.seed, handheld=s.handheld,
-                       progress=lambda frac: bar.update(int(100 * frac) - bar.n))
-    write_simulation(sim, out / "sim")
-    timings["simulate"] = time.perf_counter() - t0
+    with atomic_output_dir(out, overwrite=overwrite) as stage:
+        try:
+            t0 = time.perf_counter()
+            with tqdm(total=100, desc="simulate", unit="%", disable=not progress, leave=False) as bar:
+                sim = simulate(rig, s.pattern, seconds=s.seconds, seed=s.seed, handheld=s.handheld,
+                               progress=lambda frac: bar.update(int(100 * frac) - bar.n))
+            write_simulation(sim, stage / "sim")
+            timings["simulate"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    intr = CameraIntrinsics(fx=s.focal_px, fy=s.focal_px, cx=s.width / 2, cy=s.height / 2,
-                            width=s.width, height=s.height)
-    rendered = render_video(sim.camera, intr, out / "video", fps=s.fps, seed=s.seed, progress=progress)
-    timings["render"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            intr = CameraIntrinsics(fx=s.focal_px, fy=s.focal_px, cx=s.width / 2, cy=s.height / 2,
+                                    width=s.width, height=s.height)
+            rendered = render_video(sim.camera, intr, stage / "video", fps=s.fps, seed=s.seed, progress=progress)
+            timings["render"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    solved = solve_video(rendered.video_path, rendered.intrinsics_path, model, vo_method=s.vo_method,
-                         cache_dir=out / "vo_cache", progress=progress)
-    # a cached VO result carries the timings of the run that made it: count it as free here
-    timings["vo"] = 0.0 if solved.vo.from_cache else float(sum(solved.vo.timings.values()))
-    timings["solve"] = time.perf_counter() - t0 - timings["vo"]
+            t0 = time.perf_counter()
+            solved = solve_video(rendered.video_path, rendered.intrinsics_path, model, vo_method=s.vo_method,
+                                 cache_dir=stage / "vo_cache", progress=progress)
+            # a cached VO result carries the timings of the run that made it: count it as free here
+            timings["vo"] = 0.0 if solved.vo.from_cache else float(sum(solved.vo.timings.values()))
+            timings["solve"] = time.perf_counter() - t0 - timings["vo"]
 
-    metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, out / "sim",
-                                            t_offset=-rendered.container_t0_s)
-    paths = write_solve_outputs(out / "solve", solved.result, metrics=metrics, vo_trajectory=solved.vo.trajectory,
-                                extra_json={"vo": {"method": s.vo_method,
-                                                   "registered_fraction": solved.vo.registered_fraction,
-                                                   "num_frames": solved.vo.num_frames,
-                                           "segments": len(solved.vo.segments)}})
-    paths.update(sim=str(out / "sim"), video=str(rendered.video_path))
-    return DemoReport(metrics=metrics, result=solved.result.to_dict(), paths=paths, timings=timings)
+            metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, stage / "sim",
+                                                    t_offset=-rendered.container_t0_s)
+            written = write_solve_outputs(stage / "solve", solved.result, metrics=metrics,
+                                          vo_trajectory=solved.vo.trajectory,
+                                          extra_json={"vo": {"method": s.vo_method,
+                                                             "registered_fraction": solved.vo.registered_fraction,
+                                                             "num_frames": solved.vo.num_frames,
+                                                             "segments": len(solved.vo.segments)}})
+        except SpringgraphError as exc:  # name the demo's files by their final place, not the staging folder
+            exc.args = (f"{str(exc).replace(str(stage), str(out))} (nothing was written to {out})",)
+            raise
+    # paths where the files are now (the staging folder became ``out``)
+    paths = {k: str(out / Path(v).relative_to(stage)) for k, v in written.paths.items()}
+    paths.update(sim=str(out / "sim"), video=str(out / "video" / rendered.video_path.name))
+    return DemoReport(metrics=metrics, result=solved.result.to_dict(), paths=paths, timings=timings,
+                      warnings=written.warnings)

@@ -33,5 +33,10 @@ class VOError(SpringgraphError):
     """Visual odometry failed (unreadable video, too few registered frames)."""
 
 
+class OutputPathError(SpringgraphError):
+    """An output path cannot be written: an existing file or non-empty folder (without overwrite),
+    a parent that is a file, a read-only or unwritable folder; the message names the path."""
+
+
 class EstimationError(SpringgraphError):
     """The estimator could not produce a result."""

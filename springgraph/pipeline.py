@@ -22,7 +22,7 @@ from springgraph.estimator import SolveConfig, SolveResult, SpringProblem
 from springgraph.estimator.consistency import UNRELIABLE_PREFIX
 from springgraph.formats import CameraIntrinsics, read_trajectory, write_tum
 from springgraph.models import SpringModel
-from springgraph.plots import render_png, trajectory_figure
+from springgraph.plots import render_pngs_or_warn, trajectory_figure
 from springgraph.trajectory import Trajectory
 from springgraph.vo import VOResult, run_vo
 from springgraph.vo.video import Resize
@@ -97,39 +97,54 @@ def ground_truth_metrics_from_dir(result: SolveResult, vo: Trajectory, gt_dir: s
     return ground_truth_metrics(result, vo, shifted(gt / "base.tum"), shifted(gt / "camera.tum"))
 
 
+@dataclass
+class SolveOutputs:
+    """What :func:`write_solve_outputs` wrote: ``paths`` by role, and ``warnings`` of plots that failed
+    (the results were written without them; the same lines are in ``result.json``'s ``warnings``)."""
+
+    paths: dict[str, str]
+    warnings: list[str]
+
+
 def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics: dict | None = None, plots: bool = True,
-                        vo_trajectory: Trajectory | None = None, extra_json: dict | None = None) -> dict:
-    """Write ``base.tum``, ``camera.tum``, ``result.json``, ``residuals.npz``, plots, optional
-    ``metrics.json`` and ``vo.tum`` into ``out_dir`` (all or nothing). Returns the paths written."""
+                        vo_trajectory: Trajectory | None = None, extra_json: dict | None = None,
+                        overwrite: bool = False) -> SolveOutputs:
+    """Write ``base.tum``, ``camera.tum``, ``result.json``, ``residuals.npz``, optional ``metrics.json``
+    and ``vo.tum``, then the plots, into ``out_dir`` (all or nothing; a non-empty ``out_dir`` is refused
+    unless ``overwrite``, which replaces it whole). A plot that fails is left out and reported in
+    the returned ``warnings`` and in ``result.json``; the results are written all the same."""
     summary = result.to_dict()
     if extra_json:
         summary.update(extra_json)
-    pngs: dict[str, bytes] = {}
-    if plots:
-        pngs["trajectories.png"] = render_png(trajectory_figure({"base": result.base, "camera": result.camera},
-                                                                ("xz", "xy")))
-        pngs["residuals.png"] = render_png(residual_figure(result))
     names = {}
-    with atomic_output_dir(out_dir) as stage:
+    with atomic_output_dir(out_dir, overwrite=overwrite) as stage:
         write_tum(stage / "base.tum", result.base, header="springgraph solve: base T_w_b, gravity-aligned world (z up), metres")
         write_tum(stage / "camera.tum", result.camera, header="springgraph solve: camera T_w_c, gravity-aligned world (z up), metres")
         names["base"], names["camera"] = "base.tum", "camera.tum"
         if vo_trajectory is not None:
             write_tum(stage / "vo.tum", vo_trajectory, header="springgraph solve: VO camera T_vo_c (VO frame, VO units)")
             names["vo"] = "vo.tum"
-        (stage / "result.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        names["result"] = "result.json"
         if metrics is not None:
             (stage / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n", encoding="utf-8")
             names["metrics"] = "metrics.json"
-        for name, data in pngs.items():
-            (stage / name).write_bytes(data)
-            names[name] = name
         np.savez_compressed(stage / "residuals.npz", t=result.residual_t, physics=result.physics_residuals,
                             vo=result.vo_residuals)
         names["residuals"] = "residuals.npz"
+        pngs, plot_warnings = {}, []
+        if plots:  # after the results: a failed plot is reported, never discards them
+            pngs, plot_warnings = render_pngs_or_warn({
+                "trajectories.png": lambda: trajectory_figure({"base": result.base, "camera": result.camera},
+                                                              ("xz", "xy")),
+                "residuals.png": lambda: residual_figure(result),
+            })
+        for name, data in pngs.items():
+            (stage / name).write_bytes(data)
+            names[name] = name
+        summary["warnings"] = list(summary.get("warnings", [])) + plot_warnings
+        (stage / "result.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        names["result"] = "result.json"
     out = Path(out_dir)
-    return {k: str(out / v) for k, v in names.items()}
+    return SolveOutputs(paths={k: str(out / v) for k, v in names.items()}, warnings=plot_warnings)
 
 
 def summary_lines(result: SolveResult, metrics: dict | None = None) -> list[str]:

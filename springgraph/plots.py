@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from matplotlib.figure import Figure
 
@@ -58,6 +58,24 @@ def render_png(fig: Figure, dpi: int = 120) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()
+
+
+def render_pngs_or_warn(makers: Mapping[str, Callable[[], Figure]], dpi: int = 120) -> tuple[dict[str, bytes], list[str]]:
+    """PNG bytes of every figure ``makers[name]()`` that builds and renders; a failing one is left out.
+
+    Returns ``(pngs, warnings)``: one warning per failed figure, naming it and the
+    error, so a failed plot never discards a command's computed results
+    (docs/architecture.md, "All-or-nothing output"). Ctrl-C still stops.
+    """
+    pngs: dict[str, bytes] = {}
+    warnings: list[str] = []
+    for name, make in makers.items():
+        try:
+            pngs[name] = render_png(make(), dpi)
+        except Exception as exc:  # any plot failure (ours, matplotlib's, numpy's): report it, keep the results
+            warnings.append(f"plot {name} failed and was not written ({type(exc).__name__}: {exc}); "
+                            "the other outputs are complete")
+    return pngs, warnings
 
 
 def plot_trajectories(

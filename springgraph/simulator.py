@@ -377,21 +377,30 @@ def simulate(
     return SimResult(base, camera, arrays["f_c"], arrays["alpha_c"], arrays["omega_c"], truth, arrays)
 
 
-def write_simulation(result: SimResult, out_dir: str | os.PathLike) -> dict[str, str]:
-    """Write ``DIR/base.tum``, ``DIR/camera.tum``, ``DIR/truth.json`` and ``DIR/truth.npz`` atomically.
-
-    Returns the written paths by role. Nothing appears in ``out_dir`` if writing fails.
-    """
+def write_simulation_files(result: SimResult, folder: str | os.PathLike) -> None:
+    """Write ``base.tum``, ``camera.tum``, ``truth.npz`` and ``truth.json`` into the existing ``folder``
+    (a staging folder: no atomicity of its own; :func:`write_simulation` is the all-or-nothing writer)."""
     tr = result.truth
+    stage = Path(folder)
     head = (
         f"springgraph simulate: pattern {tr['pattern']} orientation {tr['orientation']} seed {tr['seed']} "
         f"rig {tr['rig']['name']} ({tr['rig_fingerprint']})"
     )
-    with atomic_output_dir(out_dir) as stage:
-        write_tum(stage / "base.tum", result.base, header=f"{head}\nbase T_w_b, world frame z up\ntimestamp tx ty tz qx qy qz qw")
-        write_tum(stage / "camera.tum", result.camera, header=f"{head}\ncamera T_w_c (optical centre), world frame z up\ntimestamp tx ty tz qx qy qz qw")
-        with open(stage / "truth.npz", "wb") as fh:
-            np.savez(fh, **result.arrays)
-        (stage / "truth.json").write_text(json.dumps(tr, indent=2) + "\n", encoding="utf-8")
+    write_tum(stage / "base.tum", result.base, header=f"{head}\nbase T_w_b, world frame z up\ntimestamp tx ty tz qx qy qz qw")
+    write_tum(stage / "camera.tum", result.camera, header=f"{head}\ncamera T_w_c (optical centre), world frame z up\ntimestamp tx ty tz qx qy qz qw")
+    with open(stage / "truth.npz", "wb") as fh:
+        np.savez(fh, **result.arrays)
+    (stage / "truth.json").write_text(json.dumps(tr, indent=2) + "\n", encoding="utf-8")
+
+
+def write_simulation(result: SimResult, out_dir: str | os.PathLike, overwrite: bool = False) -> dict[str, str]:
+    """Write ``DIR/base.tum``, ``DIR/camera.tum``, ``DIR/truth.json`` and ``DIR/truth.npz`` atomically.
+
+    Returns the written paths by role. Nothing appears in ``out_dir`` if writing fails;
+    an existing non-empty ``out_dir`` is refused unless ``overwrite``, which replaces it
+    whole (:func:`springgraph.atomic.atomic_output_dir`).
+    """
+    with atomic_output_dir(out_dir, overwrite=overwrite) as stage:
+        write_simulation_files(result, stage)
     out = Path(out_dir)
     return {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"), ("truth", "truth.json"), ("arrays", "truth.npz"))}

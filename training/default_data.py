@@ -22,6 +22,9 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from springgraph.atomic import atomic_output_dir
+from springgraph.errors import SpringgraphError
+from springgraph.outputs import check_output_dir
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate, write_simulation
 
@@ -66,18 +69,19 @@ def default_specs(n: int = N_RECORDINGS) -> list[RecordingSpec]:
 
 
 def generate(out_dir: str | os.PathLike, rig_path: str | os.PathLike | None = None, n: int = N_RECORDINGS,
-             progress: bool = False) -> list[Path]:
-    """Simulate and write the default set into ``out_dir/<name>/``; returns the recording folders."""
+             progress: bool = False, overwrite: bool = False) -> list[Path]:
+    """Simulate and write the default set into ``out_dir/<name>/``, all or nothing (a non-empty
+    ``out_dir`` is refused unless ``overwrite``, which replaces it whole); returns the recording folders."""
+    check_output_dir(out_dir, overwrite, inputs=[rig_path])
     rig = load_rig(rig_path)
     specs = default_specs(n)
     it = tqdm(specs, desc="simulate", unit="rec") if progress else specs
-    paths = []
-    for s in it:
-        res = simulate(rig, s.pattern, s.seconds, s.seed, s.orientation, s.intensity, s.handheld,
-                       rate_hz=RATE_HZ, mocap_noise=MOCAP_NOISE)
-        write_simulation(res, Path(out_dir) / s.name)
-        paths.append(Path(out_dir) / s.name)
-    return paths
+    with atomic_output_dir(out_dir, overwrite=overwrite) as stage:
+        for s in it:
+            res = simulate(rig, s.pattern, s.seconds, s.seed, s.orientation, s.intensity, s.handheld,
+                           rate_hz=RATE_HZ, mocap_noise=MOCAP_NOISE)
+            write_simulation(res, stage / s.name)
+    return [Path(out_dir) / s.name for s in specs]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,8 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="output folder (one sub-folder per recording)")
     ap.add_argument("--rig", default=None, help="rig YAML (default configs/rig.yaml)")
     ap.add_argument("-n", type=int, default=N_RECORDINGS, help="number of recordings (default 16)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out folder whole")
     args = ap.parse_args(argv)
-    paths = generate(args.out, args.rig, args.n, progress=True)
+    try:
+        paths = generate(args.out, args.rig, args.n, progress=True, overwrite=args.overwrite)
+    except SpringgraphError as exc:
+        print(f"{ap.prog}: error: {exc}", file=sys.stderr)
+        return 2
     print("\n".join(str(p) for p in paths))
     return 0
 

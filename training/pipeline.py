@@ -13,6 +13,8 @@ import numpy as np
 import torch
 
 from springgraph.atomic import atomic_output_file
+from springgraph.errors import OutputPathError
+from springgraph.outputs import check_output_file
 from springgraph.training.config import SplitMode, TrainConfig
 from springgraph.training.dataset import build_dataset, rig_fingerprint_of
 from springgraph.training.model import DeformationForceNet, TargetFrame
@@ -117,13 +119,20 @@ def train_from_recordings(
     compare_direct: bool = False,
     rig_fingerprint: str | None = None,
     metrics_path: str | os.PathLike | None = None,
+    overwrite: bool = False,
 ) -> TrainReport:
     """Train the normalised DFN (and, with ``compare_direct``, the direct variant for the table).
 
     Writes ``out`` (model file) and ``metrics_path`` (default: ``metrics.json``
-    next to ``out``) atomically. ``rig_fingerprint`` defaults to the one in
-    the recordings' ``truth.json``.
+    next to ``out``) atomically, both or neither; both paths are checked before
+    the recordings load (an existing file is refused unless ``overwrite``).
+    ``rig_fingerprint`` defaults to the one in the recordings' ``truth.json``.
     """
+    mpath = None
+    if out is not None:
+        mpath = Path(metrics_path) if metrics_path is not None else Path(out).with_name("metrics.json")
+        if check_output_file(out, overwrite, rec_dirs) == check_output_file(mpath, overwrite, rec_dirs):
+            raise OutputPathError(f"the model file and the metrics file are the same path {out}")
     cfg = cfg or TrainConfig()
     torch.set_num_threads(max(1, int(cfg.optim.threads)))
     t0 = time.perf_counter()
@@ -152,10 +161,10 @@ def train_from_recordings(
         "training": {"config": cfg.to_dict(), "seed": seed, "time_s": metrics["timing_s"]["total"]},
     }
     report = TrainReport(model=model, metrics=metrics, models=models)
-    if out is not None:
-        report.model_path = save_model(model, out)
-        mpath = Path(metrics_path) if metrics_path is not None else Path(out).with_name("metrics.json")
-        write_metrics(metrics, mpath)
+    if out is not None and mpath is not None:
+        with atomic_output_file(mpath) as tmp:  # renamed in place right after the model file: both or neither
+            _write_metrics_text(metrics, tmp)
+            report.model_path = save_model(model, out)
         report.metrics_path = mpath
     return report
 
@@ -163,7 +172,11 @@ def train_from_recordings(
 def write_metrics(metrics: dict, path: str | os.PathLike) -> None:
     """``metrics.json`` (indented, stable keys), atomically."""
     with atomic_output_file(path) as tmp:
-        Path(tmp).write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n", encoding="utf-8")
+        _write_metrics_text(metrics, tmp)
+
+
+def _write_metrics_text(metrics: dict, path: str | os.PathLike) -> None:
+    Path(path).write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n", encoding="utf-8")
 
 
 def _json_default(x):

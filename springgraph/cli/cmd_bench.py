@@ -13,8 +13,10 @@ import torch
 from tqdm import tqdm
 
 from springgraph.atomic import atomic_output_dir
+from springgraph.cli.options import add_overwrite_argument
 from springgraph.bench_sim import NOISE_LEVELS, OUTLIER_LEVELS, SEED_TABLE, parse_bases, run_case, timing_case
 from springgraph.estimator import SolveConfig
+from springgraph.outputs import check_output_dir
 from springgraph.rig import load_rig
 from springgraph.models.exact import ExactSpringModel
 from springgraph.training import load_model
@@ -40,11 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--model", default="exact", metavar="exact|MODEL.pt",
                    help="spring model: the rig's analytic model (default) or a DFN file")
     s.add_argument("--undamped", action="store_true", help="switch the rig's damping off (the analytic model is then D-only)")
+    add_overwrite_argument(s)
     t = sub.add_parser("timing", help="solve time vs sequence length")
     t.add_argument("--rig", default=None, help="rig YAML (default: the shipped rig.yaml)")
     t.add_argument("--lengths", default="10,30,90", help="seconds, comma separated")
     t.add_argument("--config", help="solve.yaml")
-    t.add_argument("--out", default="bench_timing")
+    t.add_argument("--out", default="bench_timing", help="folder for timing.md, timing.json")
+    add_overwrite_argument(t)
 
 
 _COLUMNS = ("| noise % | outliers % | APE mean / median / std [m] (seed) | err_s mean (seed) | err_G mean [deg] (seed) "
@@ -126,11 +130,12 @@ def _run_sim_bases(args: argparse.Namespace, rig, model, model_name: str, cfg, s
         table += "\nRecorded windows (s after the file's first stamp; first-pose mount): " + "; ".join(windows) + ".\n"
         cites = sorted({k.source["citation"] for k in kinds if k.source.get("citation")})
         table += "".join(f"Recording source: {c}.\n" for c in cites)
-    _write_bench(args.out, table, rows, details, labels)
+    _write_bench(args.out, table, rows, details, labels, overwrite=args.overwrite)
     return 0
 
 
-def _write_bench(out: str, table: str, rows: list, details: list, labels: list[str] | None = None) -> None:
+def _write_bench(out: str, table: str, rows: list, details: list, labels: list[str] | None = None,
+                 overwrite: bool = False) -> None:
     """``table.md``, ``rows.csv`` (with a ``base`` column when ``labels`` are given) and ``rows.json`` in
     ``out``, all or nothing; the table is printed."""
     buf = io.StringIO()
@@ -138,7 +143,7 @@ def _write_bench(out: str, table: str, rows: list, details: list, labels: list[s
     w.writeheader()
     for i, r in enumerate(rows):
         w.writerow(({"base": labels[i]} if labels is not None else {}) | r.to_dict())
-    with atomic_output_dir(out) as stage:
+    with atomic_output_dir(out, overwrite=overwrite) as stage:
         (stage / "table.md").write_text(table, encoding="utf-8")
         (stage / "rows.csv").write_text(buf.getvalue(), encoding="utf-8")
         (stage / "rows.json").write_text(json.dumps(details, indent=1, default=float) + "\n", encoding="utf-8")
@@ -146,6 +151,9 @@ def _write_bench(out: str, table: str, rows: list, details: list, labels: list[s
 
 
 def run(args: argparse.Namespace) -> int:
+    # the output folder first, before any compute (docs/architecture.md, "All-or-nothing output")
+    check_output_dir(args.out, args.overwrite, inputs=[args.rig, args.config, getattr(args, "model", None),
+                                                       *(getattr(args, "base", None) or [])])
     torch.set_num_threads(1)
     rig = load_rig(args.rig)
     model_name = getattr(args, "model", "exact")
@@ -163,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
                          f"{d['camera_fit_s']:.1f} | {d['init_s']:.1f} | {d['lm_s']:.1f} | {d['iterations']} | "
                          f"{d['linearize_s']:.3f} | {d['iteration_s']:.3f} |")
         table = "\n".join(lines) + "\n"
-        with atomic_output_dir(args.out) as stage:
+        with atomic_output_dir(args.out, overwrite=args.overwrite) as stage:
             (stage / "timing.md").write_text(table, encoding="utf-8")
             (stage / "timing.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
         print(table)
@@ -194,6 +202,6 @@ def run(args: argparse.Namespace) -> int:
                 details.append(dict(row=row.to_dict(), **det))
         setting = (f"handheld {args.handheld:g}, {'undamped' if args.undamped else 'damped'} rig {rig.name}, "
                    f"spring model {model_name}")
-        _write_bench(args.out, _table(rows, seeds, seconds, setting), rows, details)
+        _write_bench(args.out, _table(rows, seeds, seconds, setting), rows, details, overwrite=args.overwrite)
         return 0
     return 2

@@ -1,10 +1,16 @@
-"""``springgraph demo``: simulate the default rig, render a clip, run VO and solve it (thin wrapper)."""
+"""``springgraph demo``: simulate the default rig, render a clip, run VO and solve it (thin wrapper).
+
+The demo's stack (torch, GTSAM, pycolmap: ~3 s to import) is imported after the
+output-path check, so a bad ``--out`` fails at once.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from springgraph.demo import DemoSettings, run_demo
+from springgraph.cli.options import add_overwrite_argument
+from springgraph.demo_settings import DemoSettings
+from springgraph.outputs import check_output_dir
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,11 +23,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default: the shipped rig.yaml)")
     parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_dir(args.out, args.overwrite, inputs=[args.rig, args.model])  # before any load or compute
+    from springgraph.demo import run_demo  # lazy import: after the output check (module docstring)
+
     settings = DemoSettings(pattern=args.pattern, seconds=args.seconds, seed=args.seed, vo_method=args.vo)
-    report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.no_progress)
+    report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.no_progress,
+                      overwrite=args.overwrite)
     m, r = report.metrics, report.result
     print("springgraph demo: default rig, pattern {p}, {s:g} s, seed {seed}, VO {vo}".format(
         p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))
@@ -32,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {r['gravity_sigma_deg']:.3f} deg)")
     print(f"  APE base    {m['ape_base_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
     print(f"  APE camera  {m['ape_camera_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
-    for w in r["warnings"]:
+    for w in r["warnings"] + report.warnings:
         print(f"  warning: {w}")
     print("  time        " + ", ".join(f"{k} {v:.1f} s" for k, v in report.timings.items()))
     print(f"  outputs     {report.paths['result']}, plots {report.paths.get('trajectories.png', '-')}, "

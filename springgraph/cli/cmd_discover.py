@@ -1,7 +1,8 @@
 """``springgraph discover``: find the physical effects a rig model is missing.
 
 Thin wrapper over :func:`springgraph.discovery.workflow.discover` and
-:func:`springgraph.discovery.report.write_report`.
+:func:`springgraph.discovery.report.write_report`. The discovery stack (SciPy, matplotlib:
+~1.4 s to import) is imported after the output-path check, so a bad ``--out`` fails at once.
 """
 
 from __future__ import annotations
@@ -9,10 +10,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from springgraph.cli.options import add_overwrite_argument
 from springgraph.config import config_from_mapping
-from springgraph.discovery.report import write_report
-from springgraph.discovery.workflow import WorkflowConfig, discover_dirs
-from springgraph.rig import load_rig
+from springgraph.outputs import check_output_dir
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many accepted effects")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    add_overwrite_argument(parser)
 
 
 def workflow_options(args: argparse.Namespace) -> dict:
@@ -45,10 +46,19 @@ def workflow_options(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the output folder first, before any compute (docs/architecture.md, "All-or-nothing output")
+    check_output_dir(args.out, args.overwrite, inputs=[*args.train, *args.test, args.rig])
+    from springgraph.discovery.report import write_report  # lazy import: after the output check (module docstring)
+    from springgraph.discovery.workflow import (  # lazy import: after the output check (module docstring)
+        WorkflowConfig, discover_dirs)
+    from springgraph.rig import load_rig  # lazy import: after the output check (module docstring)
+
     rig = load_rig(args.rig)
     cfg = config_from_mapping(WorkflowConfig, workflow_options(args), "springgraph discover")
     result = discover_dirs(args.train, args.test, rig, cfg)
-    write_report(result, args.out, plots=not args.no_plots)
+    report = write_report(result, args.out, plots=not args.no_plots, overwrite=args.overwrite)
+    for w in report["warnings"]:
+        print(f"warning: {w}", file=sys.stdout)
     named = ", ".join(result.named) or "none"
     amb = "; ".join("/".join(g) for g in result.ambiguous) or "none"
     print(

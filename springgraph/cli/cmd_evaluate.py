@@ -7,8 +7,11 @@ import contextlib
 import json
 
 from springgraph.atomic import atomic_output_file
+from springgraph.cli.options import add_overwrite_argument
+from springgraph.errors import OutputPathError
 from springgraph.evaluate import evaluate_files
-from springgraph.plots import render_png, trajectory_figure
+from springgraph.outputs import check_output_file
+from springgraph.plots import render_pngs_or_warn, trajectory_figure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,9 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--all_pairs", action="store_true", help="RPE over all pairs instead of consecutive ones")
     parser.add_argument("--save_json", metavar="OUT.json", help="write the result as JSON")
     parser.add_argument("--plot", metavar="OUT.png", help="write an X-Z / X-Y trajectory plot")
+    add_overwrite_argument(parser, "--save_json / --plot file")
 
 
 def run(args: argparse.Namespace) -> int:
+    outputs = [p for p in (args.save_json, args.plot) if p]  # checked before anything is read
+    checked = [check_output_file(p, args.overwrite, inputs=[args.ref, args.est]) for p in outputs]
+    if len(set(checked)) < len(checked):
+        raise OutputPathError(f"--save_json and --plot name the same file {args.plot}")
     result = evaluate_files(
         args.ref,
         args.est,
@@ -35,21 +43,25 @@ def run(args: argparse.Namespace) -> int:
         delta_unit=args.delta_unit,
         all_pairs=args.all_pairs,
     )
-    # Prepare everything before writing, so a failure leaves no output behind.
+    # Prepare everything before writing, so a failure leaves no output behind; a failed plot is
+    # reported and leaves the JSON result in place.
     json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.save_json else None
-    png = None
+    png, warnings = None, []
     if args.plot:
-        fig = trajectory_figure(
+        pngs, warnings = render_pngs_or_warn({args.plot: lambda: trajectory_figure(
             {"reference": result.ref_matched, f"estimate ({result.alignment.mode.value})": result.est_aligned},
             title=f"APE rmse {result.ape.trans.rmse:.4g} m",
-        )
-        png = render_png(fig)
-    with _maybe(atomic_output_file, args.save_json) as tmp_json, _maybe(atomic_output_file, args.plot) as tmp_png:
+        )})
+        png = pngs.get(args.plot)
+    with (_maybe(atomic_output_file, args.save_json) as tmp_json,
+          _maybe(atomic_output_file, args.plot if png is not None else None) as tmp_png):
         if tmp_json is not None:
             tmp_json.write_text(json_text, encoding="utf-8")
         if tmp_png is not None:
             tmp_png.write_bytes(png)
     print(result.table())
+    for w in warnings:
+        print(f"warning: {w}")
     return 0
 
 

@@ -10,12 +10,14 @@ import numpy as np
 from tqdm import tqdm
 
 from springgraph.atomic import atomic_output_dir
+from springgraph.cli.options import add_overwrite_argument
 from springgraph.errors import ConfigError
 from springgraph.formats import CameraIntrinsics, read_intrinsics
+from springgraph.outputs import check_output_dir
 from springgraph.recorded_base import TUM_RGBD_CITATION, Mount, load_recorded_base
 from springgraph.render import render_video
 from springgraph.rig import load_rig
-from springgraph.simulator import EFFECTS, SimResult, simulate, write_simulation
+from springgraph.simulator import EFFECTS, SimResult, simulate, write_simulation_files
 from springgraph.trajectory import Trajectory
 
 
@@ -53,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "start; default) or identity (recorded poses as they are)")
     parser.add_argument("--knot-spacing", type=float, default=None, metavar="S",
                         help="with --base-trajectory: spline knot spacing [s] (default 5 sample intervals)")
+    add_overwrite_argument(parser)
 
 
 def parse_effects(items: list[str]) -> dict:
@@ -74,6 +77,8 @@ def parse_effects(items: list[str]) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the output path first, before any compute (docs/architecture.md, "All-or-nothing output")
+    check_output_dir(args.out, args.overwrite, inputs=[args.rig, args.base_trajectory, args.intrinsics])
     effects = parse_effects(args.effect)
     rig = load_rig(args.rig)
     base_motion = None
@@ -101,12 +106,13 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     out = Path(args.out)
-    with atomic_output_dir(out) as stage:  # simulation and (default-placed) video appear together
-        write_simulation(result, stage)
+    with atomic_output_dir(out, overwrite=args.overwrite) as stage:  # simulation and video appear together
+        if args.video:  # first: render_video wants an empty folder
+            _render(args, result, stage)
+        write_simulation_files(result, stage)
         paths = {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"),
                                               ("truth", "truth.json"), ("arrays", "truth.npz"))}
         if args.video:
-            _render(args, result, stage)
             paths["video"] = str(out / "video.mp4")
             paths["intrinsics"] = str(out / "intrinsics.yaml")
     s = result.truth["stats"]

@@ -1,18 +1,19 @@
-"""``springgraph solve``: metric scale, gravity and base/camera trajectories from a VO trajectory (thin wrapper)."""
+"""``springgraph solve``: metric scale, gravity and base/camera trajectories from a VO trajectory (thin wrapper).
+
+The heavy imports (torch, GTSAM, pycolmap: ~3 s) sit inside the functions, after
+the output-path check, so a bad ``--out`` fails in 0.2 s, not after 3 s.
+"""
 
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from tqdm import tqdm
+from springgraph.cli.options import add_overwrite_argument
+from springgraph.outputs import check_output_dir
 
-from springgraph.estimator import SolveConfig, SpringProblem
-from springgraph.formats import read_trajectory
-from springgraph.models import SpringModel
-from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs
-from springgraph.rig import load_rig
-from springgraph.models.exact import ExactSpringModel
-from springgraph.training import load_model
+if TYPE_CHECKING:  # type hints only: the model stack (torch, GTSAM) is imported after the output check
+    from springgraph.models import SpringModel
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,10 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="SOLVE.yaml", help="estimator settings (default: built-in, see configs/solve.yaml)")
     parser.add_argument("--gt", metavar="DIR", help="ground-truth folder with base.tum and camera.tum (simulator/mocap): write metrics")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    add_overwrite_argument(parser)
 
 
 def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringModel:
     """The spring model named on the command line (DFN file or the exact model of a rig YAML)."""
+    from springgraph.models.exact import ExactSpringModel  # lazy import: after the output check (module docstring)
+    from springgraph.rig import load_rig  # lazy import: after the output check (module docstring)
+    from springgraph.training import load_model  # lazy import: after the output check (module docstring)
+
     if exact_rig:
         return ExactSpringModel(load_rig(exact_rig), damping=True)  # damped rigs: N(D, xi_D)
     return load_model(model_path)
@@ -41,6 +47,10 @@ def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringMo
 
 def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
+    from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
+    from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
+        ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs)
+
     model = load_spring_model(args.model, args.exact_rig)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
@@ -48,20 +58,31 @@ def run_video(args: argparse.Namespace) -> int:
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
-    write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
-                        vo_trajectory=solved.vo.trajectory,
-                        extra_json={"vo": {"method": args.vo, "registered_fraction": solved.vo.registered_fraction,
-                                           "num_frames": solved.vo.num_frames,
-                                           "segments": len(solved.vo.segments)}})
+    written = write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
+                                  vo_trajectory=solved.vo.trajectory, overwrite=args.overwrite,
+                                  extra_json={"vo": {"method": args.vo,
+                                                     "registered_fraction": solved.vo.registered_fraction,
+                                                     "num_frames": solved.vo.num_frames,
+                                                     "segments": len(solved.vo.segments)}})
     print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
-    for line in summary_lines(solved.result, metrics):
+    for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings]:
         print(line)
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
+    # the output folder first, before the model loads and any compute (docs/architecture.md, "All-or-nothing output")
+    check_output_dir(args.out, args.overwrite, inputs=[args.trajectory, args.video, args.intrinsics, args.model,
+                                                       args.exact_rig, args.config, args.gt, args.vo_cache])
     if args.video:
         return run_video(args)
+    from tqdm import tqdm  # lazy import: after the output check (module docstring)
+
+    from springgraph.estimator import SolveConfig, SpringProblem  # lazy import: after the output check (module docstring)
+    from springgraph.formats import read_trajectory  # lazy import: after the output check (module docstring)
+    from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
+        ground_truth_metrics_from_dir, summary_lines, write_solve_outputs)
+
     vo = read_trajectory(args.trajectory)
     model = load_spring_model(args.model, args.exact_rig)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
@@ -75,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     bar.update(bar.total - bar.n)
     bar.close()
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
-    write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots)
-    for line in summary_lines(result, metrics):
+    written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite)
+    for line in summary_lines(result, metrics) + [f"warning: {w}" for w in written.warnings]:
         print(line)
     return 0

@@ -1,16 +1,17 @@
 """``springgraph train REC_DIR [REC_DIR ...] --out model.pt [--config configs/train.yaml] [--seed 0]``.
 
-Thin wrapper over :func:`springgraph.training.pipeline.train_from_recordings`.
+Thin wrapper over :func:`springgraph.training.pipeline.train_from_recordings`. Training's
+stack (torch: ~2 s to import) is imported after the output-path checks, so a bad ``--out``
+fails at once.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from springgraph.rig import load_rig
-from springgraph.training.config import load_config
-from springgraph.training.pipeline import train_from_recordings
-from springgraph.training.train import markdown_table
+from springgraph.cli.options import add_overwrite_argument
+from springgraph.outputs import check_output_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,15 +26,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--compare-direct", action="store_true",
                         help="also train the direct (world-frame target) variant for the metrics table")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_overwrite_argument(parser, "model and metrics files")
 
 
 def run(args: argparse.Namespace) -> int:
+    metrics = args.metrics if args.metrics is not None else Path(args.out).with_name("metrics.json")
+    for path in (args.out, metrics):  # before anything loads (train_from_recordings checks them again)
+        check_output_file(path, args.overwrite, inputs=args.recordings)
+    from springgraph.rig import load_rig  # lazy import: after the output checks (module docstring)
+    from springgraph.training.config import load_config  # lazy import: after the output checks (module docstring)
+    from springgraph.training.pipeline import train_from_recordings  # lazy import: after the output checks
+    from springgraph.training.train import markdown_table  # lazy import: after the output checks (module docstring)
+
     cfg = load_config(args.config)
     fp = None
     if args.rig:
         fp = load_rig(args.rig).fingerprint()
     rep = train_from_recordings(args.recordings, args.out, cfg, seed=args.seed, progress=not args.no_progress,
-                                compare_direct=args.compare_direct, rig_fingerprint=fp, metrics_path=args.metrics)
+                                compare_direct=args.compare_direct, rig_fingerprint=fp, metrics_path=args.metrics,
+                                overwrite=args.overwrite)
     rows = {}
     for name, v in rep.metrics["variants"].items():
         for against in ("targets", "truth"):

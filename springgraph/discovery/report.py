@@ -26,7 +26,7 @@ from springgraph.discovery.greybox import forward_simulate
 from springgraph.discovery.workflow import DiscoveryResult
 from springgraph.jsonable import to_jsonable
 from springgraph.lie import inv_T, so3_log
-from springgraph.plots import render_png
+from springgraph.plots import render_pngs_or_warn
 
 
 def report_dict(result: DiscoveryResult) -> dict:
@@ -174,31 +174,45 @@ def _fig_spectra(result: DiscoveryResult) -> Figure:
     return fig
 
 
-def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: bool = True, sim_seconds: float = 4.0) -> dict:
+def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: bool = True, sim_seconds: float = 4.0,
+                 overwrite: bool = False) -> dict:
     """Write OUT/report.json, OUT/report.md, OUT/rig.yaml and (``plots``) the figures; returns the JSON dict.
 
-    Everything is computed first and written through :func:`atomic_output_dir`.
+    Written through :func:`atomic_output_dir` (a non-empty ``out_dir`` is refused
+    unless ``overwrite``, which replaces it whole). The figures come after the
+    results: one that fails (e.g. the forward simulation finds no static
+    equilibrium) is left out and named in ``warnings`` (JSON and markdown); the
+    analysis is written all the same.
     """
     d = report_dict(result)
-    md = report_markdown(d)
     rig_yaml = yaml.safe_dump(result.rig_out.to_dict(), sort_keys=False)
-    figures: dict[str, bytes] = {}
-    if plots:
-        for k in range(len(result.steps)):
-            figures[f"residual_vs_signature_{k + 1}_{result.steps[k].effect}.png"] = render_png(_fig_signature(result, k), 100)
-        check = forward_check(result, sim_seconds)
-        d["forward_check"] = {"seconds": sim_seconds, "recording": result.test[0].name,
-                              **{k: v["rms_deg"] for k, v in check["models"].items()}}
-        figures["simulated_vs_measured.png"] = render_png(_fig_forward(check), 100)
-        figures["residual_spectra.png"] = render_png(_fig_spectra(result), 100)
-        d["plots"] = sorted(figures)
-    with atomic_output_dir(out_dir) as stage:
-        (stage / "report.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
-        (stage / "report.md").write_text(md, encoding="utf-8")
+    with atomic_output_dir(out_dir, overwrite=overwrite) as stage:
         (stage / "rig.yaml").write_text(
             "# springgraph discover: rig with the accepted effects (load with springgraph.rig.load_rig)\n" + rig_yaml,
             encoding="utf-8",
         )
+        figures: dict[str, bytes] = {}
+        warnings: list[str] = []
+        if plots:
+            makers = {f"residual_vs_signature_{k + 1}_{step.effect}.png": (lambda k=k: _fig_signature(result, k))
+                      for k, step in enumerate(result.steps)}
+
+            def forward() -> Figure:
+                check = forward_check(result, sim_seconds)
+                d["forward_check"] = {"seconds": sim_seconds, "recording": result.test[0].name,
+                                      **{k: v["rms_deg"] for k, v in check["models"].items()}}
+                return _fig_forward(check)
+
+            makers["simulated_vs_measured.png"] = forward
+            makers["residual_spectra.png"] = lambda: _fig_spectra(result)
+            figures, warnings = render_pngs_or_warn(makers, dpi=100)
+            d["plots"] = sorted(figures)
+        d["warnings"] = warnings
         for name, data in figures.items():
             (stage / name).write_bytes(data)
+        md = report_markdown(d)
+        if warnings:
+            md += "\n## Warnings\n\n" + "".join(f"- {w}\n" for w in warnings)
+        (stage / "report.md").write_text(md, encoding="utf-8")
+        (stage / "report.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
     return d

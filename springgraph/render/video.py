@@ -248,6 +248,7 @@ def render_video(
     noise_sigma: float = 0.0,
     progress: bool = True,
     exposure_fraction: float = 0.5,
+    overwrite: bool = False,
 ) -> RenderedVideo:
     """Render the camera trajectory to ``out_path/video.mp4`` and write ``out_path/intrinsics.yaml``.
 
@@ -257,7 +258,8 @@ def render_video(
     centred on the mean camera position. ``motion_blur_subframes`` > 1
     averages that many renders spread over ``exposure_fraction / fps`` s
     around each frame time. ``noise_sigma``: std of additive Gaussian sensor
-    noise in 8-bit grey levels. Both files appear together or not at all.
+    noise in 8-bit grey levels. Both files appear together or not at all; an existing
+    non-empty ``out_path`` is refused unless ``overwrite``, which replaces it whole.
     """
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
@@ -266,7 +268,7 @@ def render_video(
     if size[0] <= 0 or size[1] <= 0:
         raise ValueError("intrinsics need width and height to render")
     t_list, T_list = [], []
-    with atomic_output_dir(out_path) as staging:
+    with atomic_output_dir(out_path, overwrite=overwrite) as staging:
         writer, fourcc = _open_writer(staging / VIDEO_NAME, fps, size)
         try:
             for t, T, img in render_frames(
