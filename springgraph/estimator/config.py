@@ -90,10 +90,12 @@ class SolveConfig:
     physics_noise: PhysicsNoise = PhysicsNoise.DIAGONAL
     deflection_sigma_rot: float = 1e-3  # rad, Sigma_D rotation part (base misfit / deflection uncertainty)
     deflection_sigma_trans: float = 2e-4  # m, Sigma_D translation part
-    reweight: bool = True  # re-estimate physics sigmas from residuals and re-solve
+    reweight: bool = True  # re-estimate physics sigmas (and "auto" jerk PSDs) from residuals and re-solve
+    reweight_rounds: int = 2  # at most this many re-estimation rounds (each one LM solve)
     correlation_inflation: bool = True  # inflate marginals by the residual autocorrelation time
-    jerk_psd_trans: float | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off)
-    jerk_psd_rot: float | None = None  # rad^2/s^5
+    jerk_psd_trans: float | str | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off; "auto": estimated per solve)
+    jerk_psd_rot: float | str | None = None  # rad^2/s^5 (as jerk_psd_trans)
+    jerk_psd_floor: tuple[float, float] = (1e-4, 1e-6)  # (m^2/s^5, rad^2/s^5): "auto" never estimates below these
     scale_prior: float | None = None  # m per VO unit (None: off)
     scale_prior_sigma_rel: float = 0.01
     yaw_sigma: float = 1e-3  # rad, gauge prior on R_w_vo's yaw
@@ -118,6 +120,12 @@ class SolveConfig:
         self.physics_noise = _as_enum(PhysicsNoise, self.physics_noise, "physics_noise")
         self.backend = _as_enum(Backend, self.backend, "backend")
         self.factor_grouping = _as_enum(FactorGrouping, self.factor_grouping, "factor_grouping")
+        for name, v in (("jerk_psd_trans", self.jerk_psd_trans), ("jerk_psd_rot", self.jerk_psd_rot)):
+            if isinstance(v, str) and v != "auto":
+                raise ConfigError(f"{name} must be a number, 'auto' or null, got {v!r}")
+            if not isinstance(v, str) and v is not None and not v > 0:
+                raise ConfigError(f"{name} must be > 0 (m^2/s^5, rad^2/s^5), 'auto' or null, got {v!r}")
+        self.jerk_psd_floor = tuple(float(x) for x in self.jerk_psd_floor)
         if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":
             raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {self.camera_smoothing!r}")
 

@@ -47,7 +47,7 @@ from scipy.stats import chi2, norm
 
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.initialisation import starts_for_up
-from springgraph.estimator.uncertainty import autocorr_time, set_sigmas
+from springgraph.estimator.uncertainty import autocorr_time, set_sigmas, solution_jerk_psds
 from springgraph.metrics import gravity_error_deg
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
@@ -71,7 +71,8 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     """
     cfg = problem.config
     alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
-                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
+                      **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)
     up_alt = np.asarray(result.gravity_vo, float)  # the solution's down becomes the start's up
     starts = starts_for_up(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt_cfg, up_alt)

@@ -28,7 +28,8 @@ class GraphSpec:
     ``physics``: the physics batch (whitened by ``whitening`` (N, 6, 6) when that is set:
     ``physics_noise: deflection``, unit noise then; else ``physics_sigmas`` (m/s^2, rad/s^2));
     ``vo``: the VO batch (joint formulation) with ``vo_sigmas`` (rad, VO units); ``jerk``: the
-    base jerk prior batch; ``yaw_R0``: the ``R_w_vo`` whose yaw the gauge prior holds;
+    base jerk prior batch, its PSDs ``jerk_psds`` (translation, rotation; the config's numbers, or the
+    per-solve estimates of ``"auto"``); ``yaw_R0``: the ``R_w_vo`` whose yaw the gauge prior holds;
     ``extra_factors``: user factors, last. ``config`` supplies the Huber thresholds, the prior
     sigmas and the scale prior; ``base_dt`` [s] the jerk prior's spacing.
     """
@@ -42,6 +43,7 @@ class GraphSpec:
     vo_sigmas: tuple[float, float]
     base_dt: float
     yaw_R0: np.ndarray
+    jerk_psds: tuple[float | None, float | None] = (None, None)  # (m^2/s^5, rad^2/s^5); None: that channel free
     extra_factors: tuple[gtsam.NonlinearFactor, ...] = ()
 
 
@@ -68,8 +70,9 @@ def build_graph(spec: GraphSpec) -> gtsam.NonlinearFactorGraph:
             g.add(f)
     if spec.jerk is not None:
         h = spec.base_dt
-        s_rot = jerk_sigma(cfg.jerk_psd_rot, h) if cfg.jerk_psd_rot else 1e3
-        s_tr = jerk_sigma(cfg.jerk_psd_trans, h) if cfg.jerk_psd_trans else 1e3
+        q_tr, q_rot = spec.jerk_psds
+        s_rot = jerk_sigma(q_rot, h) if q_rot else 1e3
+        s_tr = jerk_sigma(q_tr, h) if q_tr else 1e3
         for f in spec.jerk.factors(lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.array([s_rot] * 3 + [s_tr] * 3))):
             g.add(f)
     _, f_yaw = yaw_prior(G(0), spec.yaw_R0, cfg.yaw_sigma)

@@ -115,7 +115,9 @@ class SpringProblem:
         physics, vo_b, jerk = self._batches(None)
         self.spec = GraphSpec(config=cfg, physics=physics, vo=vo_b, jerk=jerk,
                               physics_sigmas=(cfg.physics_sigma_lin, cfg.physics_sigma_ang), whitening=None,
-                              vo_sigmas=self.vo_sigmas, base_dt=self.knots.dt, yaw_R0=np.eye(3))
+                              vo_sigmas=self.vo_sigmas, base_dt=self.knots.dt, yaw_R0=np.eye(3),
+                              jerk_psds=tuple(None if isinstance(q, str) else q
+                                              for q in (cfg.jerk_psd_trans, cfg.jerk_psd_rot)))
         self.graph = build_graph(self.spec)
 
     # ------------------------------------------------------------------ layout
@@ -184,6 +186,30 @@ class SpringProblem:
     def physics_sigmas(self) -> tuple[float, float]:
         """(m/s^2, rad/s^2) of the current graph."""
         return self.spec.physics_sigmas
+
+    @property
+    def jerk_psd_auto(self) -> tuple[bool, bool]:
+        """Whether the jerk PSD (translation, rotation) is estimated per solve (config ``"auto"``)."""
+        return tuple(isinstance(q, str) for q in (self.config.jerk_psd_trans, self.config.jerk_psd_rot))
+
+    def estimate_jerk_psds(self, values: gtsam.Values) -> tuple[float | None, float | None]:
+        """Jerk PSDs (m^2/s^5, rad^2/s^5) of the base at ``values`` for the ``"auto"`` channels (E7b).
+
+        ``q = mean(r^2) / (11/20 h^5)`` over the third differences ``r`` of the world controls (per
+        axis), floored at ``jerk_psd_floor``: the variance-component estimate of the prior's
+        strength at the current base, as the physics sigmas are re-estimated from their residuals.
+        Channels not on ``"auto"`` keep their value.
+        """
+        r, _ = self.spec.jerk.evaluate(values, jacobians=False)
+        h5 = 11.0 / 20.0 * self.knots.dt ** 5
+        est = (float(np.mean(r[:, 3:] ** 2)) / h5, float(np.mean(r[:, :3] ** 2)) / h5)
+        floor = self.config.jerk_psd_floor
+        return tuple(max(e, f) if auto else q for e, f, auto, q in
+                     zip(est, floor, self.jerk_psd_auto, self.spec.jerk_psds))
+
+    def set_jerk_psds(self, psds: tuple[float | None, float | None]) -> None:
+        """Jerk prior PSDs (m^2/s^5, rad^2/s^5) of the graph from now on."""
+        self.set_spec(replace(self.spec, jerk_psds=tuple(None if q is None else float(q) for q in psds)))
 
     def add_factor(self, factor: gtsam.NonlinearFactor, new_values: gtsam.Values | None = None) -> None:
         """Add a user factor (any gtsam factor over ``B(k)``, ``S(0)``, ``G(0)``, ``C(j)`` or new keys).

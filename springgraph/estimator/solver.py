@@ -79,6 +79,9 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
     problem.progress("solving")
     t0 = time.perf_counter()
     deflection = cfg.physics_noise is PhysicsNoise.DEFLECTION
+    auto_jerk = problem.spec.jerk is not None and any(problem.jerk_psd_auto)
+    if auto_jerk:  # "auto" jerk PSD: first estimate from the start's base (E7b)
+        problem.set_jerk_psds(problem.estimate_jerk_psds(values))
     if deflection:
         problem.update_whitening(values)
     values, rep = problem.lm(values, cfg.max_iterations)
@@ -93,13 +96,17 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
             if abs(np.log(c)) < 0.1:
                 break
     elif cfg.reweight:
-        for _ in range(2):
+        for _ in range(cfg.reweight_rounds):
             r = problem.physics_residuals(values)
             s_lin, s_ang = problem.physics_sigmas
             sl = s_lin * np.sqrt(np.mean((r[:, :3] / s_lin) ** 2))
             sa = s_ang * np.sqrt(np.mean((r[:, 3:] / s_ang) ** 2))
             change = max(abs(np.log(sl / s_lin)), abs(np.log(sa / s_ang)))
             problem.set_physics_sigmas((float(sl), float(sa)))
+            if auto_jerk:  # the prior's strength re-estimated with the noise (E7b); sigma ~ sqrt(q)
+                q_old, q_new = problem.spec.jerk_psds, problem.estimate_jerk_psds(values)
+                change = max([change] + [0.5 * abs(np.log(b / a)) for a, b in zip(q_old, q_new) if a and b])
+                problem.set_jerk_psds(q_new)
             values, rep = problem.lm(values, cfg.max_iterations)
             reports.append(rep)
             if change < 0.1:
@@ -154,6 +161,9 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
         linearize_mean=float(np.mean(lin)) if lin else float("nan"),
         iteration_mean=float(np.mean(its)) if its else float("nan"),
     )
+    if problem.spec.jerk is not None:
+        problem.info["jerk_psds"] = dict(trans=problem.spec.jerk_psds[0], rot=problem.spec.jerk_psds[1],
+                                         estimated=list(problem.jerk_psd_auto))
     problem.info.update(n_physics_factors=len(problem.physics.factor_ranges), n_samples=len(problem.t_samples),
                         n_base_knots=problem.knots.count, n_factors=int(problem.graph.size()),
                         lm_iterations_per_round=[r.iterations for r in reports],

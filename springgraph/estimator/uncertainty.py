@@ -34,7 +34,7 @@ from springgraph.trajectory import Trajectory
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "set_sigmas"]
+__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "set_sigmas", "solution_jerk_psds"]
 
 
 def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
@@ -53,6 +53,14 @@ def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
             tau += 2 * rho
         taus.append(tau)
     return float(np.mean(taus)) if taus else 1.0
+
+
+def solution_jerk_psds(problem: "SpringProblem") -> dict:
+    """Config overrides that hold the jerk prior at the solved problem's PSDs (``"auto"`` ones as estimated)."""
+    if problem.spec.jerk is None:
+        return {}
+    q_tr, q_rot = problem.spec.jerk_psds
+    return dict(jerk_psd_trans=q_tr, jerk_psd_rot=q_rot)
 
 
 def set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: float, gravity_sigma_deg: float) -> None:
@@ -113,7 +121,8 @@ def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
     cfg = problem.config
     t0 = time.perf_counter()
     cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
-                        physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+                        physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
+                        **solution_jerk_psds(problem))
     alt = problem.variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
     scorer = ImpliedBaseScorer(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt.config)
     cam = alt.camera_spline.evaluate(alt.t_samples)
@@ -198,7 +207,8 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
     alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False, consistency_check=False,
-                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1])
+                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
+                      **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)
     base = result.base
     sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
