@@ -106,6 +106,7 @@ class SolveConfig:
     start_iterations: int = 6
     gravity_candidates: int = 24  # directions on the sphere for the gravity search
     init_rate_hz: float = 10.0  # sample rate of the initialisation scores
+    init_base_smoothing: float | None = None  # s; LM starts' base = implied base low-passed by a spline at these knots
     max_iterations: int = 100
     backend: Backend = Backend.PYTHON
     factor_grouping: FactorGrouping = FactorGrouping.SAMPLE

@@ -224,13 +224,18 @@ def _refined_candidates(sc: ImpliedBaseScorer, u: np.ndarray, chosen_scales: lis
 
 def _starts_from(sc: ImpliedBaseScorer, cands: list[tuple[float, float, np.ndarray]], camera_spline: SplitPoseSpline,
                  t_samples: np.ndarray, knots: KnotGrid, config: SolveConfig) -> list[InitialStart]:
-    """Base controls for each candidate from the implied base at the full sample rate."""
+    """Base controls for each candidate from the implied base at the full sample rate (low-passed by a
+    spline at ``init_base_smoothing`` [s] knots first, when that is set)."""
     cam = camera_spline.evaluate(t_samples)
     starts = []
     for _, s, uu in cands:
         Tb, _ = sc.implied_base(uu[None], np.array([s]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3], cam.a_w,
                                 cam.alpha_x)
-        sp = fit_pose_spline(Trajectory(t_samples, Tb[0]), knots.dt, config.order, max_nfev=5)
+        traj = Trajectory(t_samples, Tb[0])
+        if config.init_base_smoothing:  # low-pass the implied base first: its fast part is the VO-rate derivatives' error
+            coarse = fit_pose_spline(traj, config.init_base_smoothing, config.order, max_nfev=10)
+            traj = Trajectory(t_samples, coarse.pose(np.clip(t_samples, *coarse.valid_range())))
+        sp = fit_pose_spline(traj, knots.dt, config.order, max_nfev=5)
         starts.append(InitialStart(scale=s, R_w_vo=align_up(uu), base_T=sp.T_ctrl))
     return starts
 
