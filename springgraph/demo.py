@@ -15,10 +15,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
 from springgraph.formats import CameraIntrinsics
 from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, write_solve_outputs
+from springgraph.progress import Progress, as_progress
 from springgraph.render import render_video
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate, write_simulation
@@ -51,20 +50,23 @@ class DemoReport:
 
 
 def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path: str | Path | None = None,
-             model_path: str | Path | None = None, progress: bool = True) -> DemoReport:
+             model_path: str | Path | None = None, progress: Progress | bool = True) -> DemoReport:
     """Simulate -> render -> VO -> solve -> metrics against the simulator's truth.
 
     ``rig_path``: rig YAML (default: the shipped ``rig.yaml``); ``model_path``:
-    spring model file (default: the shipped DFN).
+    spring model file (default: the shipped DFN); ``progress``: every stage's progress
+    (:mod:`springgraph.progress`; True: bars on a terminal, one line per stage otherwise).
     """
+    progress = as_progress(progress)
     s = settings or DemoSettings()
     out = Path(out_dir)
     timings: dict[str, float] = {}
     rig = load_rig(rig_path or None)
-    model = load_model(model_path or default_model_path(), expected_rig_fingerprint=rig.fingerprint())
+    with progress.stage("load spring model"):
+        model = load_model(model_path or default_model_path(), expected_rig_fingerprint=rig.fingerprint())
 
     t0 = time.perf_counter()
-    with tqdm(total=100, desc="simulate", unit="%", disable=not progress, leave=False) as bar:
+    with progress.stage("simulate", total=100, unit="%") as bar:
         sim = simulate(rig, s.pattern, seconds=s.seconds, seed=s.seed, handheld=s.handheld,
                        progress=lambda frac: bar.update(int(100 * frac) - bar.n))
     write_simulation(sim, out / "sim")

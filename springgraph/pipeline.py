@@ -23,6 +23,7 @@ from springgraph.estimator.consistency import UNRELIABLE_PREFIX
 from springgraph.formats import CameraIntrinsics, read_trajectory, write_tum
 from springgraph.models import SpringModel
 from springgraph.plots import render_png, trajectory_figure
+from springgraph.progress import Progress, as_progress
 from springgraph.trajectory import Trajectory
 from springgraph.vo import VOResult, run_vo
 from springgraph.vo.video import Resize
@@ -41,22 +42,24 @@ class VideoSolve:
 
 def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | str | os.PathLike | None,
                 model: SpringModel, config: SolveConfig | None = None, vo_method: str = "colmap", stride: int = 1,
-                resize: Resize = None, cache_dir: str | os.PathLike | None = None, progress: bool = True,
+                resize: Resize = None, cache_dir: str | os.PathLike | None = None, progress: Progress | bool = True,
                 min_registered_fraction: float = MIN_REGISTERED_FRACTION) -> VideoSolve:
     """Run VO on ``video_path`` with ``intrinsics`` and solve the spring graph on its poses.
 
     Raises :class:`~springgraph.errors.VOError` for an unreadable video, missing
     intrinsics, or when VO registers less than ``min_registered_fraction`` of
     the frames (the message says what fraction registered); other VO models
-    (segments) are reported, the main one is solved.
+    (segments) are reported, the main one is solved. ``progress``: VO and estimator
+    stages (:mod:`springgraph.progress`; True: bars on a terminal, lines otherwise).
     """
+    progress = as_progress(progress)
     if intrinsics is None:
         raise VOError("solve --video needs camera intrinsics (--intrinsics: OpenCV YAML, Kalibr camchain or plain text)")
     vo = run_vo(video_path, intrinsics, method=vo_method, stride=stride, resize=resize, cache_dir=cache_dir,
                 progress=progress, min_registered_fraction=min_registered_fraction)
     # run_vo already refused a main model below min_registered_fraction; other models (segments) are
     # reported in the outputs, the estimator uses the main one.
-    result = SpringProblem(vo.trajectory, model, config).solve()
+    result = SpringProblem(vo.trajectory, model, config, progress=progress).solve()
     return VideoSolve(vo=vo, result=result)
 
 

@@ -43,7 +43,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from springgraph.constants import gravity_w
 from springgraph.deformation import deformation_twist_np
@@ -51,6 +50,7 @@ from springgraph.errors import SpringgraphError
 from springgraph.kinematics import specific_force_c
 from springgraph.lie import inv_T
 from springgraph.motion import make_base_motion
+from springgraph.progress import Progress, progress_bar
 from springgraph.recording import Recording, load_recording
 from springgraph.spline_fit import fit_pose_spline
 from springgraph.training.config import DatasetConfig
@@ -164,16 +164,14 @@ def _unique_names(paths: list[Path]) -> list[str]:
 
 
 def build_dataset(
-    rec_dirs: list[str | os.PathLike], cfg: DatasetConfig | None = None, progress: bool = False
+    rec_dirs: list[str | os.PathLike], cfg: DatasetConfig | None = None, progress: Progress | bool = False
 ) -> tuple[SampleSet, list[Recording]]:
     """Samples of all recordings (recording ids in input order) and the loaded recordings."""
     paths = [Path(p) for p in rec_dirs]
     if not paths:
         raise DatasetError("no recordings given")
     names = _unique_names(paths)
-    it = zip(paths, names)
-    if progress:
-        it = tqdm(list(it), desc="splines", unit="rec")
+    it = progress_bar(list(zip(paths, names)), desc="training: splines", unit="rec", progress=progress)
     recs, sets = [], []
     for p, n in it:
         rec = load_recording(p, n)

@@ -20,8 +20,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
+from springgraph.progress import progress_bar
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate, write_simulation
 
@@ -70,7 +69,7 @@ def generate(out_dir: str | os.PathLike, rig_path: str | os.PathLike | None = No
     """Simulate and write the default set into ``out_dir/<name>/``; returns the recording folders."""
     rig = load_rig(rig_path)
     specs = default_specs(n)
-    it = tqdm(specs, desc="simulate", unit="rec") if progress else specs
+    it = progress_bar(specs, desc="simulate", unit="rec", progress=progress)
     paths = []
     for s in it:
         res = simulate(rig, s.pattern, s.seconds, s.seed, s.orientation, s.intensity, s.handheld,

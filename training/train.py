@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
+from springgraph.progress import Progress, progress_bar
 from springgraph.training.config import OptimConfig, WeightDtype
 from springgraph.training.model import Architecture, DeformationForceNet, TargetFrame, input_features_np
 from springgraph.training.samples import SampleSet
@@ -75,7 +75,7 @@ def train_model(
     optim: OptimConfig | None = None,
     target_frame: TargetFrame | str = TargetFrame.CAMERA,
     seed: int = 0,
-    progress: bool = False,
+    progress: Progress | bool = False,
 ) -> TrainResult:
     """Fit a DFN on ``train``, early-stopping on ``val``; returns the best-validation model."""
     architecture = architecture or Architecture()
@@ -102,9 +102,7 @@ def train_model(
     best_state = copy.deepcopy(model.mlp.state_dict())
     since_best = 0
     t_start = time.perf_counter()
-    bar = None
-    if progress:
-        bar = tqdm(total=optim.max_epochs, desc="train DFN", unit="epoch", leave=True)
+    bar = progress_bar(desc="train DFN", total=optim.max_epochs, unit="epoch", progress=progress)
     n = len(X_tr)
     bs = max(1, min(int(optim.batch_size), n))
     result.stop_reason = "max_epochs"
@@ -132,9 +130,7 @@ def train_model(
             since_best = 0
         else:
             since_best += 1
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(train=f"{total / n:.4f}", val=f"{val_loss:.4f}", best=f"{result.best_val_loss:.4f}", lr=f"{lr:.1e}")
+        bar.update(1, f"train {total / n:.4f}, val {val_loss:.4f}, best {result.best_val_loss:.4f}, lr {lr:.1e}")
         if since_best >= optim.patience:
             result.stop_reason = "early_stopping"
             break
@@ -144,8 +140,7 @@ def train_model(
         if time.perf_counter() - t_start > optim.max_time_s:
             result.stop_reason = "time_budget"
             break
-    if bar is not None:
-        bar.close()
+    bar.close()
     model.mlp.load_state_dict(best_state)
     model.eval()
     result.time_s = time.perf_counter() - t_start

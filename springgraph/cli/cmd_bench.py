@@ -10,11 +10,11 @@ import json
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from springgraph.atomic import atomic_output_dir
 from springgraph.bench_sim import NOISE_LEVELS, OUTLIER_LEVELS, SEED_TABLE, parse_bases, run_case, timing_case
 from springgraph.estimator import SolveConfig
+from springgraph.progress import progress_bar
 from springgraph.rig import load_rig
 from springgraph.models.exact import ExactSpringModel
 from springgraph.training import load_model
@@ -112,7 +112,7 @@ def _run_sim_bases(args: argparse.Namespace, rig, model, model_name: str, cfg, s
         if m is not None:
             windows.append(f"{b} seed {seed}: [{m.info['window_s'][0]:g}, {m.info['window_s'][1]:g}] s")
     for kind in kinds:
-        for (p, o) in tqdm(cases, desc=f"bench sim {kind.label}"):
+        for (p, o) in progress_bar(cases, desc=f"bench sim {kind.label}", unit="case"):
             for seed in range(1, seeds + 1):
                 m = motions[(kind.label, seed)]
                 row, det = run_case(rig, model, p, o, seed, seconds, cfg, handheld=kind.handheld, effects=effects,
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         model = load_model(model_name, expected_rig_fingerprint=rig.fingerprint(), dtype=torch.float64)
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     if args.bench == "timing":
-        out = [timing_case(rig, model, float(x), cfg) for x in tqdm(args.lengths.split(","), desc="bench timing")]
+        out = [timing_case(rig, model, float(x), cfg) for x in progress_bar(args.lengths.split(","), desc="bench timing", unit="case")]
         lines = ["| length [s] | VO poses | base knots | factors | total [s] | camera fit | init | LM | iterations "
                  "| per linearisation [s] | per LM iteration [s] |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         for d in out:
@@ -186,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
         if args.base is not None:
             return _run_sim_bases(args, rig, model, model_name, cfg, seeds, seconds, cases)
         rows, details = [], []
-        for (p, o) in tqdm(cases, desc="bench sim"):
+        for (p, o) in progress_bar(cases, desc="bench sim", unit="case"):
             for seed in range(1, seeds + 1):
                 row, det = run_case(rig, model, p, o, seed, seconds, cfg, handheld=args.handheld,
                                     effects={"damping": 0.0} if args.undamped else None)

@@ -16,12 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vo", default=d.vo_method, choices=["colmap", "klt"], help="VO method (default %(default)s)")
     parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default: the shipped rig.yaml)")
     parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
 
 
 def run(args: argparse.Namespace) -> int:
     settings = DemoSettings(pattern=args.pattern, seconds=args.seconds, seed=args.seed, vo_method=args.vo)
-    report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.no_progress)
+    report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.quiet)
     m, r = report.metrics, report.result
     print("springgraph demo: default rig, pattern {p}, {s:g} s, seed {seed}, VO {vo}".format(
         p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))

@@ -12,6 +12,7 @@ import sys
 from springgraph.config import config_from_mapping
 from springgraph.discovery.report import write_report
 from springgraph.discovery.workflow import WorkflowConfig, discover_dirs
+from springgraph.progress import Progress
 from springgraph.rig import load_rig
 
 
@@ -30,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many accepted effects")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
 
 
 def workflow_options(args: argparse.Namespace) -> dict:
@@ -47,8 +50,10 @@ def workflow_options(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig)
     cfg = config_from_mapping(WorkflowConfig, workflow_options(args), "springgraph discover")
-    result = discover_dirs(args.train, args.test, rig, cfg)
-    write_report(result, args.out, plots=not args.no_plots)
+    progress = Progress.off() if args.quiet else Progress()
+    result = discover_dirs(args.train, args.test, rig, cfg, progress)
+    with progress.stage("discover: report" + ("" if args.no_plots else " and plots")):
+        write_report(result, args.out, plots=not args.no_plots)
     named = ", ".join(result.named) or "none"
     amb = "; ".join("/".join(g) for g in result.ambiguous) or "none"
     print(

@@ -7,11 +7,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from springgraph.atomic import atomic_output_dir
 from springgraph.errors import ConfigError
 from springgraph.formats import CameraIntrinsics, read_intrinsics
+from springgraph.progress import Progress
 from springgraph.recorded_base import TUM_RGBD_CITATION, Mount, load_recorded_base
 from springgraph.render import render_video
 from springgraph.rig import load_rig
@@ -41,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also render OUT/video.mp4 and OUT/intrinsics.yaml from the camera truth")
     parser.add_argument("--intrinsics", default=None, help="camera intrinsics for --video (default 640x480, f=500)")
     parser.add_argument("--fps", type=float, default=30.0, help="video frame rate for --video")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     parser.add_argument("--base-trajectory", default=None, metavar="FILE",
                         help="replay a recorded platform trajectory (TUM or EuRoC poses) as the base motion, "
                              "instead of --pattern/--intensity/--handheld (docs/real_base.md). The TUM RGB-D "
@@ -82,31 +83,21 @@ def run(args: argparse.Namespace) -> int:
         base_motion = load_recorded_base(args.base_trajectory, args.start, args.seconds, args.mount,
                                          knot_dt=args.knot_spacing)
         seconds = base_motion.seconds
-    bar = None
-    progress = None
-    if not args.no_progress:
-        bar = tqdm(total=100, desc="simulate", unit="%", leave=False)
-
-        def progress(frac: float) -> None:
-            bar.update(int(100 * frac) - bar.n)
-
-    try:
+    prog = Progress.off() if args.quiet else Progress()
+    with prog.stage("simulate", total=100, unit="%") as bar:
         result = simulate(
             rig, pattern=args.pattern, seconds=seconds, seed=args.seed, orientation=args.orientation,
             intensity=args.intensity, handheld=args.handheld, effects=effects, rate_hz=args.rate,
-            mocap_noise=tuple(args.mocap_noise), substeps=args.substeps, progress=progress,
-            base_motion=base_motion,
+            mocap_noise=tuple(args.mocap_noise), substeps=args.substeps,
+            progress=lambda frac: bar.update(int(100 * frac) - bar.n), base_motion=base_motion,
         )
-    finally:
-        if bar is not None:
-            bar.close()
     out = Path(args.out)
     with atomic_output_dir(out) as stage:  # simulation and (default-placed) video appear together
         write_simulation(result, stage)
         paths = {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"),
                                               ("truth", "truth.json"), ("arrays", "truth.npz"))}
         if args.video:
-            _render(args, result, stage)
+            _render(args, result, stage, prog)
             paths["video"] = str(out / "video.mp4")
             paths["intrinsics"] = str(out / "intrinsics.yaml")
     s = result.truth["stats"]
@@ -114,10 +105,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _render(args: argparse.Namespace, result: SimResult, video_dir: Path) -> str:
+def _render(args: argparse.Namespace, result: SimResult, video_dir: Path, progress: Progress) -> str:
     """Render the noise-free camera trajectory into ``video_dir`` (video.mp4, intrinsics.yaml); returns the video path."""
     intr = read_intrinsics(args.intrinsics) if args.intrinsics else CameraIntrinsics(
         500.0, 500.0, 319.5, 239.5, np.zeros(4), 640, 480)
     cam = Trajectory(result.t, result.arrays["T_w_c"], name="camera (truth)")
-    rendered = render_video(cam, intr, video_dir, fps=args.fps, seed=args.seed, progress=not args.no_progress)
+    rendered = render_video(cam, intr, video_dir, fps=args.fps, seed=args.seed, progress=progress)
     return str(rendered.video_path)

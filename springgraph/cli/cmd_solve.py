@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from tqdm import tqdm
-
 from springgraph.estimator import SolveConfig, SpringProblem
+from springgraph.estimator.segments import select_vo_segment
 from springgraph.formats import read_trajectory
 from springgraph.models import SpringModel
 from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs
+from springgraph.progress import Progress
 from springgraph.rig import load_rig
 from springgraph.models.exact import ExactSpringModel
 from springgraph.training import load_model
@@ -30,6 +30,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="SOLVE.yaml", help="estimator settings (default: built-in, see configs/solve.yaml)")
     parser.add_argument("--gt", metavar="DIR", help="ground-truth folder with base.tum and camera.tum (simulator/mocap): write metrics")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--max-vo-gap", type=float, default=None, metavar="S",
+                        help="split the VO at steps between stamps longer than S seconds and solve the longest "
+                             "segment (default: config max_vo_gap, else max(0.25 s, 5 frame intervals))")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
+
+
+def solve_config(args: argparse.Namespace) -> SolveConfig:
+    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap`` on top."""
+    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
+    if args.max_vo_gap is not None:
+        cfg = SolveConfig.from_dict({**cfg.to_dict(), "max_vo_gap": args.max_vo_gap}, "--max-vo-gap")
+    return cfg
 
 
 def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringModel:
@@ -41,10 +54,11 @@ def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringMo
 
 def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
+    cfg = solve_config(args)
+    progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig)
-    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
-                         cache_dir=args.vo_cache)
+                         cache_dir=args.vo_cache, progress=progress)
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
@@ -62,18 +76,12 @@ def run_video(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.video:
         return run_video(args)
+    cfg = solve_config(args)
     vo = read_trajectory(args.trajectory)
+    select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)  # VO gaps: refused before the model loads
     model = load_spring_model(args.model, args.exact_rig)
-    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
-    bar = tqdm(total=4, desc="solve", unit="step")
-
-    def progress(msg: str) -> None:
-        bar.set_postfix_str(msg)
-        bar.update(1)
-
+    progress = Progress.off() if args.quiet else Progress()
     result = SpringProblem(vo, model, cfg, progress=progress).solve()
-    bar.update(bar.total - bar.n)
-    bar.close()
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
     write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots)
     for line in summary_lines(result, metrics):

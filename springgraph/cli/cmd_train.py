@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: the fingerprint in the recordings' truth.json)")
     parser.add_argument("--compare-direct", action="store_true",
                         help="also train the direct (world-frame target) variant for the metrics table")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     fp = None
     if args.rig:
         fp = load_rig(args.rig).fingerprint()
-    rep = train_from_recordings(args.recordings, args.out, cfg, seed=args.seed, progress=not args.no_progress,
+    rep = train_from_recordings(args.recordings, args.out, cfg, seed=args.seed, progress=not args.quiet,
                                 compare_direct=args.compare_direct, rig_fingerprint=fp, metrics_path=args.metrics)
     rows = {}
     for name, v in rep.metrics["variants"].items():

@@ -28,6 +28,7 @@ from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, lo
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
+from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
 from springgraph.rig import Rig
 
@@ -205,15 +206,19 @@ class _Scorer:
         return Candidate(effect, fc, h, loss, gate, fc.model.effect_values(fc.x, fc.cov), f_rms(self.metric, h))
 
 
-def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinematics], rig: Rig, cfg: WorkflowConfig | None = None) -> DiscoveryResult:
-    """Run the workflow on prepared recordings (:func:`data.prepare_recording`) starting from ``rig``."""
+def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinematics], rig: Rig,
+             cfg: WorkflowConfig | None = None, progress: Progress | bool | None = None) -> DiscoveryResult:
+    """Run the workflow on prepared recordings (:func:`data.prepare_recording`) starting from ``rig``;
+    ``progress``: the base fit and each round's candidates (:mod:`springgraph.progress`; default silent)."""
     cfg = cfg or WorkflowConfig()
+    progress = as_progress(progress)
     train, test = list(train), list(test)
     model = GreyBoxModel(rig)
-    metric = make_metric(model)
-    f0 = fit_full(model, train, metric.L, n_iter=cfg.base_iter, block_s=cfg.gates.block_s)
-    metric = make_metric(model, f0.train)
-    f0 = fit_full(model, train, metric.L, f0.x, n_iter=cfg.base_iter, block_s=cfg.gates.block_s)
+    with progress.stage("discover: base model fit"):
+        metric = make_metric(model)
+        f0 = fit_full(model, train, metric.L, n_iter=cfg.base_iter, block_s=cfg.gates.block_s)
+        metric = make_metric(model, f0.train)
+        f0 = fit_full(model, train, metric.L, f0.x, n_iter=cfg.base_iter, block_s=cfg.gates.block_s)
     n_eff = sum(stats.effective_n(r @ metric.L) for r in f0.train)
     sc = _Scorer(train, test, metric, cfg, n_eff)
     current = f0
@@ -227,9 +232,10 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
     history = [f0]
     n_blocks = sum(int(np.ceil(r.mask.sum() / max(1, round(cfg.gates.block_s * r.fs)))) for r in train)
     z = float(_st.t.ppf(1.0 - cfg.gates.alpha / 2.0, max(1, n_blocks - 1)))  # cluster-robust CI: t(G - 1)
-    for _ in range(cfg.max_steps):
+    for k in range(cfg.max_steps):
         cands = [e for e in cfg.library if e not in current.model.effects and e not in excluded]
-        scored = [sc.candidate(current, cur_loss, e) for e in cands]
+        scored = [sc.candidate(current, cur_loss, e)
+                  for e in progress.iterate(cands, f"discover: round {k + 1}, candidate effects", unit="effect")]
         rounds.append([c.to_dict() for c in scored])
         passing = sorted((c for c in scored if c.gate.passed), key=lambda c: -c.gate.rel_improvement)
         if not passing:
@@ -254,7 +260,8 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
         current, cur_h, cur_loss = best.fit, best.heldout, best.loss
         history.append(current)
     if steps:  # every accepted effect's parameter from the final joint fit (later effects can shift earlier ones)
-        sys_final = systematic_shift(current, train, cfg)
+        with progress.stage("discover: final parameters"):
+            sys_final = systematic_shift(current, train, cfg)
         for st in steps:
             st.final_params, st.final_ci = _params_ci(current.model, current, st.effect, z, sys_final)
     rig_out = current.model.to_rig(current.x, only=named)
@@ -263,13 +270,18 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
 
 
 def discover_dirs(
-    train_dirs: Sequence[str | os.PathLike], test_dirs: Sequence[str | os.PathLike], rig: Rig, cfg: WorkflowConfig | None = None
+    train_dirs: Sequence[str | os.PathLike], test_dirs: Sequence[str | os.PathLike], rig: Rig,
+    cfg: WorkflowConfig | None = None, progress: Progress | bool | None = None,
 ) -> DiscoveryResult:
     """:func:`discover` on recording folders (``base.tum`` + ``camera.tum`` each)."""
     cfg = cfg or WorkflowConfig()
-    train = [load_kinematics(d, rig.g_w, cfg.kinematics) for d in train_dirs]
-    test = [load_kinematics(d, rig.g_w, cfg.kinematics) for d in test_dirs]
-    return discover(train, test, rig, cfg)
+    progress = as_progress(progress)
+    dirs = [(d, True) for d in train_dirs] + [(d, False) for d in test_dirs]
+    loaded = [(load_kinematics(d, rig.g_w, cfg.kinematics), is_train)
+              for d, is_train in progress_bar(dirs, desc="discover: load recordings", unit="rec", progress=progress)]
+    train = [r for r, is_train in loaded if is_train]
+    test = [r for r, is_train in loaded if not is_train]
+    return discover(train, test, rig, cfg, progress)
 
 
 def whitened_train(result: DiscoveryResult) -> np.ndarray:

@@ -39,21 +39,30 @@ def _robust_sigma(x: np.ndarray, floor: float = 1e-9) -> float:
 def coarse_inliers(vo: Trajectory, k: float = 10.0) -> np.ndarray:
     """Mask of VO poses consistent with their neighbours; for the initial fit only.
 
-    Deviation of each pose from the midpoint of its two neighbours (position,
-    and rotation angle to the neighbours' midpoint); a pose is an outlier when
-    its deviation exceeds ``k`` times the median deviation and is a local maximum.
+    Deviation of each pose from its two neighbours interpolated to its stamp (position,
+    and rotation angle to the interpolated rotation; the midpoint at uniform stamps); a
+    pose is an outlier when its deviation exceeds ``k`` times the median deviation and is
+    a local maximum. Each deviation is divided by ``h1 h2 / dt^2`` (``h1``, ``h2`` [s] to
+    its neighbours, ``dt`` the median interval), the growth of the interpolation error with
+    the intervals, so that a pose beside a gap in the stamps (dropped frames) is not taken
+    for an outlier; at uniform stamps the factor is 1.
     """
     n = len(vo)
     if n < 7:
         return np.ones(n, bool)
     p = vo.positions
     R = vo.rotations
+    h = np.diff(vo.t)
+    dt = max(float(np.median(h)), 1e-12)
+    h1, h2 = h[:-1], h[1:]
+    w = h1 / (h1 + h2)  # 0.5 at uniform stamps
+    norm = dt ** 2 / (h1 * h2)
     dev_p = np.zeros(n)
-    dev_p[1:-1] = np.linalg.norm(p[1:-1] - 0.5 * (p[:-2] + p[2:]), axis=1)
+    dev_p[1:-1] = norm * np.linalg.norm(p[1:-1] - (p[:-2] + w[:, None] * (p[2:] - p[:-2])), axis=1)
     d = so3_log(np.swapaxes(R[:-2], -1, -2) @ R[2:])  # R_{i-1}^T R_{i+1}
-    mid = R[:-2] @ so3_exp(0.5 * d)
+    mid = R[:-2] @ so3_exp(w[:, None] * d)
     dev_r = np.zeros(n)
-    dev_r[1:-1] = np.linalg.norm(so3_log(np.swapaxes(mid, -1, -2) @ R[1:-1]), axis=1)
+    dev_r[1:-1] = norm * np.linalg.norm(so3_log(np.swapaxes(mid, -1, -2) @ R[1:-1]), axis=1)
     bad = np.zeros(n, bool)
     for dev in (dev_p, dev_r):
         thr = k * max(float(np.median(dev[1:-1])), 1e-12)
@@ -61,9 +70,13 @@ def coarse_inliers(vo: Trajectory, k: float = 10.0) -> np.ndarray:
         loc[1:] &= dev[1:] >= dev[:-1]
         loc[:-1] &= dev[:-1] >= dev[1:]
         bad |= (dev > thr) & loc
-    # the end poses: compare with the extrapolation of the next two
+    # the end poses: compare with the extrapolation of the next two (error ~ h_ij (h_ij + h_jl) / 2)
+    t = vo.t
     for i, j, l in ((0, 1, 2), (n - 1, n - 2, n - 3)):
-        e = np.linalg.norm(p[i] - (2 * p[j] - p[l]))
+        r = (t[i] - t[j]) / (t[j] - t[l])  # 1 at uniform stamps: 2 p_j - p_l
+        e = np.linalg.norm(p[i] - (p[j] + r * (p[j] - p[l])))
+        h_ij, h_jl = abs(t[i] - t[j]), abs(t[j] - t[l])
+        e *= 2 * dt ** 2 / (h_ij * (h_ij + h_jl))
         bad[i] |= e > 2 * k * max(float(np.median(dev_p[1:-1])), 1e-12)
     return ~bad
 

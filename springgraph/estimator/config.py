@@ -108,6 +108,8 @@ class SolveConfig:
     backend: Backend = Backend.PYTHON
     factor_grouping: FactorGrouping = FactorGrouping.SAMPLE
     edge_trim: float = 0.1  # s dropped at both ends (spline end effects)
+    max_vo_gap: float | None = None  # s; a longer step between VO stamps splits the VO (None: max(0.25 s, 5 frame intervals))
+    min_vo_segment: float = 2.0  # s; with gaps, shorter segments are dropped (estimator/segments.py)
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 
@@ -119,6 +121,10 @@ class SolveConfig:
         self.factor_grouping = _as_enum(FactorGrouping, self.factor_grouping, "factor_grouping")
         if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":
             raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {self.camera_smoothing!r}")
+        if self.max_vo_gap is not None and not (isinstance(self.max_vo_gap, (int, float)) and self.max_vo_gap > 0):
+            raise ConfigError(f"max_vo_gap must be a positive number of seconds or null, got {self.max_vo_gap!r}")
+        if not (isinstance(self.min_vo_segment, (int, float)) and self.min_vo_segment >= 0):
+            raise ConfigError(f"min_vo_segment must be a number of seconds >= 0, got {self.min_vo_segment!r}")
 
     @classmethod
     def from_dict(cls, d: dict | None, where: str = "solve config") -> "SolveConfig":
@@ -162,6 +168,7 @@ class SolveResult:
     physics_residuals: np.ndarray | None = None  # (N, 6) [m/s^2, rad/s^2]
     vo_residuals: np.ndarray | None = None  # (M, 6) [rad, VO units] at the VO timestamps
     reliable: bool = True  # False when a consistency check failed (reasons first in warnings)
+    segments: list = field(default_factory=list)  # VO segments at gaps (estimator/segments.py), plain dicts
 
     def to_dict(self) -> dict:
         """JSON-ready summary with stable field names (no trajectories or residual arrays)."""
@@ -170,7 +177,7 @@ class SolveResult:
             R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist(),
             gravity_sigma_deg=float(self.gravity_sigma_deg), cost=float(self.cost),
             iterations=int(self.iterations), converged=bool(self.converged), reliable=bool(self.reliable),
-            warnings=list(self.warnings),
+            warnings=list(self.warnings), segments=[dict(s) for s in self.segments],
             knot_spacing=float(self.knot_spacing), camera_knot_spacing=float(self.camera_knot_spacing),
             formulation=str(self.formulation), sigma_inflation=float(self.sigma_inflation),
             physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],

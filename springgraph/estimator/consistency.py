@@ -120,7 +120,9 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
     info: dict = {}
     if not result.converged:
         reasons.append("LM did not converge")
-    mode = gravity_mode_check(problem, result)
+    with problem.progress.stage("estimator: consistency re-solve (opposite gravity)") as bar:
+        mode = gravity_mode_check(problem, result)
+        bar.note(f"cost {mode['cost']:.6g} vs {mode['cost_solution']:.6g}, {mode['angle_deg']:.0f} deg away")
     info["gravity_mode"] = mode
     if not mode["passed"]:
         if mode["lr"] < 0:

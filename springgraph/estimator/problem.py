@@ -25,6 +25,7 @@ from springgraph.estimator.camera_fit import CameraFit, fit_stage_one, spline_fr
 from springgraph.estimator.config import Formulation, SolveConfig, SolveResult
 from springgraph.estimator.graph import GraphSpec, build_graph
 from springgraph.estimator.knots import KnotGrid, choose_base_knot_spacing
+from springgraph.estimator.segments import SegmentSelection, select_vo_segment
 from springgraph.factors import B, C, G, S
 from springgraph.factors.batch import TorchFactorBatch
 from springgraph.factors.physics import (
@@ -38,6 +39,7 @@ from springgraph.factors.priors import jerk_prior_batch
 from springgraph.factors.vo import vo_batch
 from springgraph.lie import inv_T
 from springgraph.lm import LMParams, LMReport, levenberg_marquardt
+from springgraph.progress import Progress, as_progress
 from springgraph.spline import SplitPoseSpline
 from springgraph.trajectory import Trajectory
 
@@ -53,19 +55,23 @@ class SpringProblem:
         problem.add_factor(gtsam.PriorFactorVector(S(0), np.array([np.log(0.5)]), noise))
         result = problem.solve()
 
-    Attributes: ``graph`` (all factors, built from ``spec``), ``config``, ``camera_spline``
+    Attributes: ``vo`` (the VO segment solved: the longest between gaps, ``vo_segments``, see
+    :mod:`~springgraph.estimator.segments`), ``graph`` (all factors, built from ``spec``), ``config``, ``camera_spline``
     (stage one, VO frame), ``knots`` (base knot grid; also ``base_t0``/``base_dt``/``base_K``),
     ``t_samples`` (physics sample times [s]), ``physics`` (the physics
     :class:`~springgraph.factors.batch.TorchFactorBatch`), ``timings`` [s] and ``info``.
     """
 
     def __init__(self, vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
-                 progress: Callable[[str], None] | None = None, camera_fit: CameraFit | None = None) -> None:
-        """``camera_fit``: a stage-one fit of the same VO under the same camera settings, reused as is."""
+                 progress: Progress | Callable[[str], None] | None = None, camera_fit: CameraFit | None = None) -> None:
+        """``camera_fit``: a stage-one fit of the same VO under the same camera settings, reused as is.
+        ``progress``: where the stages report (:mod:`springgraph.progress`; default silent)."""
         self.config = cfg = config or SolveConfig()
-        self.vo = vo
+        # VO gaps first, before anything sized by the time span (estimator/segments.py): the longest segment
+        self.vo_segments: SegmentSelection = select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)
+        self.vo = vo = self.vo_segments.vo
         self.model = model
-        self.progress: Callable[[str], None] = progress or (lambda msg: None)
+        self.progress: Progress = as_progress(progress)
         self.timings: dict[str, float] = {}
         self.info: dict[str, Any] = {}
         if model.target_frame != "camera":
@@ -79,8 +85,10 @@ class SpringProblem:
             raise EstimationError(f"VO trajectory too short ({duration:.2f} s)")
         t_start = time.perf_counter()
         # 1. camera spline (stage one)
-        self.progress("fitting the camera spline to VO")
-        self.camera_fit = camera_fit if camera_fit is not None else fit_stage_one(vo, cfg, self.camera_dt)
+        if camera_fit is None:
+            with self.progress.stage("estimator: camera fit"):
+                camera_fit = fit_stage_one(vo, cfg, self.camera_dt)
+        self.camera_fit = camera_fit
         self.camera_spline: SplitPoseSpline = self.camera_fit.spline
         self.vo_sigmas: tuple[float, float] = self.camera_fit.vo_sigmas
         self.camera_smoothing: float = self.camera_fit.smoothing
@@ -208,7 +216,9 @@ class SpringProblem:
 
     def variant(self, config: SolveConfig) -> "SpringProblem":
         """This problem under ``config``: same VO, spring model, stage-one camera fit, user factors and values."""
-        alt = SpringProblem(self.vo, self.model, config, camera_fit=self.camera_fit)
+        # the VO is already one segment: the variant keeps it whole (same gap threshold)
+        alt = SpringProblem(self.vo, self.model, replace(config, max_vo_gap=self.vo_segments.max_gap),
+                            progress=self.progress, camera_fit=self.camera_fit)
         if self.user_factors:
             alt.set_spec(replace(alt.spec, extra_factors=self.user_factors))
         if self.user_values.size() > 0:
@@ -264,11 +274,16 @@ class SpringProblem:
         return inv_T(T_b) @ T_w_c, T_w_c[:, :3, :3]
 
     # ------------------------------------------------------------------ solve
-    def lm(self, values: gtsam.Values, max_iterations: int,
-           graph: gtsam.NonlinearFactorGraph | None = None) -> tuple[gtsam.Values, LMReport]:
-        """Levenberg-Marquardt on ``graph`` (default: the problem's) from ``values``, the configured backend."""
+    def lm(self, values: gtsam.Values, max_iterations: int, graph: gtsam.NonlinearFactorGraph | None = None,
+           label: str = "estimator: LM") -> tuple[gtsam.Values, LMReport]:
+        """Levenberg-Marquardt on ``graph`` (default: the problem's) from ``values``, the configured backend;
+        one progress stage ``label`` counting the iterations, with the cost."""
         p = LMParams(max_iterations=max_iterations, backend=self.config.backend.value, diagonal_damping=True)
-        return levenberg_marquardt(self.graph if graph is None else graph, values, p)
+        with self.progress.stage(label, total=max_iterations, unit="it") as bar:
+            values, rep = levenberg_marquardt(self.graph if graph is None else graph, values, p,
+                                              callback=lambda it, err: bar.update(1, f"cost {err:.6g}"))
+            bar.note(f"cost {rep.final_error:.6g}")
+        return values, rep
 
     def initial_start(self) -> tuple[gtsam.Values, np.ndarray]:
         """Multi-start initialisation: the lowest-cost start after a few LM steps, and its yaw reference."""
@@ -284,6 +299,6 @@ class SpringProblem:
 
 
 def solve(vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
-          progress: Callable[[str], None] | None = None) -> SolveResult:
+          progress: Progress | Callable[[str], None] | None = None) -> SolveResult:
     """Build the graph for ``vo`` (VO units, any frame) and ``model`` and solve it (library entry point)."""
     return SpringProblem(vo, model, config, progress).solve()

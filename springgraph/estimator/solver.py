@@ -42,18 +42,22 @@ def initial_start(problem: "SpringProblem") -> tuple[gtsam.Values, np.ndarray]:
     reference (the start's own, before the LM steps); ``problem``'s graph is left on that reference."""
     cfg = problem.config
     t0 = time.perf_counter()
-    problem.progress("initialising (gravity and scale search)")
-    cands, init_info = initial_candidates(problem.model, problem.camera_spline, problem.t_samples, problem.knots, cfg)
-    problem.info["init"] = init_info
     best = None
     starts = []
-    for c in cands:
-        problem.set_yaw_reference(c.R_w_vo)
-        v = problem.values_from(c.scale, c.R_w_vo, c.base_T)
-        v, rep = problem.lm(v, cfg.start_iterations)
-        starts.append(dict(scale0=c.scale, scale=float(np.exp(v.atVector(S(0))[0])), cost=rep.final_error))
-        if best is None or rep.final_error < best[0]:
-            best = (rep.final_error, v, c.R_w_vo)
+    with problem.progress.stage("estimator: initialisation", unit="start") as bar:
+        bar.note("gravity and scale search")
+        cands, init_info = initial_candidates(problem.model, problem.camera_spline, problem.t_samples, problem.knots,
+                                              cfg)
+        problem.info["init"] = init_info
+        bar.set_total(len(cands))
+        for i, c in enumerate(cands):
+            problem.set_yaw_reference(c.R_w_vo)
+            v = problem.values_from(c.scale, c.R_w_vo, c.base_T)
+            v, rep = problem.lm(v, cfg.start_iterations, label=f"start {i + 1}/{len(cands)}: LM")
+            starts.append(dict(scale0=c.scale, scale=float(np.exp(v.atVector(S(0))[0])), cost=rep.final_error))
+            if best is None or rep.final_error < best[0]:
+                best = (rep.final_error, v, c.R_w_vo)
+            bar.update(1, f"start {i + 1}/{len(cands)} cost {rep.final_error:.6g} (best {best[0]:.6g})")
     if best is None:
         raise EstimationError("initialisation found no start")
     problem.set_yaw_reference(best[2])
@@ -76,7 +80,6 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
     else:
         values, R_ref = initial, initial.atRot3(G(0)).matrix()
     problem.set_yaw_reference(R_ref if yaw_reference is None else yaw_reference)
-    problem.progress("solving")
     t0 = time.perf_counter()
     deflection = cfg.physics_noise is PhysicsNoise.DEFLECTION
     if deflection:
@@ -88,7 +91,7 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
             r_w, _ = problem.physics.evaluate(values, jacobians=False)
             c = float(np.sqrt(np.mean(r_w ** 2))) if cfg.reweight else 1.0
             problem.update_whitening(values, c)
-            values, rep = problem.lm(values, cfg.max_iterations)
+            values, rep = problem.lm(values, cfg.max_iterations, label=f"estimator: LM, noise round {len(reports)}")
             reports.append(rep)
             if abs(np.log(c)) < 0.1:
                 break
@@ -100,7 +103,7 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
             sa = s_ang * np.sqrt(np.mean((r[:, 3:] / s_ang) ** 2))
             change = max(abs(np.log(sl / s_lin)), abs(np.log(sa / s_ang)))
             problem.set_physics_sigmas((float(sl), float(sa)))
-            values, rep = problem.lm(values, cfg.max_iterations)
+            values, rep = problem.lm(values, cfg.max_iterations, label=f"estimator: LM, noise round {len(reports)}")
             reports.append(rep)
             if change < 0.1:
                 break
@@ -121,7 +124,8 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
     autocorrelation time, trajectories at the VO timestamps, residuals, timings [s] and info."""
     cfg = problem.config
     t0 = time.perf_counter()
-    sig = scale_gravity_sigmas(problem.graph, values, S(0), G(0))
+    with problem.progress.stage("estimator: marginals"):
+        sig = scale_gravity_sigmas(problem.graph, values, S(0), G(0))
     problem.timings["marginals"] = time.perf_counter() - t0
     r_phys = problem.physics_residuals(values)
     infl = np.sqrt(autocorr_time(r_phys)) if cfg.correlation_inflation else 1.0
@@ -134,6 +138,7 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
     last = reports[-1]
     if not last.converged:
         warnings.append(f"LM did not converge in {last.iterations} iterations")
+    warnings += problem.vo_segments.warnings  # VO gaps: what was left out (estimator/segments.py)
     # trajectories at the VO timestamps; the base is clamped to the span the physics samples constrain
     # (past the last sample the spline's trailing controls are free and can run away on long windows)
     base_sp = problem.base_spline(values)
@@ -167,5 +172,6 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
         knot_spacing=problem.knots.dt, camera_knot_spacing=problem.camera_spline.dt,
         formulation=cfg.formulation.value, sigma_inflation=float(infl), physics_sigmas=problem.physics_sigmas,
         vo_sigmas=problem.vo_sigmas, timings=dict(problem.timings), info=dict(problem.info),
+        segments=[seg.to_dict() for seg in problem.vo_segments.segments],
         residual_t=problem.t_samples.copy(), physics_residuals=r_phys, vo_residuals=vo_residuals(cam_sp, problem.vo),
     )

@@ -27,6 +27,7 @@ from springgraph.estimator.graph import build_graph
 from springgraph.factors import B, G
 from springgraph.lie import so3_exp
 from springgraph.observability import observability_warnings
+from springgraph.progress import Stage
 from springgraph.spline import PoseSplineSample
 from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
@@ -92,7 +93,8 @@ def _profile_cost(alt: "SpringProblem", scorer: ImpliedBaseScorer, cam: PoseSpli
     T[:, :3, :3] = A @ T[:, :3, :3]
     T[:, :3, 3] = T[:, :3, 3] @ A.T
     sp = fit_pose_spline(Trajectory(alt.t_samples, T), alt.knots.dt, alt.config.order, max_nfev=5)
-    values, rep = alt.lm(alt.values_from(scale, R_w_vo, sp.T_ctrl), alt.config.gravity_profile_iterations, graph)
+    values, rep = alt.lm(alt.values_from(scale, R_w_vo, sp.T_ctrl), alt.config.gravity_profile_iterations, graph,
+                         label="profile point: LM")
     return float(rep.final_error)
 
 
@@ -110,6 +112,12 @@ def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
     marginal carries too). No positive curvature: ``delta`` is doubled (twice at most, up to 30
     deg); still none: infinite (gravity undetermined).
     """
+    with problem.progress.stage("estimator: gravity profile", unit="point") as bar:
+        _gravity_profile(problem, result, bar)
+
+
+def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) -> None:
+    """:func:`add_gravity_profile`'s work; ``bar`` counts the profile points."""
     cfg = problem.config
     t0 = time.perf_counter()
     cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
@@ -119,7 +127,9 @@ def add_gravity_profile(problem: "SpringProblem", result: SolveResult) -> None:
     cam = alt.camera_spline.evaluate(alt.t_samples)
 
     def cost_at(R_w_vo: np.ndarray) -> float:
-        return _profile_cost(alt, scorer, cam, result.scale, R_w_vo)
+        c = _profile_cost(alt, scorer, cam, result.scale, R_w_vo)
+        bar.update(1, f"cost {c:.6g}")
+        return c
 
     g = result.gravity_vo
     P = np.asarray(problem.info["gravity_cov_vo"], float)
@@ -182,7 +192,11 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
         return
     ratios = (cfg.knot_systematic_ratio, 1.0 / cfg.knot_systematic_ratio) if cfg.knot_systematic_fine \
         else (cfg.knot_systematic_ratio,)
-    resolves = [_knot_resolve(problem, result, problem.knots.dt * r) for r in ratios]
+    resolves = []
+    with problem.progress.stage("estimator: knot systematic", total=len(ratios), unit="re-solve") as bar:
+        for r in ratios:
+            resolves.append(_knot_resolve(problem, result, problem.knots.dt * r))
+            bar.update(1, f"{r:.3g}x spacing: scale {resolves[-1]['scale']:.6g}")
     d_s = max(r["scale_delta"] for r in resolves)
     d_g = max(r["gravity_delta_deg"] for r in resolves)
     _set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))

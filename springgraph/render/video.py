@@ -28,12 +28,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from springgraph.atomic import atomic_output_dir
 from springgraph.errors import SpringgraphError
 from springgraph.formats import CameraIntrinsics, write_opencv_intrinsics
 from springgraph.lie import inv_T, make_T, so3_exp, so3_log
+from springgraph.progress import Progress, progress_bar
 from springgraph.render.scene import Scene, TexturedPlane, default_scene
 from springgraph.trajectory import Trajectory
 
@@ -195,7 +195,7 @@ def render_frames(
     motion_blur_subframes: int = 0,
     noise_sigma: float = 0.0,
     exposure_fraction: float = 0.5,
-    progress: bool = False,
+    progress: Progress | bool = False,
 ) -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
     """Yield ``(t [s], T_w_c (4, 4), frame (H, W, 3) uint8 BGR)`` at ``frame_times(T_w_c, fps)``.
 
@@ -211,7 +211,7 @@ def render_frames(
     noise_rng = np.random.default_rng([seed, 1])
     n_sub = max(1, int(motion_blur_subframes))
     exposure = exposure_fraction / fps
-    for k in tqdm(range(len(t_frames)), desc="render", unit="frame", disable=not progress):
+    for k in progress_bar(range(len(t_frames)), desc="render", unit="frame", progress=progress):
         if n_sub == 1:
             img = renderer.render(poses[k]).astype(np.float32) if noise_sigma > 0 else renderer.render(poses[k])
         else:
@@ -246,7 +246,7 @@ def render_video(
     seed: int = 0,
     motion_blur_subframes: int = 0,
     noise_sigma: float = 0.0,
-    progress: bool = True,
+    progress: Progress | bool = True,
     exposure_fraction: float = 0.5,
 ) -> RenderedVideo:
     """Render the camera trajectory to ``out_path/video.mp4`` and write ``out_path/intrinsics.yaml``.

@@ -23,10 +23,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pycolmap
-from tqdm import tqdm
 
 from springgraph.formats import CameraIntrinsics
 from springgraph.lie import inv_T
+from springgraph.progress import Progress, progress_bar
 from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
 from springgraph.vo.video import VideoFrame
 
@@ -63,7 +63,7 @@ def _quiet_colmap() -> Iterator[None]:
 
 
 def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: ColmapOptions,
-               progress: bool, label: str) -> VOResult:
+               progress: Progress | bool, label: str) -> VOResult:
     """COLMAP VO over ``frames`` (``total``: expected count for the progress bar); ``settings`` left empty."""
     timings: dict[str, float] = {}
     work = Path(tempfile.mkdtemp(prefix="springgraph-colmap-"))
@@ -72,7 +72,7 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
         image_dir.mkdir()
         t0 = time.perf_counter()
         names, stamps = [], {}
-        for fr in tqdm(frames, total=total, desc="vo: decode", unit="frame", disable=not progress):
+        for fr in progress_bar(frames, desc="vo: decode", total=total, unit="frame", progress=progress):
             name = f"frame_{fr.index:07d}.png"
             cv2.imwrite(str(image_dir / name), fr.image)
             names.append(name)
@@ -89,7 +89,7 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             ext.sift.max_num_features = opts.max_num_features
             ext.sift.first_octave = opts.first_octave
             ext.num_threads = opts.num_threads
-            bar = tqdm(total=n, desc="vo: SIFT extraction", unit="frame", disable=not progress)
+            bar = progress_bar(desc="vo: SIFT extraction", total=n, unit="frame", progress=progress)
             for i in range(0, n, opts.extraction_chunk):
                 reader = pycolmap.ImageReaderOptions(camera_model=model, camera_params=params)
                 if i > 0:
@@ -104,7 +104,7 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             timings["extraction"] = time.perf_counter() - t0
             # 2. sequential matching (one call: pycolmap reports no per-pair progress)
             t0 = time.perf_counter()
-            bar = tqdm(total=1, desc="vo: sequential matching", unit="stage", disable=not progress)
+            bar = progress_bar(desc="vo: sequential matching", total=1, unit="stage", progress=progress)
             matching = pycolmap.FeatureMatchingOptions()
             matching.num_threads = opts.num_threads
             pairing = pycolmap.SequentialPairingOptions(overlap=opts.overlap, quadratic_overlap=opts.quadratic_overlap)
@@ -125,7 +125,7 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             mapping.num_threads = opts.num_threads
             mapping.random_seed = opts.random_seed
             mapping.multiple_models = True
-            bar = tqdm(total=n, desc="vo: incremental mapping", unit="frame", disable=not progress)
+            bar = progress_bar(desc="vo: incremental mapping", total=n, unit="frame", progress=progress)
             sparse = work / "sparse"
             sparse.mkdir()
             recs = pycolmap.incremental_mapping(

@@ -17,6 +17,7 @@ import os
 
 from springgraph.errors import VOError
 from springgraph.formats import CameraIntrinsics
+from springgraph.progress import Progress
 from springgraph.vo import colmap, klt
 from springgraph.vo.cache import cache_file, load_cached, store_cached
 from springgraph.vo.colmap import ColmapOptions
@@ -34,7 +35,7 @@ def run_vo(
     resize: Resize = None,
     max_frames: int | None = None,
     cache_dir: str | os.PathLike | None = None,
-    progress: bool = True,
+    progress: Progress | bool = True,
     min_registered_fraction: float = 0.5,
     use_cache: bool = True,
     colmap_options: ColmapOptions | None = None,

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from springgraph.formats import CameraIntrinsics
 from springgraph.lie import inv_T
+from springgraph.progress import Progress, progress_bar
 from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
 from springgraph.vo.video import VideoFrame
 
@@ -316,13 +316,13 @@ def _ray_angle_deg(X: np.ndarray, c0: np.ndarray, c1: np.ndarray) -> np.ndarray:
 
 
 def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTOptions,
-            progress: bool, label: str) -> VOResult:
+            progress: Progress | bool, label: str) -> VOResult:
     """KLT VO over ``frames`` (``total``: expected count for the progress bar); ``settings`` left empty."""
     timings = {"decode": 0.0, "tracking": 0.0, "refinement": 0.0}
     trk = _KLTTracker(intr, opts)
     stamps: list[float] = []
     failure = None
-    it = iter(tqdm(frames, total=total, desc="vo: KLT tracking", unit="frame", disable=not progress))
+    it = iter(progress_bar(frames, desc="vo: KLT tracking", total=total, unit="frame", progress=progress))
     slot = -1
     last_kf = 0
     while True:
