@@ -20,11 +20,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
 from springgraph.atomic import atomic_output_dir
 from springgraph.errors import SpringgraphError
 from springgraph.outputs import check_output_dir
+from springgraph.progress import progress_bar
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate, write_simulation
 
@@ -75,7 +74,7 @@ def generate(out_dir: str | os.PathLike, rig_path: str | os.PathLike | None = No
     check_output_dir(out_dir, overwrite, inputs=[rig_path])
     rig = load_rig(rig_path)
     specs = default_specs(n)
-    it = tqdm(specs, desc="simulate", unit="rec") if progress else specs
+    it = progress_bar(specs, desc="simulate", unit="rec", progress=progress)
     with atomic_output_dir(out_dir, overwrite=overwrite) as stage:
         for s in it:
             res = simulate(rig, s.pattern, s.seconds, s.seed, s.orientation, s.intensity, s.handheld,

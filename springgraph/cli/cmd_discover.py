@@ -13,6 +13,7 @@ import sys
 from springgraph.cli.options import add_overwrite_argument
 from springgraph.config import config_from_mapping
 from springgraph.outputs import check_output_dir
+from springgraph.progress import Progress
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many accepted effects")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     add_overwrite_argument(parser)
 
 
@@ -55,8 +58,10 @@ def run(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.rig)
     cfg = config_from_mapping(WorkflowConfig, workflow_options(args), "springgraph discover")
-    result = discover_dirs(args.train, args.test, rig, cfg)
-    report = write_report(result, args.out, plots=not args.no_plots, overwrite=args.overwrite)
+    progress = Progress.off() if args.quiet else Progress()
+    result = discover_dirs(args.train, args.test, rig, cfg, progress)
+    with progress.stage("discover: report" + ("" if args.no_plots else " and plots")):
+        report = write_report(result, args.out, plots=not args.no_plots, overwrite=args.overwrite)
     for w in report["warnings"]:
         print(f"warning: {w}", file=sys.stdout)
     named = ", ".join(result.named) or "none"

@@ -11,8 +11,10 @@ from typing import TYPE_CHECKING
 
 from springgraph.cli.options import add_overwrite_argument
 from springgraph.outputs import check_output_dir
+from springgraph.progress import Progress
 
 if TYPE_CHECKING:  # type hints only: the model stack (torch, GTSAM) is imported after the output check
+    from springgraph.estimator import SolveConfig
     from springgraph.models import SpringModel
 
 
@@ -31,7 +33,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="SOLVE.yaml", help="estimator settings (default: built-in, see configs/solve.yaml)")
     parser.add_argument("--gt", metavar="DIR", help="ground-truth folder with base.tum and camera.tum (simulator/mocap): write metrics")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--max-vo-gap", type=float, default=None, metavar="S",
+                        help="split the VO at steps between stamps longer than S seconds and solve the longest "
+                             "segment (default: config max_vo_gap, else max(0.25 s, 5 frame intervals))")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     add_overwrite_argument(parser)
+
+
+def solve_config(args: argparse.Namespace) -> SolveConfig:
+    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap`` on top."""
+    from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
+
+    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
+    if args.max_vo_gap is not None:
+        cfg = SolveConfig.from_dict({**cfg.to_dict(), "max_vo_gap": args.max_vo_gap}, "--max-vo-gap")
+    return cfg
 
 
 def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringModel:
@@ -47,14 +64,14 @@ def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringMo
 
 def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
-    from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
         ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs)
 
+    cfg = solve_config(args)
+    progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig)
-    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
-                         cache_dir=args.vo_cache)
+                         cache_dir=args.vo_cache, progress=progress)
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
@@ -76,25 +93,18 @@ def run(args: argparse.Namespace) -> int:
                                                        args.exact_rig, args.config, args.gt, args.vo_cache])
     if args.video:
         return run_video(args)
-    from tqdm import tqdm  # lazy import: after the output check (module docstring)
-
-    from springgraph.estimator import SolveConfig, SpringProblem  # lazy import: after the output check (module docstring)
+    from springgraph.estimator import SpringProblem  # lazy import: after the output check (module docstring)
+    from springgraph.estimator.segments import select_vo_segment  # lazy import: after the output check (module docstring)
     from springgraph.formats import read_trajectory  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
         ground_truth_metrics_from_dir, summary_lines, write_solve_outputs)
 
+    cfg = solve_config(args)
     vo = read_trajectory(args.trajectory)
+    select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)  # VO gaps: refused before the model loads
     model = load_spring_model(args.model, args.exact_rig)
-    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
-    bar = tqdm(total=4, desc="solve", unit="step")
-
-    def progress(msg: str) -> None:
-        bar.set_postfix_str(msg)
-        bar.update(1)
-
+    progress = Progress.off() if args.quiet else Progress()
     result = SpringProblem(vo, model, cfg, progress=progress).solve()
-    bar.update(bar.total - bar.n)
-    bar.close()
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
     written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite)
     for line in summary_lines(result, metrics) + [f"warning: {w}" for w in written.warnings]:
