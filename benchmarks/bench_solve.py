@@ -7,12 +7,12 @@ Same as ``springgraph bench timing``; ``--backend gtsam`` times gtsam's C++ LM o
 from __future__ import annotations
 
 import argparse
-import json
 
 import torch
 
 from springgraph.bench_sim import timing_case
 from springgraph.estimator import SolveConfig
+from springgraph.jsonable import dumps_json
 from springgraph.rig import load_rig
 from springgraph.models.exact import ExactSpringModel
 
@@ -28,7 +28,7 @@ def main() -> None:
     rig = load_rig(a.rig)
     cfg = SolveConfig(backend=a.backend, factor_grouping=a.grouping)
     for x in a.lengths.split(","):
-        print(json.dumps(timing_case(rig, ExactSpringModel(rig), float(x), cfg)), flush=True)
+        print(dumps_json(timing_case(rig, ExactSpringModel(rig), float(x), cfg), indent=None), flush=True)
 
 
 if __name__ == "__main__":

@@ -127,7 +127,7 @@ def config_from_mapping(cls: type[T], raw: dict | None, where: str = "config") -
     kwargs = {k: _coerce(v, hints[k], f"{where}.{k}") for k, v in raw.items()}
     try:
         return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, ConfigError) as exc:  # __post_init__ checks (ranges, enums) name the key
         raise ConfigError(f"{where}: {exc}") from None
 
 

@@ -2,6 +2,22 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+
+def fmt_num(x: Any) -> str:
+    """A number as plain text for messages: ``0.1``, ``10``, ``1e+16``, ``nan``, full precision (shortest
+    round-trip form), never ``np.float64(0.1)``; anything that is not a number as ``str(x)``."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError, OverflowError):
+        return str(x)
+    short = f"{v:g}"
+    if abs(v) >= 1e6 and float(short) == v:
+        return short  # 1e+09, not 1000000000
+    text = repr(v)
+    return text[:-2] if text.endswith(".0") else text
+
 
 class SpringgraphError(Exception):
     """Base class of every error springgraph raises on purpose."""

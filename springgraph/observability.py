@@ -11,6 +11,8 @@
   the threshold the scale is called unobservable from this recording (the
   base at rest, no spring excitation, a decoupled rig; docs/estimator.md).
   Likewise :data:`GRAVITY_SIGMA_WARN_DEG` for gravity.
+- Degenerate (:func:`degenerate_reasons`): a sigma that could not be computed (the
+  marginals are singular, e.g. a static camera) makes the result ``reliable: false``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,11 @@ import numpy as np
 
 from springgraph.lie import hat
 
-__all__ = ["SCALE_REL_SIGMA_WARN", "GRAVITY_SIGMA_WARN_DEG", "scale_gravity_sigmas", "observability_warnings"]
+__all__ = ["UNRELIABLE_PREFIX", "SCALE_REL_SIGMA_WARN", "GRAVITY_SIGMA_WARN_DEG", "scale_gravity_sigmas", "observability_warnings",
+           "degenerate_reasons"]
+
+UNRELIABLE_PREFIX = "unreliable: "
+"""Prefix of the warnings that give the reasons of ``reliable: false`` (they come first)."""
 
 #: relative scale standard deviation above which the scale is reported unobservable (5 %)
 SCALE_REL_SIGMA_WARN = 0.05
@@ -59,11 +65,29 @@ def observability_warnings(scale: float, scale_sigma: float, gravity_sigma_deg: 
     """Human-readable warnings when scale or gravity are poorly determined (thresholds in module docstring)."""
     out = []
     rel = scale_sigma / scale if scale > 0 else float("inf")
-    if not np.isfinite(rel) or rel > scale_rel_threshold:
+    if not np.isfinite(rel):
+        out.append("scale weakly observable: not determined by the data (its sigma could not be computed); "
+                   "do not trust the scale")
+    elif rel > scale_rel_threshold:
         out.append(
             f"scale weakly observable: relative sigma {rel:.3g} > {scale_rel_threshold:g} "
             "(base at rest, little spring excitation or a decoupled rig?); do not trust the scale"
         )
-    if not np.isfinite(gravity_sigma_deg) or gravity_sigma_deg > gravity_threshold_deg:
+    if not np.isfinite(gravity_sigma_deg):
+        out.append("gravity weakly observable: not determined by the data (its sigma could not be computed)")
+    elif gravity_sigma_deg > gravity_threshold_deg:
         out.append(f"gravity weakly observable: sigma {gravity_sigma_deg:.3g} deg > {gravity_threshold_deg:g} deg")
+    return out
+
+
+def degenerate_reasons(scale: float, scale_sigma: float, gravity_sigma_deg: float) -> list[str]:
+    """Why a solution is degenerate (``reliable: false``): an uncertainty that could not be computed
+    (NaN or inf sigma, singular marginals) or a non-positive scale. Empty when none applies."""
+    out = []
+    if not (np.isfinite(scale) and scale > 0):
+        out.append(f"the scale estimate {float(scale):g} is not a positive number")
+    if not np.isfinite(scale_sigma) or not np.isfinite(gravity_sigma_deg):
+        which = " and ".join(n for n, v in (("scale", scale_sigma), ("gravity", gravity_sigma_deg)) if not np.isfinite(v))
+        out.append(f"the {which} uncertainty could not be computed (singular information matrix): "
+                   "the recording does not determine them (a static camera, no spring excitation?)")
     return out

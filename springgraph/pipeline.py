@@ -7,7 +7,6 @@ solve produces into one folder, all or nothing.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ from springgraph.errors import VOError
 from springgraph.estimator import SolveConfig, SolveResult, SpringProblem
 from springgraph.estimator.consistency import UNRELIABLE_PREFIX
 from springgraph.formats import CameraIntrinsics, read_trajectory, write_tum
+from springgraph.jsonable import write_json
 from springgraph.models import SpringModel
 from springgraph.plots import render_png, trajectory_figure
 from springgraph.trajectory import Trajectory
@@ -117,10 +117,10 @@ def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics
         if vo_trajectory is not None:
             write_tum(stage / "vo.tum", vo_trajectory, header="springgraph solve: VO camera T_vo_c (VO frame, VO units)")
             names["vo"] = "vo.tum"
-        (stage / "result.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        write_json(stage / "result.json", summary)
         names["result"] = "result.json"
         if metrics is not None:
-            (stage / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n", encoding="utf-8")
+            write_json(stage / "metrics.json", metrics, default=float)
             names["metrics"] = "metrics.json"
         for name, data in pngs.items():
             (stage / name).write_bytes(data)
@@ -132,6 +132,11 @@ def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics
     return {k: str(out / v) for k, v in names.items()}
 
 
+def format_sigma(sigma: float) -> str:
+    """A sigma for the CLI: two significant digits, or ``undetermined`` when it could not be computed."""
+    return f"{sigma:.2g}" if np.isfinite(sigma) else "undetermined"
+
+
 def summary_lines(result: SolveResult, metrics: dict | None = None) -> list[str]:
     """Human-readable lines for the CLI; an unreliable result says so first, with its reasons."""
     lines = []
@@ -139,8 +144,8 @@ def summary_lines(result: SolveResult, metrics: dict | None = None) -> list[str]
         reasons = [w[len(UNRELIABLE_PREFIX):] for w in result.warnings if w.startswith(UNRELIABLE_PREFIX)]
         lines.append("UNRELIABLE RESULT (reliable: false): " + "; ".join(reasons))
     lines += [
-        f"scale {result.scale:.6g} +- {result.scale_sigma:.2g} m/VO unit, gravity_vo "
-        f"{np.round(result.gravity_vo, 4).tolist()} +- {result.gravity_sigma_deg:.2g} deg",
+        f"scale {result.scale:.6g} +- {format_sigma(result.scale_sigma)} m/VO unit, gravity_vo "
+        f"{np.round(result.gravity_vo, 4).tolist()} +- {format_sigma(result.gravity_sigma_deg)} deg",
         f"base knot spacing {result.knot_spacing:.3g} s, {result.iterations} LM iterations, converged {result.converged}",
     ]
     lines += [f"warning: {w}" for w in result.warnings if not w.startswith(UNRELIABLE_PREFIX)]

@@ -28,7 +28,7 @@ from springgraph.errors import FormatError, SpringgraphError
 from springgraph.formats import read_trajectory
 from springgraph.trajectory import Trajectory
 
-__all__ = ["POSE_FILE_PAIRS", "Recording", "RecordingError", "load_recording"]
+__all__ = ["POSE_FILE_PAIRS", "Recording", "RecordingError", "load_recording", "read_truth", "folder_rig_fingerprint"]
 
 POSE_FILE_PAIRS: tuple[tuple[str, str], ...] = (
     ("base.tum", "camera.tum"), ("base.csv", "camera.csv"), ("base.txt", "camera.txt"),
@@ -82,13 +82,35 @@ def load_recording(path: str | os.PathLike, name: str | None = None) -> Recordin
             break
     else:
         raise RecordingError(f"{folder}: needs base.tum + camera.tum (or base.csv + camera.csv, EuRoC)")
-    truth = arrays = None
-    if (folder / "truth.json").is_file():
-        try:
-            truth = json.loads((folder / "truth.json").read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise FormatError(str(folder / "truth.json"), None, f"invalid JSON: {exc}") from None
+    truth = read_truth(folder)
+    arrays = None
     if (folder / "truth.npz").is_file():
         with np.load(folder / "truth.npz") as z:
             arrays = {k: z[k] for k in z.files}
     return Recording(name or folder.name, str(folder), base, camera, truth, arrays)
+
+
+def read_truth(folder: str | os.PathLike) -> dict | None:
+    """The ``truth.json`` mapping of a recording folder, or None when it has none.
+
+    Raises :class:`~springgraph.errors.FormatError` (file and line) when it is not a JSON mapping.
+    """
+    path = Path(folder) / "truth.json"
+    if not path.is_file():
+        return None
+    try:
+        truth = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise FormatError(str(path), exc.lineno, f"invalid JSON: {exc.msg} (column {exc.colno})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FormatError(str(path), None, f"cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    if not isinstance(truth, dict):
+        raise FormatError(str(path), None, f"expected a JSON object, got {type(truth).__name__}")
+    return truth
+
+
+def folder_rig_fingerprint(folder: str | os.PathLike) -> str | None:
+    """The rig fingerprint the data in ``folder`` carry (``truth.json``'s ``rig_fingerprint``), or None."""
+    truth = read_truth(folder)
+    fp = None if truth is None else truth.get("rig_fingerprint")
+    return fp if isinstance(fp, str) else None

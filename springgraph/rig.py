@@ -43,6 +43,7 @@ from springgraph.errors import ConfigError
 from springgraph.jsonable import to_jsonable
 from springgraph.lie import make_T, so3_exp
 from springgraph.physics.effects import resolve_effects
+from springgraph.ranges import Range, check_range
 from springgraph.resources import config_path
 from springgraph.stiffness import beam_stiffness, coil_stiffness
 
@@ -50,6 +51,15 @@ __all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "coil_stiffness
 
 DEFAULT_RIG_PATH = config_path("rig.yaml")
 DECOUPLED_RIG_PATH = config_path("rig_decoupled.yaml")
+
+
+RIG_RANGES: dict[str, Range] = {
+    "mass": Range(0.0, 1e3, lo_open=True, unit="kg"),
+    "gravity": Range(0.0, 100.0, lo_open=True, unit="m/s^2"),
+    "beta": Range(0.0, 1.0, unit="s"),  # C6 = beta K6; the default rig has 0.002 s
+    "cubic": Range(0.0, 1e4, unit="1/rad^2"),
+}
+"""Allowed ranges of the rig's scalar parameters (K6 and J must be SPD, checked as well)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,14 +111,12 @@ class Rig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on non-physical values (non-SPD K6 or J, m <= 0, ...)."""
-        if not (np.isfinite(self.mass) and self.mass > 0):
-            raise self._err(f"mass must be positive (kg), got {self.mass}")
-        if not (np.isfinite(self.gravity) and self.gravity > 0):
-            raise self._err(f"gravity must be positive (m/s^2), got {self.gravity}")
-        if not (np.isfinite(self.beta) and self.beta >= 0):
-            raise self._err(f"beta must be >= 0 (s), got {self.beta}")
-        if not (np.isfinite(self.cubic) and self.cubic >= 0):
-            raise self._err(f"cubic must be >= 0 (1/rad^2), got {self.cubic}")
+        values = vars(self)
+        for name, allowed in RIG_RANGES.items():
+            try:
+                check_range(values[name], allowed, name)
+            except ConfigError as exc:
+                raise self._err(str(exc)) from None
         shapes = {"J": (3, 3), "T_b_root": (4, 4), "T_c_tip": (4, 4), "e0": (6,), "K6": (6, 6)}
         for name, shape in shapes.items():
             a = getattr(self, name)
@@ -121,7 +129,8 @@ class Rig:
                 raise self._err(f"{name} must be symmetric")
             ev = np.linalg.eigvalsh(0.5 * (M + M.T))
             if ev.min() <= 0:
-                raise self._err(f"{name} must be positive definite (smallest eigenvalue {ev.min():.3g})")
+                raise self._err(f"{name} must be symmetric positive definite (smallest eigenvalue {ev.min():.3g}, "
+                                "allowed > 0)")
         for name in ("T_b_root", "T_c_tip"):
             T = getattr(self, name)
             R = T[:3, :3]

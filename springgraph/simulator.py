@@ -17,7 +17,6 @@ The physics names (``Effect``, ``EFFECTS``, ``Physics``, ``resolve_effects``,
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Callable
@@ -28,8 +27,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from springgraph.atomic import atomic_output_dir
-from springgraph.errors import ConfigError
+from springgraph.errors import ConfigError, fmt_num
 from springgraph.formats import write_tum
+from springgraph.jsonable import write_json
 from springgraph.lie import inv_T, make_T, quat_xyzw_to_R, se3_exp, so3_exp, so3_log
 from springgraph.motion import BaseMotion, BaseState, make_base_motion, orientation_matrix
 from springgraph.physics import (
@@ -49,7 +49,9 @@ from springgraph.physics import (
     state_from_pose,
     static_equilibrium,
 )
+from springgraph.physics.modes import MAX_RK4_STEPS, check_step_budget
 from springgraph.physics.rhs import NearPiError, base_stage_tuples, make_rhs
+from springgraph.ranges import Range, check_range
 from springgraph.rig import Rig
 from springgraph.spline import PoseSplineSample
 from springgraph.trajectory import Trajectory
@@ -63,6 +65,8 @@ __all__ = [
     "CameraSim",
     "simulate",
     "simulate_camera",
+    "check_step_budget",
+    "MAX_RK4_STEPS",
     "write_simulation",
     "camera_accelerations",
     "com_accelerations",
@@ -130,6 +134,10 @@ class CameraSim:
     integration_rate_hz: float
 
 
+RATE_RANGE = Range(0.0, 1e5, lo_open=True, unit="Hz")
+"""Allowed mocap output rate of :func:`simulate`."""
+SECONDS_RANGE = Range(0.0, 86400.0, lo_open=True, unit="s")
+"""Allowed recording length of :func:`simulate` (the RK4 step budget usually binds first)."""
 def simulate_camera(
     rig: Rig | Physics,
     base_motion: Any,
@@ -160,6 +168,7 @@ def simulate_camera(
         raise ConfigError(f"substeps must be >= 1, got {substeps}")
     h = dt / n_sub
     n_out = len(t)
+    check_step_budget(n_out, n_sub, 1.0 / dt)
     n_steps = (n_out - 1) * n_sub
     s0 = t[0] - phys.time_offset
     t_half = s0 + 0.5 * h * np.arange(2 * n_steps + 1)
@@ -295,14 +304,19 @@ def simulate(
     sigma_m, sigma_deg = (float(v) for v in mocap_noise)
     if sigma_m < 0 or sigma_deg < 0:
         raise ConfigError("mocap_noise must be >= 0")
-    if not (rate_hz > 0):
-        raise ConfigError(f"rate_hz must be positive, got {rate_hz}")
-    motion = base_motion if base_motion is not None else make_base_motion(
-        pattern, seconds, seed, orientation, intensity, handheld, preroll=preroll)
+    rate_hz = check_range(rate_hz, RATE_RANGE, "rate_hz")
+    seconds = check_range(seconds, SECONDS_RANGE, "seconds")
+    if substeps is not None:
+        substeps = int(check_range(substeps, Range(1, 1e6), "substeps"))
     n = int(round(seconds * rate_hz))
     if n < 2:
-        raise ConfigError("seconds * rate_hz must give at least two samples")
+        raise ConfigError(f"seconds * rate_hz must give at least two samples, got {fmt_num(seconds)} s at "
+                          f"{fmt_num(rate_hz)} Hz")
     n_pre = int(math.ceil(max(preroll - phys.time_offset, 0.0) * rate_hz - 1e-9))
+    n_sub = substeps or auto_substeps(phys, rate_hz)
+    check_step_budget(n + n_pre, n_sub, rate_hz)  # before the base motion or any array is made
+    motion = base_motion if base_motion is not None else make_base_motion(
+        pattern, seconds, seed, orientation, intensity, handheld, preroll=preroll)
     t_all = np.arange(-n_pre, n) / rate_hz
     sim = simulate_camera(phys, motion, t_all, state0=None, substeps=substeps, progress=progress)
     keep = slice(n_pre, None)
@@ -392,6 +406,6 @@ def write_simulation(result: SimResult, out_dir: str | os.PathLike) -> dict[str,
         write_tum(stage / "camera.tum", result.camera, header=f"{head}\ncamera T_w_c (optical centre), world frame z up\ntimestamp tx ty tz qx qy qz qw")
         with open(stage / "truth.npz", "wb") as fh:
             np.savez(fh, **result.arrays)
-        (stage / "truth.json").write_text(json.dumps(tr, indent=2) + "\n", encoding="utf-8")
+        write_json(stage / "truth.json", tr)
     out = Path(out_dir)
     return {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"), ("truth", "truth.json"), ("arrays", "truth.npz"))}

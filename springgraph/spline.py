@@ -32,7 +32,7 @@ from math import comb, factorial
 
 import numpy as np
 
-from springgraph.errors import SpringgraphError
+from springgraph.errors import SpringgraphError, fmt_num
 from springgraph.lie import inv_T, make_T, se3_ad, se3_adjoint, se3_exp, se3_log, so3_exp, so3_log
 from springgraph.trajectory import Trajectory
 
@@ -117,8 +117,8 @@ def segment_index(t: np.ndarray, t0: float, dt: float, num_knots: int, order: in
     bad = ~np.isfinite(s) | (s < -eps) | (s > n_seg + eps)
     if np.any(bad):
         raise SplineError(
-            f"sample time(s) outside the spline's valid range [{t0!r}, {t0 + n_seg * dt!r}] s, "
-            f"e.g. t = {t[bad].ravel()[0]!r}"
+            f"sample time(s) outside the spline's valid range [{fmt_num(t0)}, {fmt_num(t0 + n_seg * dt)}] s, "
+            f"e.g. t = {fmt_num(t[bad].ravel()[0])} s"
         )
     s = np.clip(s, 0.0, float(n_seg))
     i = np.minimum(np.floor(s).astype(np.int64), n_seg - 1)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from springgraph.errors import TrajectoryError
+from springgraph.errors import TrajectoryError, fmt_num
 from springgraph.lie import inv_T
 
 
@@ -32,7 +32,8 @@ class Trajectory:
         if len(t) > 1 and np.any(np.diff(t) <= 0):
             i = int(np.argmax(np.diff(t) <= 0))
             raise TrajectoryError(
-                f"trajectory{label}: timestamps not strictly increasing at index {i + 1} ({t[i]!r} -> {t[i + 1]!r})"
+                f"trajectory{label}: timestamps not strictly increasing at index {i + 1} "
+                f"({fmt_num(t[i])} s -> {fmt_num(t[i + 1])} s)"
             )
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "T", T)

@@ -159,7 +159,7 @@ def test_write_opencv_intrinsics_round_trip(tmp_path):
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("cam0:\n  camera_model: omni\n  intrinsics: [1, 1, 1, 1]\n", "camera_model 'omni' not supported"),
+        ("cam0:\n  camera_model: omni\n  intrinsics: [1, 1, 1, 1]\n", "cam.yaml:2: cam0.camera_model: 'omni' not supported"),
         ("cam0:\n  camera_model: pinhole\n  distortion_model: equidistant\n  intrinsics: [1, 1, 1, 1]\n", "equidistant"),
         ("cam0:\n  intrinsics: [1, 1, 1]\n", "fu, fv, pu, pv"),
         ("something: 3\n", "unrecognised intrinsics YAML"),

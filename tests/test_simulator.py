@@ -340,7 +340,7 @@ def test_com_offset_breaks_pose_only_model(rig):
 def test_bad_effects_raise(rig):
     with pytest.raises(ConfigError, match="unknown effect"):
         simulate(rig, "C", seconds=1.0, effects={"dampling": 0.1})
-    with pytest.raises(ConfigError, match="indefinite"):
+    with pytest.raises(ConfigError, match=r"coupling' = 1.5 is outside the allowed range \(-1, 1\)"):
         resolve_effects(rig, {"coupling": 1.5})
     with pytest.raises(ConfigError, match="pattern"):
         simulate(rig, "Z", seconds=1.0)

@@ -138,7 +138,7 @@ def _write(tmp_path, content, name="bad.pt"):
     "mutate, match",
     [
         (lambda c: c.update(format_version=FORMAT_VERSION + 1), "format version"),
-        (lambda c: c.update(format="something-else"), "not a springgraph DFN"),
+        (lambda c: c.update(format="something-else"), "is not a springgraph model file"),
         (lambda c: c["weights"].update({"0.weight": torch.zeros(3, 3, dtype=torch.float64)}), "shape"),
         (lambda c: c["normalisation"].update(input_std=torch.ones(4, dtype=torch.float64)), "input_std"),
         (lambda c: c["architecture"].update(hidden=32), "shape"),
@@ -165,7 +165,7 @@ def test_corrupt_and_foreign_files(tmp_path):
     for name in ("trunc.pt", "garbage.pt", "flipped.pt", "missing.pt"):
         with pytest.raises(ModelFileError, match=name):
             load_model(tmp_path / name)
-    with pytest.raises(ModelFileError, match="not a springgraph DFN"):
+    with pytest.raises(ModelFileError, match="is not a springgraph model file"):
         load_model(_write(tmp_path, [1, 2, 3], "list.pt"))
 
 

@@ -95,6 +95,15 @@ def test_too_few_registered_frames(clip, tmp_path):
         vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt", max_frames=3, use_cache=False, progress=False)
 
 
+def test_failed_vo_is_not_cached(clip, tmp_path):
+    """A VO run that fails (too few registered frames) leaves no cache entry: a rerun tries again."""
+    cache = tmp_path / "cache"
+    for _ in range(2):
+        with pytest.raises(VOError, match="registered 0 of 3 frames"):
+            vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt", max_frames=3, cache_dir=cache, progress=False)
+        assert not cache.exists() or not list(cache.iterdir())
+
+
 def test_tracking_loss_is_reported(clip, tmp_path):
     """Frames go black halfway: KLT loses track and says where and what fraction registered."""
     path = tmp_path / "lost.mp4"

@@ -31,7 +31,7 @@ import io
 import json
 import math
 import os
-import zipfile
+import pickle
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -152,9 +152,9 @@ def _architecture(raw: Any, version: int) -> Architecture:
 def model_from_dict(content: Any, source: str = "<dict>") -> DeformationForceNet:
     """Rebuild a :class:`DeformationForceNet` from a file dict, checking every field."""
     if not isinstance(content, dict):
-        raise _fail(source, f"not a springgraph DFN file (top level is {type(content).__name__}, not dict)")
+        raise _fail(source, f"is not a springgraph model file (top level is {type(content).__name__}, not dict)")
     if content.get("format") != FORMAT:
-        raise _fail(source, f"not a springgraph DFN file (format {content.get('format')!r}, expected {FORMAT!r})")
+        raise _fail(source, f"is not a springgraph model file (format {content.get('format')!r}, expected {FORMAT!r})")
     version = content.get("format_version")
     if version not in READABLE_VERSIONS:
         raise _fail(source, f"model file format version {version!r}; this springgraph reads versions {list(READABLE_VERSIONS)}")
@@ -218,35 +218,61 @@ def model_from_dict(content: Any, source: str = "<dict>") -> DeformationForceNet
     return model
 
 
+def _torch_content(path: str, raw: bytes) -> Any:
+    """``torch.load(..., weights_only=True)`` of a file's bytes; :class:`ModelFileError` in plain words
+    (never torch's own advice, which suggests the unsafe ``weights_only=False``)."""
+    not_model = "is not a springgraph model file"
+    if not raw.startswith(_ZIP_MAGIC) and not raw.startswith(_PICKLE_MAGIC):
+        kind = "an empty file" if not raw else ("a text file" if _looks_text(raw) else "not a torch archive")
+        raise _fail(path, f"{not_model} ({kind}; model files are written by `springgraph train`)")
+    try:
+        return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise _fail(path, f"{not_model} (it holds Python objects other than tensors and plain data, which "
+                          "springgraph never loads)") from None
+    except Exception as exc:  # torch raises RuntimeError, EOFError, KeyError, ... for damaged archives
+        raise _fail(path, f"{not_model} (damaged torch archive: {type(exc).__name__})") from None
+
+
+_ZIP_MAGIC = b"PK\x03\x04"  # torch.save's zip container
+_PICKLE_MAGIC = b"\x80"  # torch's legacy (pre-1.6) pickle format starts with a protocol opcode
+
+
+def _looks_text(raw: bytes) -> bool:
+    head = raw[:4096]
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return b"\x00" not in head
+
+
 def load_model(
     path: str | os.PathLike,
     expected_rig_fingerprint: str | None = None,
     dtype: torch.dtype | None = None,
+    require_fingerprint: bool = True,
 ) -> DeformationForceNet:
-    """Load a DFN file written by :func:`save_model`.
+    """Load a DFN file written by :func:`save_model` (``torch.load(..., weights_only=True)``: no code is unpickled).
 
     ``expected_rig_fingerprint`` (``Rig.fingerprint()``): refuse a model trained
-    for another rig. ``dtype`` (e.g. ``torch.float64``) casts the module.
-    Raises :class:`ModelFileError` with the path and the reason on a corrupt
-    file, another format version, wrong shapes or a rig mismatch.
+    for another rig; ``require_fingerprint=False`` accepts a model that carries no
+    fingerprint at all. ``dtype`` (e.g. ``torch.float64``) casts the module.
+    Raises :class:`ModelFileError` with the path and the reason on a file that is
+    not a model file, a corrupt file, another format version, wrong shapes or a rig mismatch.
     """
     path = str(path)
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
         raise _fail(path, f"cannot read model file: {exc.strerror or exc}") from None
-    try:
-        content = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, OSError, ValueError, KeyError, zipfile.BadZipFile, AttributeError) as exc:
-        raise _fail(path, f"corrupt or not a torch model file ({type(exc).__name__}: {str(exc)[:200]})") from None
-    except Exception as exc:  # torch raises UnpicklingError and friends for foreign content
-        raise _fail(path, f"corrupt or not a loadable model file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    content = _torch_content(path, raw)
     model = model_from_dict(content, path)
     if expected_rig_fingerprint is not None:
         have = (model.meta.get("rig") or {}).get("fingerprint")
-        if have is None:
+        if have is None and require_fingerprint:
             raise _fail(path, f"model carries no rig fingerprint; expected rig {expected_rig_fingerprint}")
-        if have != expected_rig_fingerprint:
+        if have is not None and have != expected_rig_fingerprint:
             raise _fail(
                 path,
                 f"model was trained for rig {have}, not for this rig {expected_rig_fingerprint}; "

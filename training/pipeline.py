@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -13,6 +12,7 @@ import numpy as np
 import torch
 
 from springgraph.atomic import atomic_output_file
+from springgraph.jsonable import write_json
 from springgraph.training.config import SplitMode, TrainConfig
 from springgraph.training.dataset import build_dataset, rig_fingerprint_of
 from springgraph.training.model import DeformationForceNet, TargetFrame
@@ -163,7 +163,7 @@ def train_from_recordings(
 def write_metrics(metrics: dict, path: str | os.PathLike) -> None:
     """``metrics.json`` (indented, stable keys), atomically."""
     with atomic_output_file(path) as tmp:
-        Path(tmp).write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n", encoding="utf-8")
+        write_json(tmp, metrics, default=_json_default)
 
 
 def _json_default(x):

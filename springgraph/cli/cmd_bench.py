@@ -6,7 +6,6 @@ import argparse
 import sys
 import csv
 import io
-import json
 
 import numpy as np
 import torch
@@ -15,6 +14,7 @@ from tqdm import tqdm
 from springgraph.atomic import atomic_output_dir
 from springgraph.bench_sim import NOISE_LEVELS, OUTLIER_LEVELS, SEED_TABLE, parse_bases, run_case, timing_case
 from springgraph.estimator import SolveConfig
+from springgraph.jsonable import write_json
 from springgraph.rig import load_rig
 from springgraph.models.exact import ExactSpringModel
 from springgraph.training import load_model
@@ -141,7 +141,7 @@ def _write_bench(out: str, table: str, rows: list, details: list, labels: list[s
     with atomic_output_dir(out) as stage:
         (stage / "table.md").write_text(table, encoding="utf-8")
         (stage / "rows.csv").write_text(buf.getvalue(), encoding="utf-8")
-        (stage / "rows.json").write_text(json.dumps(details, indent=1, default=float) + "\n", encoding="utf-8")
+        write_json(stage / "rows.json", details, indent=1, default=float)
     print(table)
 
 
@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         table = "\n".join(lines) + "\n"
         with atomic_output_dir(args.out) as stage:
             (stage / "timing.md").write_text(table, encoding="utf-8")
-            (stage / "timing.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+            write_json(stage / "timing.json", out, indent=1)
         print(table)
         return 0
     if args.bench == "sim":

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from springgraph.cli.exit_codes import EXIT_OK, EXIT_UNRELIABLE
 from springgraph.demo import DemoSettings, run_demo
+from springgraph.pipeline import format_sigma
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,6 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default: the shipped rig.yaml)")
     parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--strict", action="store_true",
+                        help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -27,9 +31,9 @@ def run(args: argparse.Namespace) -> int:
         p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))
     if not r.get("reliable", True):
         print("  UNRELIABLE RESULT (reliable: false): the estimator's consistency checks failed (warnings below)")
-    print(f"  scale       {r['scale']:.5g} +- {r['scale_sigma']:.2g} m/VO unit (truth {m['scale_gt']:.5g})")
+    print(f"  scale       {r['scale']:.5g} +- {format_sigma(r['scale_sigma'])} m/VO unit (truth {m['scale_gt']:.5g})")
     print(f"  err_s       {m['err_s']:.4f}  (|s_gt - s| / s_gt)")
-    print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {r['gravity_sigma_deg']:.3f} deg)")
+    print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {format_sigma(r['gravity_sigma_deg'])} deg)")
     print(f"  APE base    {m['ape_base_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
     print(f"  APE camera  {m['ape_camera_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
     for w in r["warnings"]:
@@ -37,4 +41,4 @@ def run(args: argparse.Namespace) -> int:
     print("  time        " + ", ".join(f"{k} {v:.1f} s" for k, v in report.timings.items()))
     print(f"  outputs     {report.paths['result']}, plots {report.paths.get('trajectories.png', '-')}, "
           f"{report.paths.get('residuals.png', '-')}")
-    return 0
+    return EXIT_UNRELIABLE if args.strict and not r.get("reliable", True) else EXIT_OK

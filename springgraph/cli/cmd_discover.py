@@ -10,8 +10,10 @@ import argparse
 import sys
 
 from springgraph.config import config_from_mapping
+from springgraph.discovery.effects import LIBRARY
 from springgraph.discovery.report import write_report
 from springgraph.discovery.workflow import WorkflowConfig, discover_dirs
+from springgraph.errors import ConfigError
 from springgraph.rig import load_rig
 
 
@@ -23,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", default=None, help="rig YAML of the starting model (default: the shipped rig.yaml)")
     parser.add_argument("--out", required=True, help="output folder (report.json, report.md, plots, rig.yaml)")
     parser.add_argument("--effects", nargs="+", default=None, metavar="NAME",
-                        help="restrict the candidate library to these effects")
+                        help=f"restrict the candidate library to these effects ({', '.join(LIBRARY)}; "
+                             "space- or comma-separated)")
     parser.add_argument("--knot-dt", type=float, default=None, help="spline knot spacing for differentiation, s")
     parser.add_argument("--cutoff-hz", type=float, default=None, help="comparison band upper edge, Hz")
     parser.add_argument("--alpha", type=float, default=None, help="gate significance level (default 0.05)")
@@ -32,21 +35,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed")
 
 
+def effect_names(items: list[str]) -> list[str]:
+    """``--effects`` values (space- or comma-separated) as effect names; :class:`ConfigError` listing the
+    known effects on an unknown one."""
+    names = [n.strip() for item in items for n in item.split(",") if n.strip()]
+    unknown = [n for n in names if n not in LIBRARY]
+    if unknown or not names:
+        raise ConfigError(f"--effects: unknown effect(s) {', '.join(map(repr, unknown)) or '(none given)'}; "
+                          f"known effects: {', '.join(LIBRARY)}")
+    return names
+
+
 def workflow_options(args: argparse.Namespace) -> dict:
     """The :class:`WorkflowConfig` mapping the command-line options give (defaults for the rest)."""
     kinematics = {k: v for k, v in (("knot_dt", args.knot_dt), ("cutoff_hz", args.cutoff_hz)) if v is not None}
     gates = {"seed": args.seed, **({"alpha": args.alpha} if args.alpha is not None else {})}
     options: dict = {"kinematics": kinematics, "gates": gates}
     if args.effects:
-        options["library"] = list(args.effects)
+        options["library"] = effect_names(args.effects)
     if args.max_steps is not None:
         options["max_steps"] = args.max_steps
     return options
 
 
 def run(args: argparse.Namespace) -> int:
-    rig = load_rig(args.rig)
     cfg = config_from_mapping(WorkflowConfig, workflow_options(args), "springgraph discover")
+    rig = load_rig(args.rig)
     result = discover_dirs(args.train, args.test, rig, cfg)
     write_report(result, args.out, plots=not args.no_plots)
     named = ", ".join(result.named) or "none"

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 
 from springgraph.atomic import atomic_output_file
 from springgraph.evaluate import evaluate_files
+from springgraph.jsonable import dumps_json
 from springgraph.plots import render_png, trajectory_figure
 
 
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
         all_pairs=args.all_pairs,
     )
     # Prepare everything before writing, so a failure leaves no output behind.
-    json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.save_json else None
+    json_text = dumps_json(result.to_dict()) if args.save_json else None
     png = None
     if args.plot:
         fig = trajectory_figure(

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ from tqdm import tqdm
 from springgraph.atomic import atomic_output_dir
 from springgraph.errors import ConfigError
 from springgraph.formats import CameraIntrinsics, read_intrinsics
+from springgraph.jsonable import dumps_json
 from springgraph.recorded_base import TUM_RGBD_CITATION, Mount, load_recorded_base
 from springgraph.render import render_video
 from springgraph.rig import load_rig
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             paths["video"] = str(out / "video.mp4")
             paths["intrinsics"] = str(out / "intrinsics.yaml")
     s = result.truth["stats"]
-    print(json.dumps({"files": paths, "stats": s, "integrator": result.truth["integrator"]}, indent=2))
+    print(dumps_json({"files": paths, "stats": s, "integrator": result.truth["integrator"]}), end="")
     return 0
 
 

@@ -13,6 +13,7 @@ import argparse
 import importlib
 import sys
 
+from springgraph.cli.exit_codes import EXIT_ERROR
 from springgraph.errors import SpringgraphError
 
 COMMANDS: dict[str, str] = {
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(module.run(args) or 0)
     except SpringgraphError as exc:
         print(f"springgraph {name}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":

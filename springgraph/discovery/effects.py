@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from springgraph.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class EffectSpec:
@@ -56,8 +58,8 @@ DEFAULT_LIBRARY: tuple[str, ...] = tuple(LIBRARY)
 
 
 def spec(name: str) -> EffectSpec:
-    """The :class:`EffectSpec` for ``name`` (``KeyError`` names the valid ones)."""
+    """The :class:`EffectSpec` for ``name``; :class:`~springgraph.errors.ConfigError` naming the known ones."""
     try:
         return LIBRARY[name]
-    except KeyError:
-        raise KeyError(f"unknown effect {name!r} (choose from {', '.join(LIBRARY)})") from None
+    except (KeyError, TypeError):
+        raise ConfigError(f"unknown effect {name!r} (known effects: {', '.join(LIBRARY)})") from None

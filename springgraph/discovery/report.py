@@ -12,7 +12,6 @@ Figures (matplotlib object API, Agg):
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
@@ -24,7 +23,7 @@ from springgraph.config import config_to_mapping
 from springgraph.discovery import diagnostics, stats
 from springgraph.discovery.greybox import forward_simulate
 from springgraph.discovery.workflow import DiscoveryResult
-from springgraph.jsonable import to_jsonable
+from springgraph.jsonable import to_jsonable, write_json
 from springgraph.lie import inv_T, so3_log
 from springgraph.plots import render_png
 
@@ -193,7 +192,7 @@ def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: boo
         figures["residual_spectra.png"] = render_png(_fig_spectra(result), 100)
         d["plots"] = sorted(figures)
     with atomic_output_dir(out_dir) as stage:
-        (stage / "report.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+        write_json(stage / "report.json", d)
         (stage / "report.md").write_text(md, encoding="utf-8")
         (stage / "rig.yaml").write_text(
             "# springgraph discover: rig with the accepted effects (load with springgraph.rig.load_rig)\n" + rig_yaml,

@@ -29,6 +29,7 @@ from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
+from springgraph.errors import ConfigError
 from springgraph.rig import Rig
 
 
@@ -57,8 +58,8 @@ class WorkflowConfig:
         for e in self.library:
             try:
                 spec(e)
-            except KeyError as exc:
-                raise ValueError(f"library: {exc.args[0]}") from None
+            except ConfigError as exc:
+                raise ConfigError(f"library: {exc}") from None
 
 
 @dataclass

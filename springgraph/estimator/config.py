@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from springgraph.config import config_from_mapping, config_to_mapping, read_yaml_mapping
-from springgraph.errors import ConfigError
-from springgraph.jsonable import to_jsonable
+from springgraph.errors import ConfigError, fmt_num
+from springgraph.jsonable import NULL_REASON_SUFFIX, to_jsonable
 from springgraph.observability import GRAVITY_SIGMA_WARN_DEG, SCALE_REL_SIGMA_WARN
+from springgraph.ranges import Range, check_range
 from springgraph.trajectory import Trajectory
 
 __all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SolveConfig", "SolveResult"]
@@ -52,6 +53,33 @@ def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
         return cls(value)
     except ValueError:
         raise ConfigError(f"{name} must be one of {[m.value for m in cls]}, got {value!r}") from None
+
+
+_POS = Range(0.0, None, lo_open=True)
+#: allowed ranges of the numeric :class:`SolveConfig` options (``None`` stays allowed where the option takes it)
+SOLVE_RANGES: dict[str, Range] = {
+    "order": Range(3, 10), "camera_order": Range(3, 10),
+    "base_knot_spacing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "base_knot_factor": Range(0.0, 10.0, lo_open=True), "base_knot_factor_noisy": Range(0.0, 10.0, lo_open=True),
+    "knot_systematic_ratio": Range(1.0, 10.0, lo_open=True),
+    "gravity_profile_iterations": Range(1, 1e5),
+    "consistency_alpha": Range(0.0, 1.0, lo_open=True, hi_open=True), "consistency_knot_z": _POS,
+    "camera_knot_spacing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "camera_smoothing": Range(0.0, None), "camera_smoothing_factor": _POS,
+    "huber_k": _POS, "physics_huber_k": _POS,
+    "vo_sigma_rot": Range(0.0, None, lo_open=True, unit="rad"), "vo_sigma_trans": _POS,
+    "physics_sigma_lin": Range(0.0, None, lo_open=True, unit="m/s^2"),
+    "physics_sigma_ang": Range(0.0, None, lo_open=True, unit="rad/s^2"),
+    "deflection_sigma_rot": Range(0.0, None, lo_open=True, unit="rad"),
+    "deflection_sigma_trans": Range(0.0, None, lo_open=True, unit="m"),
+    "jerk_psd_trans": _POS, "jerk_psd_rot": _POS,
+    "scale_prior": _POS, "scale_prior_sigma_rel": _POS, "yaw_sigma": Range(0.0, None, lo_open=True, unit="rad"),
+    "scale_min": _POS, "scale_max": _POS,
+    "scale_grid": Range(1, 1e4), "n_starts": Range(1, 100), "start_iterations": Range(0, 1e5),
+    "gravity_candidates": Range(1, 1e5), "init_rate_hz": Range(0.0, 1e4, lo_open=True, unit="Hz"),
+    "max_iterations": Range(1, 1e6), "edge_trim": Range(0.0, 100.0, unit="s"),
+    "scale_rel_warn": _POS, "gravity_warn_deg": Range(0.0, None, lo_open=True, unit="deg"),
+}
 
 
 @dataclass
@@ -119,6 +147,12 @@ class SolveConfig:
         self.factor_grouping = _as_enum(FactorGrouping, self.factor_grouping, "factor_grouping")
         if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":
             raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {self.camera_smoothing!r}")
+        options = vars(self)
+        for name, allowed in SOLVE_RANGES.items():  # numeric options: in range (None stays allowed where typed so)
+            if options[name] is not None and not isinstance(options[name], str):
+                check_range(options[name], allowed, name)
+        if self.scale_max <= self.scale_min:
+            raise ConfigError(f"scale_max = {fmt_num(self.scale_max)} must be above scale_min = {fmt_num(self.scale_min)}")
 
     @classmethod
     def from_dict(cls, d: dict | None, where: str = "solve config") -> "SolveConfig":
@@ -164,8 +198,12 @@ class SolveResult:
     reliable: bool = True  # False when a consistency check failed (reasons first in warnings)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary with stable field names (no trajectories or residual arrays)."""
-        return dict(
+        """JSON-ready summary with stable field names (no trajectories or residual arrays).
+
+        Non-finite values stay floats here; the strict writer (:func:`springgraph.jsonable.write_json`)
+        writes them as ``null``, with the ``"<field>_null_reason"`` siblings set here for the sigmas.
+        """
+        d = dict(
             scale=float(self.scale), scale_sigma=float(self.scale_sigma),
             R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist(),
             gravity_sigma_deg=float(self.gravity_sigma_deg), cost=float(self.cost),
@@ -176,3 +214,8 @@ class SolveResult:
             physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],
             timings={k: float(v) for k, v in self.timings.items()}, info=to_jsonable(self.info),
         )
+        for name in ("scale_sigma", "gravity_sigma_deg"):
+            if not np.isfinite(d[name]):
+                d[name + NULL_REASON_SUFFIX] = ("could not be computed: the information matrix is singular "
+                                                "(the recording does not determine it; see warnings)")
+        return d

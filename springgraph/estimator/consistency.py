@@ -47,14 +47,12 @@ from springgraph.estimator.config import SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.uncertainty import autocorr_time
 from springgraph.metrics import gravity_error_deg
+from springgraph.observability import UNRELIABLE_PREFIX
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
 __all__ = ["UNRELIABLE_PREFIX", "check_consistency", "gravity_mode_check", "vuong_z"]
-
-UNRELIABLE_PREFIX = "unreliable: "
-"""Prefix of the warnings that give the reasons of ``reliable: false`` (they come first)."""
 
 SAME_MODE_DEG = 30.0
 """An alternative solve that ends within this angle [deg] of the solution found the same mode."""
@@ -139,7 +137,7 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
             reasons.append(f"the answer depends on the base knot spacing: a {cfg.knot_systematic_ratio:g}x coarser "
                            f"base moves scale by {z_s:.1f} and gravity by {z_g:.1f} statistical sigmas")
     info["reasons"] = reasons
-    result.reliable = not reasons
+    result.reliable = result.reliable and not reasons  # a degenerate result (build_result) stays unreliable
     result.warnings[:0] = [UNRELIABLE_PREFIX + r for r in reasons]
     result.info["consistency"] = info
     result.timings["consistency"] = time.perf_counter() - t0

@@ -9,7 +9,9 @@
 4. The result: marginals, autocorrelation inflation, trajectories
    (:func:`build_result`), then the optional gravity profile and knot systematic term
    (:mod:`~springgraph.estimator.uncertainty`), then the consistency checks
-   (:mod:`~springgraph.estimator.consistency`: ``reliable``).
+   (:mod:`~springgraph.estimator.consistency`: ``reliable``). A degenerate solution (a sigma
+   that could not be computed: singular marginals, e.g. a static camera) is
+   ``reliable: false`` from the start (:func:`~springgraph.observability.degenerate_reasons`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
 from springgraph.factors import G, S
 from springgraph.lm import LMReport
-from springgraph.observability import observability_warnings, scale_gravity_sigmas
+from springgraph.observability import UNRELIABLE_PREFIX, degenerate_reasons, observability_warnings, scale_gravity_sigmas
 from springgraph.trajectory import Trajectory
 
 if TYPE_CHECKING:  # type hints only: problem.py imports this module
@@ -131,6 +133,8 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
     scale_sigma = sig["scale_sigma"] * infl
     grav_sigma = sig["gravity_sigma_deg"] * infl
     warnings = observability_warnings(scale, scale_sigma, grav_sigma, cfg.scale_rel_warn, cfg.gravity_warn_deg)
+    degenerate = degenerate_reasons(scale, scale_sigma, grav_sigma)
+    warnings[:0] = [UNRELIABLE_PREFIX + r for r in degenerate]
     last = reports[-1]
     if not last.converged:
         warnings.append(f"LM did not converge in {last.iterations} iterations")
@@ -168,4 +172,5 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
         formulation=cfg.formulation.value, sigma_inflation=float(infl), physics_sigmas=problem.physics_sigmas,
         vo_sigmas=problem.vo_sigmas, timings=dict(problem.timings), info=dict(problem.info),
         residual_t=problem.t_samples.copy(), physics_residuals=r_phys, vo_residuals=vo_residuals(cam_sp, problem.vo),
+        reliable=not degenerate,
     )

@@ -26,7 +26,7 @@ from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
 from springgraph.estimator.graph import build_graph
 from springgraph.factors import B, G
 from springgraph.lie import so3_exp
-from springgraph.observability import observability_warnings
+from springgraph.observability import UNRELIABLE_PREFIX, observability_warnings
 from springgraph.spline import PoseSplineSample
 from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
@@ -62,8 +62,10 @@ def _set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: floa
                                      cfg.scale_rel_warn, cfg.gravity_warn_deg))
     result.scale_sigma, result.gravity_sigma_deg = float(scale_sigma), float(gravity_sigma_deg)
     rest = [w for w in result.warnings if w not in old]
-    result.warnings = observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
-                                             cfg.scale_rel_warn, cfg.gravity_warn_deg) + rest
+    reasons = [w for w in rest if w.startswith(UNRELIABLE_PREFIX)]  # the reasons of reliable: false stay first
+    result.warnings = reasons + observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
+                                                       cfg.scale_rel_warn, cfg.gravity_warn_deg) + \
+        [w for w in rest if not w.startswith(UNRELIABLE_PREFIX)]
 
 
 def _record_stage(problem: "SpringProblem", result: SolveResult, name: str, t0: float) -> float:

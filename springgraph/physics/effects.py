@@ -13,22 +13,20 @@ from typing import Any
 
 import numpy as np
 
-from springgraph.errors import ConfigError
+from springgraph.errors import ConfigError, fmt_num
 from springgraph.physics.modes import modes
-from springgraph.physics.params import EFFECTS, Physics, RigParameters
+from springgraph.physics.params import EFFECT_RANGES, EFFECTS, Physics, RigParameters
+from springgraph.ranges import check_range
 
 
 __all__ = ["resolve_effects", "as_physics"]
 
 
 def _float_param(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"effect {name!r}: parameter must be a number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise ConfigError(f"effect {name!r}: parameter must be finite")
-    return v
+    """The parameter of effect ``name`` as a float inside :data:`EFFECT_RANGES` (else :class:`ConfigError`)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"effect {name!r}: parameter must be a number, got {value!r}")
+    return check_range(value, EFFECT_RANGES[name], f"effect {name!r}")
 
 
 def _physics(rig: RigParameters, **over: Any) -> Physics:
@@ -43,7 +41,8 @@ def _physics(rig: RigParameters, **over: Any) -> Physics:
 def resolve_effects(rig: RigParameters, effects: dict | None = None) -> Physics:
     """Numeric parameters of ``rig`` with its own effects and ``effects`` (argument wins) applied.
 
-    Raises :class:`ConfigError` on an unknown effect name or an invalid parameter.
+    Raises :class:`ConfigError` on an unknown effect name or a parameter outside its
+    :data:`~springgraph.physics.params.EFFECT_RANGES` range (the message gives the range).
     """
     merged = dict(rig.effects)
     merged.update(effects or {})
@@ -54,21 +53,22 @@ def resolve_effects(rig: RigParameters, effects: dict | None = None) -> Physics:
         if name not in EFFECTS:
             raise ConfigError(f"unknown effect {name!r} (choose from {', '.join(EFFECTS)})")
         if name == "com_offset":
-            arr = np.atleast_1d(np.asarray(value, dtype=float)) if not isinstance(value, str) else None
+            try:
+                arr = np.atleast_1d(np.asarray(value, dtype=float)) if not isinstance(value, str) else None
+            except (TypeError, ValueError):
+                arr = None
             if arr is None or arr.shape not in ((1,), (3,)) or not np.all(np.isfinite(arr)):
                 raise ConfigError(f"effect 'com_offset': need metres as a float or 3 numbers, got {value!r}")
+            for x in arr:
+                check_range(x, EFFECT_RANGES[name], "effect 'com_offset' (each component)")
             over["r_c"] = np.array([0.0, 0.0, arr[0]]) if arr.shape == (1,) else arr
             record[name] = float(arr[0]) if arr.shape == (1,) else arr.tolist()
             continue
         v = _float_param(name, value)
         record[name] = v
         if name == "damping":
-            if v < 0:
-                raise ConfigError(f"effect 'damping': ratio must be >= 0, got {v}")
             zeta = v
         elif name == "cubic_stiffness":
-            if v < 0:
-                raise ConfigError(f"effect 'cubic_stiffness': must be >= 0 (1/rad^2), got {v}")
             over["cubic"] = v
         elif name == "coupling":
             K = rig.K6.copy()
@@ -76,13 +76,12 @@ def resolve_effects(rig: RigParameters, effects: dict | None = None) -> Physics:
             K[2, 5] += k
             K[5, 2] += k
             if np.linalg.eigvalsh(K).min() <= 0:
-                raise ConfigError(f"effect 'coupling': rho = {v} makes K6 indefinite (need |rho| < 1 here)")
+                raise ConfigError(f"effect 'coupling': rho = {fmt_num(v)} makes this rig's K6 indefinite (not SPD); "
+                                  "use a smaller |rho|")
             over["K6"] = K
         elif name == "time_offset":
             over["time_offset"] = v
         elif name in ("coulomb_friction", "air_drag"):
-            if v < 0:
-                raise ConfigError(f"effect {name!r}: must be >= 0, got {v}")
             over["coulomb" if name == "coulomb_friction" else "air_drag"] = v
         elif name == "preload":
             over["preload"] = v

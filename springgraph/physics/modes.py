@@ -13,12 +13,12 @@ import math
 import numpy as np
 from scipy.optimize import root
 
-from springgraph.errors import ConfigError
+from springgraph.errors import ConfigError, fmt_num
 from springgraph.lie import inv_T, se3_exp, se3_log
 from springgraph.physics.dynamics import com_accelerations
 from springgraph.physics.params import COULOMB_RATE_SCALE, Physics
 
-__all__ = ["equilibrium_pose", "linearise", "modes", "auto_substeps", "energy"]
+__all__ = ["equilibrium_pose", "linearise", "modes", "auto_substeps", "MAX_RK4_STEPS", "check_step_budget", "energy"]
 
 
 def _net_accel(phys: Physics, T_w_b: np.ndarray, T_w_k: np.ndarray) -> np.ndarray:
@@ -112,6 +112,22 @@ def auto_substeps(phys: Physics, rate_hz: float, min_rate_hz: float = 1000.0) ->
     zeta = -np.real(lam) / np.maximum(mag, 1e-300)
     need = np.where(zeta < 0.2, mag / 0.25, mag / 1.5)
     return int(max(math.ceil(min_rate_hz / rate_hz), math.ceil(need.max() / rate_hz - 1e-9)))
+
+
+MAX_RK4_STEPS = 2_000_000
+"""Most RK4 steps one simulation may take (memory ~1 GB, a few minutes): checked before anything is allocated."""
+
+
+def check_step_budget(n_out: int, substeps: int, rate_hz: float) -> None:
+    """:class:`ConfigError` when ``n_out`` samples at ``rate_hz`` with ``substeps`` RK4 steps each exceed
+    :data:`MAX_RK4_STEPS` (a stiff rig, e.g. a huge damping, or a very long recording), before any compute."""
+    steps = max(n_out - 1, 0) * int(substeps)
+    if steps > MAX_RK4_STEPS:
+        raise ConfigError(
+            f"the simulation would take {steps:.3g} RK4 steps ({n_out} samples at {fmt_num(rate_hz)} Hz x {substeps} "
+            f"substeps; the substeps follow the rig's fastest, most damped mode), more than the allowed "
+            f"{MAX_RK4_STEPS:.3g}: shorten --seconds, lower --rate, or soften the damping / friction / stiffness"
+        )
 
 
 def energy(phys: Physics, T_w_b, T_w_k, v_w_k, omega_k) -> np.ndarray:

@@ -16,7 +16,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["COULOMB_RATE_SCALE", "Effect", "EFFECTS", "Physics", "RigParameters"]
+from springgraph.ranges import Range
+
+__all__ = ["COULOMB_RATE_SCALE", "Effect", "EFFECTS", "EFFECT_RANGES", "Physics", "RigParameters"]
 
 COULOMB_RATE_SCALE = 0.05  # rad/s: tanh regularisation of Coulomb friction
 
@@ -49,6 +51,21 @@ EFFECTS: dict[str, tuple[str, str]] = {
     "air_drag": ("kg/m", "quadratic drag on the COM in still air, F = -c |v| v (c = rho C_d A / 2)"),
     "preload": ("N", "axial spring force at zero deflection along the tip's +z (positive pushes the camera away "
                 "from the spring root)"),
+}
+
+
+#: name -> allowed range of every effect parameter (com_offset: each component). Checked before any compute
+#: (:func:`springgraph.physics.effects.resolve_effects`); the bounds keep the rig physical and the
+#: RK4 integration affordable (a damping ratio of 1e9 would need TiB of substeps).
+EFFECT_RANGES: dict[str, Range] = {
+    "damping": Range(0.0, 10.0, unit="1"),  # 1 = critically damped lowest mode
+    "cubic_stiffness": Range(0.0, 1e4, unit="1/rad^2"),
+    "coupling": Range(-1.0, 1.0, lo_open=True, hi_open=True, unit="1"),  # K6 must stay SPD (checked too)
+    "com_offset": Range(-0.5, 0.5, unit="m"),
+    "time_offset": Range(-1.0, 1.0, unit="s"),
+    "coulomb_friction": Range(0.0, 10.0, unit="N m"),
+    "air_drag": Range(0.0, 100.0, unit="kg/m"),
+    "preload": Range(-1e3, 1e3, unit="N"),
 }
 
 

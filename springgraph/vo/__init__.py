@@ -22,8 +22,8 @@ the settings (:mod:`springgraph.vo.cache`), so a rerun skips VO.
 
 from springgraph.vo.cache import DEFAULT_CACHE_DIR
 from springgraph.vo.colmap import ColmapOptions
-from springgraph.vo.frontend import run_vo
+from springgraph.vo.frontend import check_vo_inputs, run_vo
 from springgraph.vo.klt import KLTOptions
 from springgraph.vo.result import CACHE_VERSION, VOMethod, VOResult
 
-__all__ = ["run_vo", "VOMethod", "VOResult", "ColmapOptions", "KLTOptions", "CACHE_VERSION", "DEFAULT_CACHE_DIR"]
+__all__ = ["run_vo", "check_vo_inputs", "VOMethod", "VOResult", "ColmapOptions", "KLTOptions", "CACHE_VERSION", "DEFAULT_CACHE_DIR"]

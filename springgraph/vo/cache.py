@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 from springgraph.atomic import atomic_output_file
+from springgraph.jsonable import write_json
 from springgraph.vo.result import CACHE_VERSION, VOResult
 
 DEFAULT_CACHE_DIR = Path("~/.cache/springgraph/vo")
@@ -53,4 +54,4 @@ def store_cached(path: Path, result: VOResult) -> None:
     """Write ``result`` to ``path`` atomically; a cache that cannot be written is skipped."""
     with contextlib.suppress(OSError):
         with atomic_output_file(path) as tmp:
-            tmp.write_text(json.dumps(result.to_dict()))
+            write_json(tmp, result.to_dict(), indent=None)

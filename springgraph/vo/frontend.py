@@ -17,13 +17,14 @@ import os
 
 from springgraph.errors import VOError
 from springgraph.formats import CameraIntrinsics
+from springgraph.ranges import Range, check_range
 from springgraph.vo import colmap, klt
 from springgraph.vo.cache import cache_file, load_cached, store_cached
 from springgraph.vo.colmap import ColmapOptions
 from springgraph.vo.intrinsics import intrinsics_dict, load_intrinsics, scale_intrinsics
 from springgraph.vo.klt import KLTOptions
 from springgraph.vo.result import VOMethod, VOResult
-from springgraph.vo.video import Resize, iter_frames, output_size, probe_video
+from springgraph.vo.video import Resize, VideoInfo, iter_frames, output_size, probe_video
 
 
 def run_vo(
@@ -48,15 +49,18 @@ def run_vo(
     Raises :class:`VOError` for an unreadable video, missing or mismatched
     intrinsics, VO that finds no model or loses track, and when less than
     ``min_registered_fraction`` of the frames are registered (the message
-    gives the fraction). Results (also failing ones) are cached, so a rerun
-    with the same video bytes and settings returns at once.
+    gives the fraction). Successful results are cached, so a rerun with the
+    same video bytes and settings returns at once; a failed run is not.
     """
     try:
         method = VOMethod(method)
     except ValueError:
         raise VOError(f"unknown VO method {method!r} (choose from {', '.join(m.value for m in VOMethod)})") from None
-    info = probe_video(video_path)
-    intr = load_intrinsics(intrinsics, info.width, info.height)
+    check_range(stride, Range(1, 1e6), "stride")
+    if max_frames is not None:
+        check_range(max_frames, Range(2, None), "max_frames")
+    check_range(min_registered_fraction, Range(0.0, 1.0), "min_registered_fraction")
+    info, intr = check_vo_inputs(video_path, intrinsics)
     size = output_size(info.width, info.height, resize)
     intr_vo = scale_intrinsics(intr, *size)
     copts = colmap_options or ColmapOptions()
@@ -83,10 +87,21 @@ def run_vo(
     else:
         result = klt.run_klt(frames, total, intr_vo, kopts, progress, str(video_path))
     result.settings = settings
+    _check_registered(result, video_path, min_registered_fraction)  # a failed run is not cached
     if cache_path is not None:
         store_cached(cache_path, result)
-    _check_registered(result, video_path, min_registered_fraction)
     return result
+
+
+def check_vo_inputs(video_path: str | os.PathLike,
+                    intrinsics: CameraIntrinsics | str | os.PathLike | None) -> tuple[VideoInfo, CameraIntrinsics]:
+    """The video's container facts and the intrinsics checked against its size, in well under a second.
+
+    Raises :class:`VOError` for a missing or unreadable video (no decodable first frame) and for missing,
+    unreadable or mismatched intrinsics, so callers can check both before any slow work (loading a model).
+    """
+    info = probe_video(video_path)
+    return info, load_intrinsics(intrinsics, info.width, info.height)
 
 
 def _check_registered(result: VOResult, video_path: str | os.PathLike, min_fraction: float) -> None:

@@ -18,7 +18,9 @@ def load_intrinsics(intrinsics: CameraIntrinsics | str | os.PathLike | None, wid
     """
     if intrinsics is None:
         raise VOError("camera intrinsics are required for VO (none given)")
+    source = "intrinsics"
     if not isinstance(intrinsics, CameraIntrinsics):
+        source = str(intrinsics)
         path = Path(intrinsics)
         if not path.is_file():
             raise VOError(f"{path}: intrinsics file not found")
@@ -30,7 +32,7 @@ def load_intrinsics(intrinsics: CameraIntrinsics | str | os.PathLike | None, wid
         return dataclasses.replace(intrinsics, width=width, height=height)
     if (intrinsics.width, intrinsics.height) != (width, height):
         raise VOError(
-            f"intrinsics are for {intrinsics.width}x{intrinsics.height} images but the video is {width}x{height}"
+            f"{source}: intrinsics are for {intrinsics.width}x{intrinsics.height} images but the video is {width}x{height}"
         )
     return intrinsics
 
