@@ -52,7 +52,7 @@ def report_dict(result: DiscoveryResult) -> dict:
         "gates": config_to_mapping(result.config.gates),
         "kinematics": config_to_mapping(result.config.kinematics),
     })
-    return to_jsonable(d, nonfinite_as_null=True)
+    return to_jsonable(d)  # NaN stays a float here; write_json writes it as null with a reason
 
 
 def _fmt(v) -> str:
