@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from springgraph.cli.exit_codes import EXIT_OK, EXIT_UNRELIABLE
 from springgraph.cli.options import add_overwrite_argument
 from springgraph.demo_settings import DemoSettings
 from springgraph.outputs import check_output_dir
@@ -24,12 +25,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
     parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
                         help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
+    parser.add_argument("--strict", action="store_true",
+                        help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false")
     add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, args.overwrite, inputs=[args.rig, args.model])  # before any load or compute
     from springgraph.demo import run_demo  # lazy import: after the output check (module docstring)
+    from springgraph.pipeline import format_sigma  # lazy import: after the output check (module docstring)
 
     settings = DemoSettings(pattern=args.pattern, seconds=args.seconds, seed=args.seed, vo_method=args.vo)
     report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.quiet,
@@ -39,9 +43,9 @@ def run(args: argparse.Namespace) -> int:
         p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))
     if not r.get("reliable", True):
         print("  UNRELIABLE RESULT (reliable: false): the estimator's consistency checks failed (warnings below)")
-    print(f"  scale       {r['scale']:.5g} +- {r['scale_sigma']:.2g} m/VO unit (truth {m['scale_gt']:.5g})")
+    print(f"  scale       {r['scale']:.5g} +- {format_sigma(r['scale_sigma'])} m/VO unit (truth {m['scale_gt']:.5g})")
     print(f"  err_s       {m['err_s']:.4f}  (|s_gt - s| / s_gt)")
-    print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {r['gravity_sigma_deg']:.3f} deg)")
+    print(f"  err_G       {m['err_G_deg']:.3f} deg  (reported sigma {format_sigma(r['gravity_sigma_deg'])} deg)")
     print(f"  APE base    {m['ape_base_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
     print(f"  APE camera  {m['ape_camera_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
     for w in r["warnings"] + report.warnings:
@@ -49,4 +53,4 @@ def run(args: argparse.Namespace) -> int:
     print("  time        " + ", ".join(f"{k} {v:.1f} s" for k, v in report.timings.items()))
     print(f"  outputs     {report.paths['result']}, plots {report.paths.get('trajectories.png', '-')}, "
           f"{report.paths.get('residuals.png', '-')}")
-    return 0
+    return EXIT_UNRELIABLE if args.strict and not r.get("reliable", True) else EXIT_OK

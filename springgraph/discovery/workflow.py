@@ -30,6 +30,7 @@ from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, 
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
 from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
+from springgraph.errors import ConfigError
 from springgraph.rig import Rig
 
 
@@ -58,8 +59,8 @@ class WorkflowConfig:
         for e in self.library:
             try:
                 spec(e)
-            except KeyError as exc:
-                raise ValueError(f"library: {exc.args[0]}") from None
+            except ConfigError as exc:
+                raise ConfigError(f"library: {exc}") from None
 
 
 @dataclass
