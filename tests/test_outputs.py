@@ -21,6 +21,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import springgraph.outputs as outputs
+import springgraph.pipeline  # noqa: F401  imported now, so it binds the real SpringProblem (the CLI imports it lazily)
 from springgraph.atomic import atomic_output_dir, atomic_output_file
 from springgraph.cli.main import main
 from springgraph.errors import OutputPathError, SpringgraphError, VOError

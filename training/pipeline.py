@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -14,6 +13,7 @@ import torch
 
 from springgraph.atomic import atomic_output_file
 from springgraph.errors import OutputPathError
+from springgraph.jsonable import write_json
 from springgraph.outputs import check_output_file
 from springgraph.training.config import SplitMode, TrainConfig
 from springgraph.training.dataset import build_dataset, rig_fingerprint_of
@@ -176,7 +176,7 @@ def write_metrics(metrics: dict, path: str | os.PathLike) -> None:
 
 
 def _write_metrics_text(metrics: dict, path: str | os.PathLike) -> None:
-    Path(path).write_text(json.dumps(metrics, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    write_json(path, metrics, default=_json_default)
 
 
 def _json_default(x):

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 
 from springgraph.atomic import atomic_output_file
 from springgraph.cli.options import add_overwrite_argument
 from springgraph.errors import OutputPathError
 from springgraph.evaluate import evaluate_files
+from springgraph.jsonable import dumps_json
 from springgraph.outputs import check_output_file
 from springgraph.plots import render_pngs_or_warn, trajectory_figure
 
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     )
     # Prepare everything before writing, so a failure leaves no output behind; a failed plot is
     # reported and leaves the JSON result in place.
-    json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.save_json else None
+    json_text = dumps_json(result.to_dict()) if args.save_json else None
     png, warnings = None, []
     if args.plot:
         pngs, warnings = render_pngs_or_warn({args.plot: lambda: trajectory_figure(

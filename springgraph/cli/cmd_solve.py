@@ -7,12 +7,18 @@ the output-path check, so a bad ``--out`` fails in 0.2 s, not after 3 s.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from springgraph.cli.options import add_overwrite_argument
 from springgraph.outputs import check_output_dir
+from springgraph.progress import Progress
+
+from springgraph.cli.exit_codes import EXIT_OK, EXIT_UNRELIABLE
+from springgraph.ranges import Range, check_range
 
 if TYPE_CHECKING:  # type hints only: the model stack (torch, GTSAM) is imported after the output check
+    from springgraph.estimator import SolveConfig
     from springgraph.models import SpringModel
 
 
@@ -31,30 +37,74 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="SOLVE.yaml", help="estimator settings (default: built-in, see configs/solve.yaml)")
     parser.add_argument("--gt", metavar="DIR", help="ground-truth folder with base.tum and camera.tum (simulator/mocap): write metrics")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--max-vo-gap", type=float, default=None, metavar="S",
+                        help="split the VO at steps between stamps longer than S seconds and solve the longest "
+                             "segment (default: config max_vo_gap, else max(0.25 s, 5 frame intervals))")
+    parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
+    parser.add_argument("--strict", action="store_true",
+                        help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false "
+                             "(the outputs are still written)")
     add_overwrite_argument(parser)
 
 
-def load_spring_model(model_path: str | None, exact_rig: str | None) -> SpringModel:
-    """The spring model named on the command line (DFN file or the exact model of a rig YAML)."""
+def solve_config(args: argparse.Namespace) -> SolveConfig:
+    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap`` on top."""
+    from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
+
+    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
+    if args.max_vo_gap is not None:
+        cfg = SolveConfig.from_dict({**cfg.to_dict(), "max_vo_gap": args.max_vo_gap}, "--max-vo-gap")
+    return cfg
+
+
+def load_spring_model(model_path: str | None, exact_rig: str | None, data_rig_fingerprint: str | None = None) -> SpringModel:
+    """The spring model named on the command line (DFN file or the exact model of a rig YAML).
+
+    ``data_rig_fingerprint``: the rig the data carry (a simulated ``truth.json``); a DFN trained for
+    another rig is refused (:class:`~springgraph.errors.ModelFileError`).
+    """
     from springgraph.models.exact import ExactSpringModel  # lazy import: after the output check (module docstring)
     from springgraph.rig import load_rig  # lazy import: after the output check (module docstring)
     from springgraph.training import load_model  # lazy import: after the output check (module docstring)
 
     if exact_rig:
         return ExactSpringModel(load_rig(exact_rig), damping=True)  # damped rigs: N(D, xi_D)
-    return load_model(model_path)
+    return load_model(model_path, expected_rig_fingerprint=data_rig_fingerprint, require_fingerprint=False)
+
+
+def data_rig_fingerprint(args: argparse.Namespace) -> str | None:
+    """The rig fingerprint the inputs carry: ``--gt DIR/truth.json``, else the ``truth.json`` beside ``--video``
+    (``springgraph simulate --video`` writes both into one folder); None for real data."""
+    from springgraph.recording import folder_rig_fingerprint  # lazy import: after the output check (module docstring)
+
+    if args.gt:
+        fp = folder_rig_fingerprint(args.gt)
+        if fp is not None:
+            return fp
+    if args.video:
+        return folder_rig_fingerprint(Path(args.video).parent)
+    return None
+
+
+def exit_status(reliable: bool, strict: bool) -> int:
+    """:data:`EXIT_UNRELIABLE` for an unreliable result under ``--strict``, else :data:`EXIT_OK`."""
+    return EXIT_UNRELIABLE if strict and not reliable else EXIT_OK
 
 
 def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
-    from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
         ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs)
+    from springgraph.vo import check_vo_inputs  # lazy import: after the output check (module docstring)
 
-    model = load_spring_model(args.model, args.exact_rig)
-    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
+    cfg = solve_config(args)
+    check_range(args.stride, Range(1, 1e6), "--stride")
+    check_vo_inputs(args.video, args.intrinsics)  # an unreadable video fails here, before the model loads
+    progress = Progress.off() if args.quiet else Progress()
+    model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
-                         cache_dir=args.vo_cache)
+                         cache_dir=args.vo_cache, progress=progress)
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
@@ -67,7 +117,7 @@ def run_video(args: argparse.Namespace) -> int:
     print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
     for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings]:
         print(line)
-    return 0
+    return exit_status(solved.result.reliable, args.strict)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,27 +126,20 @@ def run(args: argparse.Namespace) -> int:
                                                        args.exact_rig, args.config, args.gt, args.vo_cache])
     if args.video:
         return run_video(args)
-    from tqdm import tqdm  # lazy import: after the output check (module docstring)
-
-    from springgraph.estimator import SolveConfig, SpringProblem  # lazy import: after the output check (module docstring)
+    from springgraph.estimator import SpringProblem  # lazy import: after the output check (module docstring)
+    from springgraph.estimator.segments import select_vo_segment  # lazy import: after the output check (module docstring)
     from springgraph.formats import read_trajectory  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
         ground_truth_metrics_from_dir, summary_lines, write_solve_outputs)
 
+    cfg = solve_config(args)
     vo = read_trajectory(args.trajectory)
-    model = load_spring_model(args.model, args.exact_rig)
-    cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
-    bar = tqdm(total=4, desc="solve", unit="step")
-
-    def progress(msg: str) -> None:
-        bar.set_postfix_str(msg)
-        bar.update(1)
-
+    select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)  # VO gaps: refused before the model loads
+    model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
+    progress = Progress.off() if args.quiet else Progress()
     result = SpringProblem(vo, model, cfg, progress=progress).solve()
-    bar.update(bar.total - bar.n)
-    bar.close()
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
     written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite)
     for line in summary_lines(result, metrics) + [f"warning: {w}" for w in written.warnings]:
         print(line)
-    return 0
+    return exit_status(result.reliable, args.strict)

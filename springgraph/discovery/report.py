@@ -12,7 +12,6 @@ Figures (matplotlib object API, Agg):
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
@@ -24,7 +23,7 @@ from springgraph.config import config_to_mapping
 from springgraph.discovery import diagnostics, stats
 from springgraph.discovery.greybox import forward_simulate
 from springgraph.discovery.workflow import DiscoveryResult
-from springgraph.jsonable import to_jsonable
+from springgraph.jsonable import to_jsonable, write_json
 from springgraph.lie import inv_T, so3_log
 from springgraph.plots import render_pngs_or_warn
 
@@ -53,7 +52,7 @@ def report_dict(result: DiscoveryResult) -> dict:
         "gates": config_to_mapping(result.config.gates),
         "kinematics": config_to_mapping(result.config.kinematics),
     })
-    return to_jsonable(d, nonfinite_as_null=True)
+    return to_jsonable(d)  # NaN stays a float here; write_json writes it as null with a reason
 
 
 def _fmt(v) -> str:
@@ -214,5 +213,5 @@ def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: boo
         if warnings:
             md += "\n## Warnings\n\n" + "".join(f"- {w}\n" for w in warnings)
         (stage / "report.md").write_text(md, encoding="utf-8")
-        (stage / "report.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+        write_json(stage / "report.json", d)
     return d

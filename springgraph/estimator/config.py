@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from springgraph.config import config_from_mapping, config_to_mapping, read_yaml_mapping
-from springgraph.errors import ConfigError
-from springgraph.jsonable import to_jsonable
+from springgraph.errors import ConfigError, fmt_num
+from springgraph.jsonable import NULL_REASON_SUFFIX, to_jsonable
 from springgraph.observability import GRAVITY_SIGMA_WARN_DEG, SCALE_REL_SIGMA_WARN
+from springgraph.ranges import Range, check_range
 from springgraph.trajectory import Trajectory
 
 __all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SolveConfig", "SolveResult"]
@@ -52,6 +53,36 @@ def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
         return cls(value)
     except ValueError:
         raise ConfigError(f"{name} must be one of {[m.value for m in cls]}, got {value!r}") from None
+
+
+_POS = Range(0.0, None, lo_open=True)
+#: allowed ranges of the numeric :class:`SolveConfig` options (``None`` stays allowed where the option takes it)
+SOLVE_RANGES: dict[str, Range] = {
+    "order": Range(3, 10), "camera_order": Range(3, 10),
+    "base_knot_spacing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "base_knot_factor": Range(0.0, 10.0, lo_open=True), "base_knot_factor_noisy": Range(0.0, 10.0, lo_open=True),
+    "knot_systematic_ratio": Range(1.0, 10.0, lo_open=True),
+    "gravity_profile_iterations": Range(1, 1e5),
+    "consistency_alpha": Range(0.0, 1.0, lo_open=True, hi_open=True), "consistency_knot_z": _POS,
+    "camera_knot_spacing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "camera_smoothing": Range(0.0, None), "camera_smoothing_factor": _POS,
+    "huber_k": _POS, "physics_huber_k": _POS,
+    "vo_sigma_rot": Range(0.0, None, lo_open=True, unit="rad"), "vo_sigma_trans": _POS,
+    "physics_sigma_lin": Range(0.0, None, lo_open=True, unit="m/s^2"),
+    "physics_sigma_ang": Range(0.0, None, lo_open=True, unit="rad/s^2"),
+    "deflection_sigma_rot": Range(0.0, None, lo_open=True, unit="rad"),
+    "deflection_sigma_trans": Range(0.0, None, lo_open=True, unit="m"),
+    "jerk_psd_trans": _POS, "jerk_psd_rot": _POS, "reweight_rounds": Range(1, 100),
+    "init_base_smoothing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "scale_prior": _POS, "scale_prior_sigma_rel": _POS, "yaw_sigma": Range(0.0, None, lo_open=True, unit="rad"),
+    "scale_min": _POS, "scale_max": _POS,
+    "scale_grid": Range(1, 1e4), "n_starts": Range(1, 100), "start_iterations": Range(0, 1e5),
+    "gravity_candidates": Range(1, 1e5), "init_rate_hz": Range(0.0, 1e4, lo_open=True, unit="Hz"),
+    "max_iterations": Range(1, 1e6), "edge_trim": Range(0.0, 100.0, unit="s"),
+    "physics_sample_rate": Range(0.0, 1e4, unit="Hz"),  # 0 / None: samples at the VO stamps
+    "max_vo_gap": Range(0.0, None, lo_open=True, unit="s"), "min_vo_segment": Range(0.0, None, unit="s"),
+    "scale_rel_warn": _POS, "gravity_warn_deg": Range(0.0, None, lo_open=True, unit="deg"),
+}
 
 
 @dataclass
@@ -112,6 +143,8 @@ class SolveConfig:
     factor_grouping: FactorGrouping = FactorGrouping.SAMPLE
     edge_trim: float = 0.1  # s dropped at both ends (spline end effects)
     physics_sample_rate: float | None = None  # Hz; physics samples on a uniform grid (collocation); None: at the VO stamps
+    max_vo_gap: float | None = None  # s; a longer step between VO stamps splits the VO (None: max(0.25 s, 5 frame intervals))
+    min_vo_segment: float = 2.0  # s; with gaps, shorter segments are dropped (estimator/segments.py)
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 
@@ -124,11 +157,21 @@ class SolveConfig:
         for name, v in (("jerk_psd_trans", self.jerk_psd_trans), ("jerk_psd_rot", self.jerk_psd_rot)):
             if isinstance(v, str) and v != "auto":
                 raise ConfigError(f"{name} must be a number, 'auto' or null, got {v!r}")
-            if not isinstance(v, str) and v is not None and not v > 0:
-                raise ConfigError(f"{name} must be > 0 (m^2/s^5, rad^2/s^5), 'auto' or null, got {v!r}")
         self.jerk_psd_floor = tuple(float(x) for x in self.jerk_psd_floor)
+        if len(self.jerk_psd_floor) != 2 or not all(x > 0 for x in self.jerk_psd_floor):
+            raise ConfigError(f"jerk_psd_floor must be two numbers > 0 (m^2/s^5, rad^2/s^5), got {self.jerk_psd_floor}")
         if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":
             raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {self.camera_smoothing!r}")
+        if self.max_vo_gap is not None and not (isinstance(self.max_vo_gap, (int, float)) and self.max_vo_gap > 0):
+            raise ConfigError(f"max_vo_gap must be a positive number of seconds or null, got {self.max_vo_gap!r}")
+        if not (isinstance(self.min_vo_segment, (int, float)) and self.min_vo_segment >= 0):
+            raise ConfigError(f"min_vo_segment must be a number of seconds >= 0, got {self.min_vo_segment!r}")
+        options = vars(self)
+        for name, allowed in SOLVE_RANGES.items():  # numeric options: in range (None stays allowed where typed so)
+            if options[name] is not None and not isinstance(options[name], str):
+                check_range(options[name], allowed, name)
+        if self.scale_max <= self.scale_min:
+            raise ConfigError(f"scale_max = {fmt_num(self.scale_max)} must be above scale_min = {fmt_num(self.scale_min)}")
 
     @classmethod
     def from_dict(cls, d: dict | None, where: str = "solve config") -> "SolveConfig":
@@ -172,17 +215,27 @@ class SolveResult:
     physics_residuals: np.ndarray | None = None  # (N, 6) [m/s^2, rad/s^2]
     vo_residuals: np.ndarray | None = None  # (M, 6) [rad, VO units] at the VO timestamps
     reliable: bool = True  # False when a consistency check failed (reasons first in warnings)
+    segments: list = field(default_factory=list)  # VO segments at gaps (estimator/segments.py), plain dicts
 
     def to_dict(self) -> dict:
-        """JSON-ready summary with stable field names (no trajectories or residual arrays)."""
-        return dict(
+        """JSON-ready summary with stable field names (no trajectories or residual arrays).
+
+        Non-finite values stay floats here; the strict writer (:func:`springgraph.jsonable.write_json`)
+        writes them as ``null``, with the ``"<field>_null_reason"`` siblings set here for the sigmas.
+        """
+        d = dict(
             scale=float(self.scale), scale_sigma=float(self.scale_sigma),
             R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist(),
             gravity_sigma_deg=float(self.gravity_sigma_deg), cost=float(self.cost),
             iterations=int(self.iterations), converged=bool(self.converged), reliable=bool(self.reliable),
-            warnings=list(self.warnings),
+            warnings=list(self.warnings), segments=[dict(s) for s in self.segments],
             knot_spacing=float(self.knot_spacing), camera_knot_spacing=float(self.camera_knot_spacing),
             formulation=str(self.formulation), sigma_inflation=float(self.sigma_inflation),
             physics_sigmas=[float(x) for x in self.physics_sigmas], vo_sigmas=[float(x) for x in self.vo_sigmas],
             timings={k: float(v) for k, v in self.timings.items()}, info=to_jsonable(self.info),
         )
+        for name in ("scale_sigma", "gravity_sigma_deg"):
+            if not np.isfinite(d[name]):
+                d[name + NULL_REASON_SUFFIX] = ("could not be computed: the information matrix is singular "
+                                                "(the recording does not determine it; see warnings)")
+        return d
