@@ -14,6 +14,9 @@
   ``d_j = Log(R_j^T R_{j+1})``. With jerk PSD ``q`` (m^2/s^5 for translation,
   rad^2/s^5 for rotation) a third difference of a thrice-integrated white
   noise has variance ``11/20 q h^5`` (quadratic B-spline kernel), the sigma used.
+- Camera-control smoothness (collocation): the same third differences on the camera
+  controls ``C(j..j+3)`` themselves (VO frame, VO units), a weak prior that only settles
+  the directions neither the VO nor the physics determine (the controls near the ends).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from springgraph import lie_torch as LT
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.factors.physics import compose_controls
 
-__all__ = ["yaw_prior", "scale_prior", "jerk_prior_batch", "jerk_sigma"]
+__all__ = ["yaw_prior", "scale_prior", "jerk_prior_batch", "control_jerk_batch", "jerk_sigma"]
 
 
 def yaw_prior(rot_key: int, R0: np.ndarray, sigma_yaw: float = 1e-3) -> tuple[TorchFactorBatch, gtsam.CustomFactor]:
@@ -62,12 +65,25 @@ def jerk_prior_batch(base_keys: np.ndarray, anchors: np.ndarray, scale_key: int,
     anc = np.stack([np.asarray(anchors)[j: j + 4] for j in range(n)])
 
     def fn(X, d):
-        T = compose_controls(torch.stack(X[:4], -3), d["anc"], X[4], X[5])
-        R, p = T[..., :3, :3], T[..., :3, 3]
-        dR = LT.so3_log(R[:, :-1].transpose(-1, -2) @ R[:, 1:])  # (N, 3, 3)
-        r_rot = dR[:, 2] - 2 * dR[:, 1] + dR[:, 0]
-        r_pos = p[:, 3] - 3 * p[:, 2] + 3 * p[:, 1] - p[:, 0]
-        return torch.cat([r_rot, r_pos], -1)
+        return _third_differences(compose_controls(torch.stack(X[:4], -3), d["anc"], X[4], X[5]))
 
     return TorchFactorBatch(fn, [VarKind.POSE3] * 4 + [VarKind.VECTOR, VarKind.ROT3], keys, dict(anc=anc), 6,
                             group="sample")
+
+
+def _third_differences(T: torch.Tensor) -> torch.Tensor:
+    """``[d_{j+2} - 2 d_{j+1} + d_j; p_{j+3} - 3 p_{j+2} + 3 p_{j+1} - p_j]`` (N, 6) of control quadruples T (N, 4, 4, 4)."""
+    R, p = T[..., :3, :3], T[..., :3, 3]
+    dR = LT.so3_log(R[:, :-1].transpose(-1, -2) @ R[:, 1:])  # (N, 3, 3)
+    return torch.cat([dR[:, 2] - 2 * dR[:, 1] + dR[:, 0], p[:, 3] - 3 * p[:, 2] + 3 * p[:, 1] - p[:, 0]], -1)
+
+
+def control_jerk_batch(keys: np.ndarray) -> TorchFactorBatch:
+    """Third differences (module docstring) of consecutive Pose3 controls ``keys`` as they are (no anchors), 6 per quadruple."""
+    n = len(keys) - 3
+    qk = np.stack([np.asarray(keys)[j: j + 4] for j in range(n)])
+
+    def fn(X, d):
+        return _third_differences(torch.stack(X[:4], -3))
+
+    return TorchFactorBatch(fn, [VarKind.POSE3] * 4, qk, {}, 6, group="sample")

@@ -11,7 +11,7 @@ from torch import nn
 from springgraph.factors import B, C, G, S
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.factors.physics import physics_batch_joint, physics_batch_two_stage
-from springgraph.factors.priors import jerk_prior_batch, scale_prior, yaw_prior
+from springgraph.factors.priors import control_jerk_batch, jerk_prior_batch, scale_prior, yaw_prior
 from springgraph.factors.vo import vo_batch, vo_noise_model
 from springgraph.lie import make_T, se3_exp, so3_exp
 from springgraph.spline import SplitPoseSpline
@@ -173,6 +173,9 @@ def test_priors_jacobians(setup):
     jb = jerk_prior_batch(np.array([B(k) for k in range(Kb)]), np.stack([random_pose(rng, 0.3) for _ in range(Kb)]),
                           S(0), G(0))
     for f in jb.factors(lambda n: gtsam.noiseModel.Isotropic.Sigma(6, 0.01)):
+        check_jacobians(f, values)
+    cb = control_jerk_batch(np.array([C(k) for k in range(Kc)]))  # collocation's camera-control smoothness
+    for f in cb.factors(lambda n: gtsam.noiseModel.Isotropic.Sigma(6, 0.01)):
         check_jacobians(f, values)
 
 

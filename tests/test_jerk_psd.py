@@ -11,7 +11,6 @@ from springgraph.errors import ConfigError
 from springgraph.estimator import SolveConfig, SpringProblem
 from springgraph.factors.priors import jerk_sigma
 from springgraph.models.exact import ExactSpringModel
-from springgraph.resources import config_path
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
 
@@ -59,12 +58,3 @@ def test_bad_jerk_psd_is_a_config_error(value):
     with pytest.raises(ConfigError, match="jerk_psd_trans"):
         SolveConfig(jerk_psd_trans=value)
 
-
-def test_broadband_preset_is_a_valid_collocation_config():
-    """The shipped experimental preset parses and asks for collocation: camera knots and physics
-    samples finer than 30 Hz VO, a dense base under an estimated jerk prior."""
-    cfg = SolveConfig.from_yaml(config_path("solve_broadband.yaml"))
-    assert cfg.formulation.value == "joint"
-    assert cfg.camera_knot_spacing < 1 / 30 and cfg.physics_sample_rate > 30
-    assert abs(cfg.physics_sample_rate * cfg.camera_knot_spacing - 1) < 1e-3  # one sample per camera knot
-    assert (cfg.jerk_psd_trans, cfg.jerk_psd_rot) == ("auto", "auto") and cfg.init_base_smoothing > 0

@@ -73,7 +73,7 @@ SOLVE_RANGES: dict[str, Range] = {
     "deflection_sigma_rot": Range(0.0, None, lo_open=True, unit="rad"),
     "deflection_sigma_trans": Range(0.0, None, lo_open=True, unit="m"),
     "jerk_psd_trans": _POS, "jerk_psd_rot": _POS, "reweight_rounds": Range(1, 100),
-    "init_base_smoothing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "init_base_smoothing": Range(0.0, 10.0, lo_open=True, unit="s"), "camera_prior_factor": _POS,
     "scale_prior": _POS, "scale_prior_sigma_rel": _POS, "yaw_sigma": Range(0.0, None, lo_open=True, unit="rad"),
     "scale_min": _POS, "scale_max": _POS,
     "scale_grid": Range(1, 1e4), "n_starts": Range(1, 100), "start_iterations": Range(0, 1e5),
@@ -126,7 +126,7 @@ class SolveConfig:
     correlation_inflation: bool = True  # inflate marginals by the residual autocorrelation time
     jerk_psd_trans: float | str | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off; "auto": estimated per solve)
     jerk_psd_rot: float | str | None = None  # rad^2/s^5 (as jerk_psd_trans)
-    jerk_psd_floor: tuple[float, float] = (1e-4, 1e-6)  # (m^2/s^5, rad^2/s^5): "auto" never estimates below these
+    jerk_psd_floor: tuple[float, float] = (1e-2, 1e-2)  # (m^2/s^5, rad^2/s^5): "auto" never below (stiffer breaks the marginals)
     scale_prior: float | None = None  # m per VO unit (None: off)
     scale_prior_sigma_rel: float = 0.01
     yaw_sigma: float = 1e-3  # rad, gauge prior on R_w_vo's yaw
@@ -137,6 +137,7 @@ class SolveConfig:
     start_iterations: int = 6
     gravity_candidates: int = 24  # directions on the sphere for the gravity search
     init_rate_hz: float = 10.0  # sample rate of the initialisation scores
+    camera_prior_factor: float = 10.0  # collocation: camera-control smoothness sigma / stage-one RMS third difference
     init_base_smoothing: float | None = None  # s; LM starts' base = implied base low-passed by a spline at these knots
     max_iterations: int = 100
     backend: Backend = Backend.PYTHON

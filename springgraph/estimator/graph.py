@@ -1,7 +1,7 @@
 """What goes into the estimator's factor graph (:class:`GraphSpec`) and the one function that builds it.
 
 Order of the factors: physics (one per sample or per run), VO (joint formulation only), base
-jerk prior, yaw gauge prior on ``R_w_vo``, known-scale prior, extra (user) factors. Keys:
+jerk prior, camera-control smoothness (collocation only), yaw gauge prior on ``R_w_vo``, known-scale prior, extra (user) factors. Keys:
 :mod:`springgraph.factors`.
 """
 
@@ -44,6 +44,8 @@ class GraphSpec:
     base_dt: float
     yaw_R0: np.ndarray
     jerk_psds: tuple[float | None, float | None] = (None, None)  # (m^2/s^5, rad^2/s^5); None: that channel free
+    camera_jerk: TorchFactorBatch | None = None  # collocation: weak smoothness of the camera controls
+    camera_jerk_sigmas: tuple[float, float] = (1.0, 1.0)  # (rad, VO units) per third difference
     extra_factors: tuple[gtsam.NonlinearFactor, ...] = ()
 
 
@@ -74,6 +76,10 @@ def build_graph(spec: GraphSpec) -> gtsam.NonlinearFactorGraph:
         s_rot = jerk_sigma(q_rot, h) if q_rot else 1e3
         s_tr = jerk_sigma(q_tr, h) if q_tr else 1e3
         for f in spec.jerk.factors(lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.array([s_rot] * 3 + [s_tr] * 3))):
+            g.add(f)
+    if spec.camera_jerk is not None:
+        sr, st = spec.camera_jerk_sigmas
+        for f in spec.camera_jerk.factors(lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.array([sr] * 3 + [st] * 3))):
             g.add(f)
     _, f_yaw = yaw_prior(G(0), spec.yaw_R0, cfg.yaw_sigma)
     g.add(f_yaw)

@@ -35,9 +35,9 @@ from springgraph.factors.physics import (
     physics_batch_two_stage,
     relative_controls_np,
 )
-from springgraph.factors.priors import jerk_prior_batch
+from springgraph.factors.priors import control_jerk_batch, jerk_prior_batch
 from springgraph.factors.vo import vo_batch
-from springgraph.lie import inv_T
+from springgraph.lie import inv_T, so3_log
 from springgraph.lm import LMParams, LMReport, levenberg_marquardt
 from springgraph.progress import Progress, as_progress
 from springgraph.spline import SplitPoseSpline
@@ -121,7 +121,8 @@ class SpringProblem:
         self.noise_factor = 1.0
         self.user_values = gtsam.Values()
         physics, vo_b, jerk = self._batches(None)
-        self.spec = GraphSpec(config=cfg, physics=physics, vo=vo_b, jerk=jerk,
+        cam_jerk, cam_jerk_sigmas = self._camera_smoothness()
+        self.spec = GraphSpec(camera_jerk=cam_jerk, camera_jerk_sigmas=cam_jerk_sigmas, config=cfg, physics=physics, vo=vo_b, jerk=jerk,
                               physics_sigmas=(cfg.physics_sigma_lin, cfg.physics_sigma_ang), whitening=None,
                               vo_sigmas=self.vo_sigmas, base_dt=self.knots.dt, yaw_R0=np.eye(3),
                               jerk_psds=tuple(None if isinstance(q, str) else q
@@ -176,6 +177,21 @@ class SpringProblem:
         if cfg.jerk_psd_trans or cfg.jerk_psd_rot:
             jerk = jerk_prior_batch(self.base_keys, self.anchors, S(0), G(0))
         return physics, vo_b, jerk
+
+    def _camera_smoothness(self) -> tuple[TorchFactorBatch | None, tuple[float, float]]:
+        """Collocation (joint, camera knots finer than the VO frames): a weak third-difference prior on
+        the camera controls, sigma ``camera_prior_factor`` x the stage-one spline's RMS third
+        differences per channel (rad, VO units); it settles only what neither VO nor physics determine."""
+        cfg = self.config
+        cs = self.camera_spline
+        if cfg.formulation is not Formulation.JOINT or cs.dt > 0.75 * float(np.median(np.diff(self.vo.t))):
+            return None, (1.0, 1.0)
+        R, p = cs.R_ctrl, cs.p_ctrl
+        dR = so3_log(np.swapaxes(R[:-1], -1, -2) @ R[1:])
+        d_rot = np.diff(dR, 2, axis=0)
+        d_pos = np.diff(p, 3, axis=0)
+        rms = [max(float(np.sqrt(np.mean(d ** 2))), 1e-12) for d in (d_rot, d_pos)]
+        return control_jerk_batch(self.cam_keys), (cfg.camera_prior_factor * rms[0], cfg.camera_prior_factor * rms[1])
 
     def set_spec(self, spec: GraphSpec) -> None:
         """Make ``spec`` the problem's graph (the one place ``graph`` changes)."""
