@@ -123,6 +123,7 @@ class SolveConfig:
     deflection_sigma_trans: float = 2e-4  # m, Sigma_D translation part
     reweight: bool = True  # re-estimate physics sigmas (and "auto" jerk PSDs) from residuals and re-solve
     reweight_rounds: int = 2  # at most this many re-estimation rounds (each one LM solve)
+    physics_sigma_floor: tuple[float, float] | None = None  # (m/s^2, rad/s^2): re-estimation never below; None: no floor
     correlation_inflation: bool = True  # inflate marginals by the residual autocorrelation time
     jerk_psd_trans: float | str | None = None  # m^2/s^5; white-noise-on-jerk base prior (None: off; "auto": estimated per solve)
     jerk_psd_rot: float | str | None = None  # rad^2/s^5 (as jerk_psd_trans)
@@ -159,6 +160,11 @@ class SolveConfig:
             if isinstance(v, str) and v != "auto":
                 raise ConfigError(f"{name} must be a number, 'auto' or null, got {v!r}")
         self.jerk_psd_floor = tuple(float(x) for x in self.jerk_psd_floor)
+        if self.physics_sigma_floor is not None:
+            self.physics_sigma_floor = tuple(float(x) for x in self.physics_sigma_floor)
+            if len(self.physics_sigma_floor) != 2 or not all(x > 0 for x in self.physics_sigma_floor):
+                raise ConfigError(f"physics_sigma_floor must be two numbers > 0 (m/s^2, rad/s^2) or null, "
+                                  f"got {self.physics_sigma_floor}")
         if len(self.jerk_psd_floor) != 2 or not all(x > 0 for x in self.jerk_psd_floor):
             raise ConfigError(f"jerk_psd_floor must be two numbers > 0 (m^2/s^5, rad^2/s^5), got {self.jerk_psd_floor}")
         if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":

@@ -106,6 +106,8 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
             s_lin, s_ang = problem.physics_sigmas
             sl = s_lin * np.sqrt(np.mean((r[:, :3] / s_lin) ** 2))
             sa = s_ang * np.sqrt(np.mean((r[:, 3:] / s_ang) ** 2))
+            if cfg.physics_sigma_floor is not None:  # a variance component must not collapse to zero
+                sl, sa = max(sl, cfg.physics_sigma_floor[0]), max(sa, cfg.physics_sigma_floor[1])
             change = max(abs(np.log(sl / s_lin)), abs(np.log(sa / s_ang)))
             problem.set_physics_sigmas((float(sl), float(sa)))
             if auto_jerk:  # the prior's strength re-estimated with the noise (E7b); sigma ~ sqrt(q)
