@@ -178,18 +178,25 @@ def _reference_tum(data: bytes) -> np.ndarray | None:
     return a
 
 
+def _fuzzed(good: bytes, rng: np.random.Generator, tmp_path: Path, suffix: str, reader, label: str):
+    """``N_CASES`` seeded corruptions of ``good``, each written to a file and read by ``reader`` (own errors
+    only): yields ``(data, path, what, result or None)``; the time budget is checked after each case."""
+    t0 = time.perf_counter()
+    for case in range(N_CASES):
+        data, done = _corrupt(good, rng)
+        path = tmp_path / f"case{case:03d}{suffix}"
+        path.write_bytes(data)
+        what = f"{label}case {case} {done}"
+        yield data, path, what, _own_error_only(reader, path, what)
+        _check_budget(t0)
+
+
 def test_fuzz_tum(tmp_path):
     good, _ = _valid_tum()
     assert _reference_tum(good) is not None
     rng = np.random.default_rng(20240613)
-    t0 = time.perf_counter()
     parsed = failed = 0
-    for case in range(N_CASES):
-        data, done = _corrupt(good, rng)
-        path = tmp_path / f"case{case:03d}.tum"
-        path.write_bytes(data)
-        what = f"case {case} {done}"
-        got = _own_error_only(read_tum, path, what)
+    for data, path, what, got in _fuzzed(good, rng, tmp_path, ".tum", read_tum, ""):
         ref = _reference_tum(data)
         if ref is None:
             assert got is None, f"{what}: parsed a file the format rejects"
@@ -202,7 +209,6 @@ def test_fuzz_tum(tmp_path):
                                        err_msg=what)
             parsed += 1
         _own_error_only(read_trajectory, path, what + " (read_trajectory)")  # sniffing must not crash either
-        _check_budget(t0)
     assert parsed > 10 and failed > 100, (parsed, failed)  # the corruptions exercise both outcomes
 
 
@@ -264,14 +270,8 @@ def test_fuzz_intrinsics(tmp_path, name):
     good = (DATA / name).read_bytes()
     original = read_intrinsics(DATA / name)
     rng = np.random.default_rng(1000 + INTRINSICS_FILES.index(name))
-    t0 = time.perf_counter()
     parsed = failed = 0
-    for case in range(N_CASES):
-        data, done = _corrupt(good, rng)
-        path = tmp_path / f"case{case:03d}{Path(name).suffix}"
-        path.write_bytes(data)
-        what = f"{name} case {case} {done}"
-        got = _own_error_only(read_intrinsics, path, what)
+    for data, _, what, got in _fuzzed(good, rng, tmp_path, Path(name).suffix, read_intrinsics, f"{name} "):
         if got is None:
             failed += 1
         else:
@@ -287,7 +287,6 @@ def test_fuzz_intrinsics(tmp_path, name):
         if name.endswith(".txt") and got is None:
             ref = _reference_plain(data)
             assert ref is None or ref[0] <= 0 or ref[1] <= 0, f"{what}: rejected valid plain intrinsics {ref}"
-        _check_budget(t0)
     assert failed > 20 and parsed > 5, (parsed, failed)
 
 
