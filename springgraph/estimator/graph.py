@@ -1,8 +1,8 @@
 """What goes into the estimator's factor graph (:class:`GraphSpec`) and the one function that builds it.
 
 Order of the factors: physics (one per sample or per run), VO (joint formulation only), base
-jerk prior, camera-control smoothness (collocation only), yaw gauge prior on ``R_w_vo``, known-scale prior, extra (user) factors. Keys:
-:mod:`springgraph.factors`.
+jerk prior, camera-control smoothness (collocation only), yaw gauge prior on ``R_w_vo``,
+known-scale prior, extra (user) factors. Keys: :mod:`springgraph.factors`.
 """
 
 from __future__ import annotations

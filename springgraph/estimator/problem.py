@@ -37,7 +37,7 @@ from springgraph.factors.physics import (
 )
 from springgraph.factors.priors import control_jerk_batch, jerk_prior_batch
 from springgraph.factors.vo import vo_batch
-from springgraph.lie import inv_T, so3_log
+from springgraph.lie import inv_T
 from springgraph.lm import LMParams, LMReport, levenberg_marquardt
 from springgraph.progress import Progress, as_progress
 from springgraph.spline import SplitPoseSpline
@@ -122,11 +122,12 @@ class SpringProblem:
         self.user_values = gtsam.Values()
         physics, vo_b, jerk = self._batches(None)
         cam_jerk, cam_jerk_sigmas = self._camera_smoothness()
-        self.spec = GraphSpec(camera_jerk=cam_jerk, camera_jerk_sigmas=cam_jerk_sigmas, config=cfg, physics=physics, vo=vo_b, jerk=jerk,
+        self.spec = GraphSpec(config=cfg, physics=physics, vo=vo_b, jerk=jerk,
                               physics_sigmas=(cfg.physics_sigma_lin, cfg.physics_sigma_ang), whitening=None,
                               vo_sigmas=self.vo_sigmas, base_dt=self.knots.dt, yaw_R0=np.eye(3),
                               jerk_psds=tuple(None if isinstance(q, str) else q
-                                              for q in (cfg.jerk_psd_trans, cfg.jerk_psd_rot)))
+                                              for q in (cfg.jerk_psd_trans, cfg.jerk_psd_rot)),
+                              camera_jerk=cam_jerk, camera_jerk_sigmas=cam_jerk_sigmas)
         self.graph = build_graph(self.spec)
 
     # ------------------------------------------------------------------ layout
@@ -186,12 +187,10 @@ class SpringProblem:
         cs = self.camera_spline
         if cfg.formulation is not Formulation.JOINT or cs.dt > 0.75 * float(np.median(np.diff(self.vo.t))):
             return None, (1.0, 1.0)
-        R, p = cs.R_ctrl, cs.p_ctrl
-        dR = so3_log(np.swapaxes(R[:-1], -1, -2) @ R[1:])
-        d_rot = np.diff(dR, 2, axis=0)
-        d_pos = np.diff(p, 3, axis=0)
-        rms = [max(float(np.sqrt(np.mean(d ** 2))), 1e-12) for d in (d_rot, d_pos)]
-        return control_jerk_batch(self.cam_keys), (cfg.camera_prior_factor * rms[0], cfg.camera_prior_factor * rms[1])
+        batch = control_jerk_batch(self.cam_keys)
+        r, _ = batch.evaluate(spline_values(cs, C), jacobians=False)  # third differences of the stage-one controls
+        rms = [max(float(np.sqrt(np.mean(r[:, c] ** 2))), 1e-12) for c in (slice(0, 3), slice(3, 6))]
+        return batch, (cfg.camera_prior_factor * rms[0], cfg.camera_prior_factor * rms[1])
 
     def set_spec(self, spec: GraphSpec) -> None:
         """Make ``spec`` the problem's graph (the one place ``graph`` changes)."""
