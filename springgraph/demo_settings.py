@@ -5,6 +5,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from springgraph.ranges import Range, check_range
+
+#: clip lengths the demo accepts: at least a solvable VO segment (min_vo_segment 2 s), at most what VO on two
+#: CPU cores finishes in about an hour (COLMAP 1-2 frames/s at 30 fps)
+DEMO_SECONDS = Range(2.0, 120.0, unit="s")
+
 
 @dataclass
 class DemoSettings:
@@ -19,3 +25,7 @@ class DemoSettings:
     focal_px: float = 250.0
     fps: float = 30.0  # the bench's VO rate; at 20 fps the rig's ~9 Hz lateral-tilt modes sit at Nyquist
     vo_method: str = "colmap"
+
+    def __post_init__(self) -> None:
+        """Refuse a clip length outside :data:`DEMO_SECONDS` before anything is simulated (ConfigError)."""
+        self.seconds = check_range(self.seconds, DEMO_SECONDS, "demo --seconds")

@@ -37,7 +37,11 @@ GRAVITY_SIGMA_WARN_DEG = 2.0
 def scale_gravity_sigmas(
     graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, scale_key: int, rot_key: int
 ) -> dict:
-    """Marginal sigmas of scale and gravity from ``gtsam.Marginals``; NaN where the system is singular."""
+    """Marginal sigmas of scale and gravity from ``gtsam.Marginals``; NaN where the system is singular.
+
+    Also the covariances in the VO frame: ``gravity_cov_vo`` (3, 3) of ``g_vo`` and ``scale_gravity_cov_vo`` (3,),
+    ``Cov(log s, g_vo)`` (module docstring: ``d g_vo = [g]x dtheta``), which pooling segments needs
+    (:mod:`springgraph.estimator.pooling`)."""
     s = float(np.exp(values.atVector(scale_key)[0]))
     R = values.atRot3(rot_key).matrix()
     g_vo = R.T @ np.array([0.0, 0.0, -1.0])
@@ -45,9 +49,11 @@ def scale_gravity_sigmas(
         marg = gtsam.Marginals(graph, values)
         P_ss = float(marg.marginalCovariance(scale_key)[0, 0])
         P_gg = marg.marginalCovariance(rot_key)
+        joint = marg.jointMarginalCovariance(gtsam.KeyVector([scale_key, rot_key]))
+        P_sg = np.asarray(joint.at(scale_key, rot_key), float).reshape(1, 3)
     except RuntimeError:
         return dict(scale_sigma=float("nan"), log_scale_sigma=float("nan"), gravity_sigma_deg=float("nan"),
-                    gravity_cov_vo=np.full((3, 3), np.nan))
+                    gravity_cov_vo=np.full((3, 3), np.nan), scale_gravity_cov_vo=np.full(3, np.nan))
     H = hat(g_vo)
     P_g = H @ P_gg @ H.T
     lam_max = float(np.max(np.linalg.eigvalsh(0.5 * (P_g + P_g.T))))
@@ -56,6 +62,7 @@ def scale_gravity_sigmas(
         log_scale_sigma=float(np.sqrt(max(P_ss, 0.0))),
         gravity_sigma_deg=float(np.degrees(np.sqrt(max(lam_max, 0.0)))),
         gravity_cov_vo=P_g,
+        scale_gravity_cov_vo=(P_sg @ H.T).ravel(),
     )
 
 

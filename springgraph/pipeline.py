@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from springgraph.atomic import atomic_output_dir
 from springgraph.bench_sim import ground_truth_metrics
 from springgraph.errors import VOError
-from springgraph.estimator import SolveConfig, SolveResult, SpringProblem
+from springgraph.estimator import SolveConfig, SolveResult, solve
 from springgraph.estimator.consistency import UNRELIABLE_PREFIX
 from springgraph.formats import CameraIntrinsics, read_trajectory, write_tum
 from springgraph.jsonable import write_json
@@ -58,8 +58,9 @@ def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | st
     vo = run_vo(video_path, intrinsics, method=vo_method, stride=stride, resize=resize, cache_dir=cache_dir,
                 progress=progress, min_registered_fraction=min_registered_fraction)
     # run_vo already refused a main model below min_registered_fraction; other models (segments) are
-    # reported in the outputs, the estimator uses the main one.
-    result = SpringProblem(vo.trajectory, model, config, progress=progress).solve()
+    # reported in the outputs (separate maps share no frame or scale), the estimator uses the main one; gaps in
+    # the main model's stamps are segments of one map, pooled (estimator/segment_solve.py).
+    result = solve(vo.trajectory, model, config, progress=progress)
     return VideoSolve(vo=vo, result=result)
 
 

@@ -12,6 +12,9 @@ from __future__ import annotations
 import errno
 import json
 import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -21,7 +24,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import springgraph.outputs as outputs
-import springgraph.pipeline  # noqa: F401  imported now, so it binds the real SpringProblem (the CLI imports it lazily)
+import springgraph.pipeline  # noqa: F401  imported now, so the lazy CLI imports find the patched module attributes
 from springgraph.atomic import atomic_output_dir, atomic_output_file
 from springgraph.cli.main import main
 from springgraph.errors import OutputPathError, SpringgraphError, VOError
@@ -67,7 +70,7 @@ def vo_file(tmp_path) -> Path:
 
 @pytest.fixture()
 def fake_estimator(monkeypatch):
-    monkeypatch.setattr("springgraph.estimator.SpringProblem", _FakeProblem)
+    monkeypatch.setattr("springgraph.estimator.segment_solve.SpringProblem", _FakeProblem)  # what solve() builds
 
 
 def _solve_args(vo_file: Path, out: Path, *extra: str) -> list[str]:
@@ -330,7 +333,7 @@ def test_solve_failing_estimator_leaves_nothing(tmp_path, vo_file, monkeypatch, 
         def solve(self):
             raise SpringgraphError("the estimator gave up")
 
-    monkeypatch.setattr("springgraph.estimator.SpringProblem", Failing)
+    monkeypatch.setattr("springgraph.estimator.segment_solve.SpringProblem", Failing)
     out = tmp_path / "deep" / "out"
     assert main(_solve_args(vo_file, out)) == 2
     assert "the estimator gave up" in capsys.readouterr().err
@@ -361,16 +364,27 @@ def _fake_metrics(*args, **kwargs) -> dict:
 
 
 def test_failing_demo_leaves_nothing(tmp_path, monkeypatch, capsys):
-    """Issue row: a failing ``springgraph demo --seconds 0.3`` left sim/, video/, vo_cache/ behind."""
+    """Issue row: a failing ``springgraph demo`` (was: ``--seconds 0.3``, refused up front now) left sim/, video/,
+    vo_cache/ behind."""
     def too_short(video_path, *args, **kwargs):
         raise VOError(f"{video_path}: VO registered 2 of 9 frames")
 
     monkeypatch.setattr("springgraph.demo.solve_video", too_short)
     out = tmp_path / "demo"
-    assert main(["demo", "--seconds", "0.3", "--no-progress", "--out", str(out)]) == 2
+    assert main(["demo", "--seconds", "2", "--no-progress", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert f"{out / 'video' / 'video.mp4'}: VO registered 2 of 9 frames (nothing was written to {out})" in err
     assert ".staging" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_demo_seconds_out_of_range_is_refused_before_compute(tmp_path, capsys):
+    """Was: ``demo --seconds 0.3`` simulated and rendered for 4 s before the solve failed."""
+    out = tmp_path / "demo"
+    t0 = time.perf_counter()
+    assert main(["demo", "--seconds", "0.3", "--no-progress", "--out", str(out)]) == 2
+    assert time.perf_counter() - t0 < 5.0  # no torch or GTSAM work: refused on the arguments
+    assert "demo --seconds = 0.3 is outside the allowed range [2, 120] s" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
 
 
@@ -379,7 +393,7 @@ def test_demo_writes_everything_at_once_and_reports_failed_plots(tmp_path, monke
     monkeypatch.setattr("springgraph.demo.ground_truth_metrics_from_dir", _fake_metrics)
     monkeypatch.setattr("springgraph.pipeline.trajectory_figure", lambda *a, **k: 1 / 0)
     out = tmp_path / "demo"
-    assert main(["demo", "--seconds", "0.3", "--no-progress", "--out", str(out)]) == 0
+    assert main(["demo", "--seconds", "2", "--no-progress", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "warning: plot trajectories.png failed and was not written (ZeroDivisionError" in printed
     assert sorted(p.name for p in out.iterdir()) == ["sim", "solve", "video"]  # vo_cache: VO was faked
@@ -427,3 +441,19 @@ def test_evaluate_failed_plot_keeps_json(tmp_path, vo_file, monkeypatch, capsys)
     assert rc == 0
     assert "warning: plot" in capsys.readouterr().out
     assert json.loads((tmp_path / "r.json").read_text())["matches"] == 60 and not (tmp_path / "p.png").exists()
+
+
+def test_sigterm_leaves_no_staging_folder(tmp_path):
+    """Was: a plain ``kill`` (SIGTERM) of a running ``demo`` left its hidden staging folder. Now it unwinds as
+    Ctrl-C does: exit status 143, no output folder, no staging folder."""
+    out = tmp_path / "demo_out"
+    proc = subprocess.Popen([sys.executable, "-m", "springgraph.cli.main", "demo", "--out", str(out), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tmp_path)
+    deadline = time.monotonic() + 120.0
+    while not list(tmp_path.glob(".demo_out.staging-*")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert list(tmp_path.glob(".demo_out.staging-*")), "the demo never started its staging folder"
+    proc.send_signal(signal.SIGTERM)
+    rc = proc.wait(timeout=60)
+    assert rc == 128 + signal.SIGTERM, proc.stderr.read().decode()[-2000:]
+    assert not out.exists() and not list(tmp_path.glob(".demo_out*"))

@@ -91,7 +91,7 @@ def _degenerate_problem(vo: Trajectory, model, config: SolveConfig | None = None
 def test_static_camera_is_flagged_with_strict_json(tmp_path, monkeypatch, capsys):
     """Static camera: no bare NaN in result.json (null + reason), reliable false with a readable
     reason (not "relative sigma nan > 0.05"), exit status 3 under --strict."""
-    monkeypatch.setattr("springgraph.estimator.SpringProblem", _degenerate_problem)  # cmd_solve imports it lazily
+    monkeypatch.setattr("springgraph.estimator.segment_solve.SpringProblem", _degenerate_problem)  # what solve() builds
     vo = _static_vo(tmp_path)
     out = tmp_path / "out"
     rc = main(["solve", "--trajectory", str(vo), "--exact-rig", str(ROOT / "configs" / "rig.yaml"), "--out", str(out),

@@ -1,4 +1,5 @@
-"""VO with gaps: split at gaps before any compute, the longest segment solved, the rest reported (issue 13)."""
+"""VO with gaps: split at gaps before any compute; every segment solved and pooled (``estimator.solve``), one
+graph takes the longest (``SpringProblem``); everything reported (issue 13)."""
 
 from __future__ import annotations
 
@@ -100,24 +101,36 @@ def test_a_1000s_gap_is_bounded_by_the_data_not_the_span(rig, camera_30hz):
     assert "longest 1000 s" in problem.vo_segments.warnings[0]
 
 
-def test_cli_solve_reports_segments_in_result_json(camera_30hz, tmp_path, monkeypatch, capsys):
-    """``solve --trajectory`` on VO with a 20 s gap: ``segments`` and the warning in result.json and on screen."""
+def test_cli_solve_pools_the_segments_and_reports_them_in_result_json(camera_30hz, tmp_path, monkeypatch, capsys):
+    """``solve --trajectory`` on VO with a 20 s gap: both segments solved and pooled, each one's own estimate in
+    ``segments``, the pooled one at the top, trajectories over both; ``vo_segments: longest`` keeps one."""
     monkeypatch.setattr(solver, "initial_candidates", _cheap_start)
     write_tum(tmp_path / "vo.tum", _with_gap(camera_30hz, 75, 20.0))
     (tmp_path / "solve.yaml").write_text(yaml.safe_dump(TINY))
-    rc = main(["solve", "--trajectory", str(tmp_path / "vo.tum"), "--exact-rig", str(config_path("rig.yaml")),
-               "--out", str(tmp_path / "out"), "--config", str(tmp_path / "solve.yaml"), "--no-plots", "--quiet"])
+    args = ["solve", "--trajectory", str(tmp_path / "vo.tum"), "--exact-rig", str(config_path("rig.yaml")),
+            "--config", str(tmp_path / "solve.yaml"), "--no-plots", "--quiet"]
+    rc = main(args + ["--out", str(tmp_path / "out")])
     assert rc == 0
     captured = capsys.readouterr()
     assert captured.err == ""  # --quiet: no progress output at all
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     segs = result["segments"]
-    assert [s["used"] for s in segs] == [True, False] and [s["frames"] for s in segs] == [75, 75]
+    assert [s["used"] for s in segs] == [True, True] and [s["frames"] for s in segs] == [75, 75]
     assert segs[1]["start"] == pytest.approx(camera_30hz.t[75] + 20.0)
-    assert any(w.startswith("VO has 1 gap") for w in result["warnings"])
-    assert "warning: VO has 1 gap longer than max_vo_gap" in captured.out
+    assert all(s["status"].startswith("solved") and s["scale"] > 0 for s in segs)
+    (w,) = [w for w in result["warnings"] if w.startswith("VO has 1 gap")]
+    assert "solved 2 apart" in w and "warning: VO has 1 gap longer than max_vo_gap" in captured.out
+    assert result["info"]["pooling"]["x"][0] == pytest.approx(np.log(result["scale"]))
+    assert result["info"]["pooling"]["segments"][1].startswith("2 (t 22.50-")
     base = np.loadtxt(tmp_path / "out" / "base.tum")
-    assert base[-1, 0] < camera_30hz.t[75]  # the trajectories cover the solved segment only
+    assert len(base) == 150 and base[-1, 0] > camera_30hz.t[75] + 20.0  # the trajectories cover both segments
+    # vo_segments: longest -> one segment solved, the other named
+    (tmp_path / "longest.yaml").write_text(yaml.safe_dump(dict(TINY, vo_segments="longest")))
+    args[args.index(str(tmp_path / "solve.yaml"))] = str(tmp_path / "longest.yaml")
+    assert main(args + ["--out", str(tmp_path / "out2")]) == 0
+    result = json.loads((tmp_path / "out2" / "result.json").read_text())
+    assert [s["used"] for s in result["segments"]] == [True, False]
+    assert len(np.loadtxt(tmp_path / "out2" / "base.tum")) == 75
 
 
 def test_cli_max_vo_gap_flag_and_its_errors(camera_30hz, tmp_path, capsys):

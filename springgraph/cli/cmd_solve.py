@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
                                                        args.exact_rig, args.config, args.gt, args.vo_cache])
     if args.video:
         return run_video(args)
-    from springgraph.estimator import SpringProblem  # lazy import: after the output check (module docstring)
+    from springgraph.estimator import solve  # lazy import: after the output check (module docstring)
     from springgraph.estimator.segments import select_vo_segment  # lazy import: after the output check (module docstring)
     from springgraph.formats import read_trajectory  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)  # VO gaps: refused before the model loads
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     progress = Progress.off() if args.quiet else Progress()
-    result = SpringProblem(vo, model, cfg, progress=progress).solve()
+    result = solve(vo, model, cfg, progress=progress)  # VO gaps: every segment solved, pooled
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
     written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite)
     for line in summary_lines(result, metrics) + [f"warning: {w}" for w in written.warnings]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from springgraph.cli.exit_codes import EXIT_ERROR
@@ -40,6 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM (a plain ``kill``, a job scheduler's timeout) unwinds like Ctrl-C, so that the all-or-nothing
+    outputs (:mod:`springgraph.atomic`) remove their staging folders; the exit status is 128 + the signal."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -52,6 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     sub = argparse.ArgumentParser(prog=f"springgraph {name}", description=COMMANDS[name])
     module.add_arguments(sub)
     args = sub.parse_args(argv[1:])
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread (main() called from a library user's worker thread): leave it
+        pass
     try:
         return int(module.run(args) or 0)
     except SpringgraphError as exc:

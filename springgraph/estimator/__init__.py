@@ -35,11 +35,13 @@ from springgraph.estimator.config import (
     FactorGrouping,
     Formulation,
     PhysicsNoise,
+    SegmentPolicy,
     SolveConfig,
     SolveResult,
 )
 from springgraph.estimator.knots import choose_base_knot_spacing
-from springgraph.estimator.problem import SpringProblem, solve
+from springgraph.estimator.problem import SpringProblem
+from springgraph.estimator.segment_solve import solve
 
-__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SolveConfig", "SolveResult",
+__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SegmentPolicy", "SolveConfig", "SolveResult",
            "SpringProblem", "solve", "fit_camera_spline", "choose_base_knot_spacing", "choose_camera_smoothing"]

@@ -16,7 +16,7 @@ from springgraph.observability import GRAVITY_SIGMA_WARN_DEG, SCALE_REL_SIGMA_WA
 from springgraph.ranges import Range, check_range
 from springgraph.trajectory import Trajectory
 
-__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SolveConfig", "SolveResult"]
+__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SegmentPolicy", "SolveConfig", "SolveResult"]
 
 
 class Formulation(StrEnum):
@@ -45,6 +45,13 @@ class FactorGrouping(StrEnum):
 
     SAMPLE = "sample"  # one factor per sample: the physics Huber acts per sample
     RUN = "run"  # one factor per run of samples on the same spline segment
+
+
+class SegmentPolicy(StrEnum):
+    """What a solve does with VO split at gaps (estimator/segments.py)."""
+
+    POOL = "pool"  # every segment solved, pooled into one scale and gravity (estimator/pooling.py)
+    LONGEST = "longest"  # only the longest segment solved, the others reported
 
 
 def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
@@ -147,6 +154,7 @@ class SolveConfig:
     physics_sample_rate: float | None = None  # Hz; physics samples on a uniform grid (collocation); None: at the VO stamps
     max_vo_gap: float | None = None  # s; a longer step between VO stamps splits the VO (None: max(0.25 s, 5 frame intervals))
     min_vo_segment: float = 2.0  # s; with gaps, shorter segments are dropped (estimator/segments.py)
+    vo_segments: SegmentPolicy = SegmentPolicy.POOL  # with gaps: pool every segment, or solve the longest only
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 
@@ -156,6 +164,7 @@ class SolveConfig:
         self.physics_noise = _as_enum(PhysicsNoise, self.physics_noise, "physics_noise")
         self.backend = _as_enum(Backend, self.backend, "backend")
         self.factor_grouping = _as_enum(FactorGrouping, self.factor_grouping, "factor_grouping")
+        self.vo_segments = _as_enum(SegmentPolicy, self.vo_segments, "vo_segments")
         for name, v in (("jerk_psd_trans", self.jerk_psd_trans), ("jerk_psd_rot", self.jerk_psd_rot)):
             if isinstance(v, str) and v != "auto":
                 raise ConfigError(f"{name} must be a number, 'auto' or null, got {v!r}")
@@ -222,7 +231,7 @@ class SolveResult:
     physics_residuals: np.ndarray | None = None  # (N, 6) [m/s^2, rad/s^2]
     vo_residuals: np.ndarray | None = None  # (M, 6) [rad, VO units] at the VO timestamps
     reliable: bool = True  # False when a consistency check failed (reasons first in warnings)
-    segments: list = field(default_factory=list)  # VO segments at gaps (estimator/segments.py), plain dicts
+    segments: list = field(default_factory=list)  # VO segments at gaps (estimator/segments.py, segment_solve.py), plain dicts
 
     def to_dict(self) -> dict:
         """JSON-ready summary with stable field names (no trajectories or residual arrays).

@@ -43,7 +43,7 @@ from springgraph.progress import Progress, as_progress
 from springgraph.spline import SplitPoseSpline
 from springgraph.trajectory import Trajectory
 
-__all__ = ["SpringProblem", "solve"]
+__all__ = ["SpringProblem"]
 
 
 class SpringProblem:
@@ -342,8 +342,3 @@ class SpringProblem:
         """
         return solver.solve_problem(self, initial, yaw_reference)
 
-
-def solve(vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
-          progress: Progress | Callable[[str], None] | None = None) -> SolveResult:
-    """Build the graph for ``vo`` (VO units, any frame) and ``model`` and solve it (library entry point)."""
-    return SpringProblem(vo, model, config, progress).solve()

@@ -5,17 +5,18 @@ camera and base splines without data over its span, and both splines have knots 
 in time: a 1000 s gap would make them as large as the span (memory grows with the time
 span, not with the data) and a 20 s one lets the base drift freely between the two sides.
 So a solve first splits the VO at every gap longer than ``max_vo_gap`` (default
-:func:`default_max_gap`: ``max(0.25 s, 5 x`` the median frame interval``)``) and solves the
-longest segment; segments shorter than ``min_vo_segment`` are dropped, the others are
-reported as not used (solving every segment jointly, sharing scale and gravity, is not
-implemented yet). Everything is reported: :attr:`VOSegment` rows in ``result.json``
-(``segments``) and a warning naming the time left out (docs/estimator.md, "VO gaps").
-Cost: O(number of stamps).
+:func:`default_max_gap`: ``max(0.25 s, 5 x`` the median frame interval``)``); segments shorter
+than ``min_vo_segment`` are dropped. :func:`springgraph.estimator.solve` then solves every other
+segment on its own and pools them into one scale and gravity (``vo_segments: pool``, the
+default; :mod:`~springgraph.estimator.pooling`); a :class:`~springgraph.estimator.SpringProblem`
+is one graph and takes the longest segment (:func:`select_vo_segment`; also ``vo_segments:
+longest``). Everything is reported: :attr:`VOSegment` rows in ``result.json`` (``segments``) and
+a warning naming the time left out (docs/estimator.md, "VO gaps"). Cost: O(number of stamps).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from springgraph.errors import EstimationError
 from springgraph.trajectory import Trajectory
 
 __all__ = ["MIN_GAP_FLOOR_S", "GAP_INTERVALS", "VOSegment", "SegmentSelection", "default_max_gap", "split_at_gaps",
-           "select_vo_segment"]
+           "select_vo_segment", "usable_segments", "pooled_summary"]
 
 MIN_GAP_FLOOR_S = 0.25
 """s: the default gap threshold is never below this (30 Hz VO: 7 missing frames; measured, docs/estimator.md)."""
@@ -34,6 +35,8 @@ GAP_INTERVALS = 5.0
 USED = "solved"
 TOO_SHORT = "dropped: shorter than min_vo_segment"
 NOT_USED = "not used: only the longest segment is solved"
+POOLED = "solved, pooled"
+NOT_POOLED = "solved, not pooled: unreliable while another segment is reliable"
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,7 @@ class VOSegment:
     end: float
     frames: int
     used: bool
-    status: str  # "solved", "dropped: shorter than min_vo_segment" or "not used: only the longest segment is solved"
+    status: str  # "solved", "solved, pooled", "solved, not pooled: ...", "dropped: ..." or "not used: ..."
 
     @property
     def duration(self) -> float:
@@ -139,8 +142,45 @@ def select_vo_segment(vo: Trajectory, max_gap: float | None = None, min_duration
     msg = (f"{head}; solved only the longest, {_span(used)} ({used.frames} frames); left out "
            f"{left_out:.3g} s of VO in {len(dropped) + len(unused)} segment{'s' if len(rows) > 2 else ''}")
     if unused:
-        msg += f", not used (segments are not solved jointly yet): {_listed(unused)}"
+        msg += f", not used (one graph takes one segment; springgraph.estimator.solve pools them): {_listed(unused)}"
     if dropped:
         msg += f"; dropped as shorter than min_vo_segment {min_duration:g} s: {_listed(dropped)}"
     sel = np.arange(*ranges[best])
     return SegmentSelection(vo.subset(sel), tuple(rows), gap, (msg,))
+
+
+def usable_segments(vo: Trajectory, max_gap: float | None = None,
+                    min_duration: float = 2.0) -> tuple[list[tuple[int, int]], SegmentSelection]:
+    """Index ranges ``[a, b)`` of the segments of ``vo`` at least ``min_duration`` [s] long, and the
+    :func:`select_vo_segment` outcome (threshold, rows; raises as it does when none is long enough)."""
+    sel = select_vo_segment(vo, max_gap, min_duration)
+    ranges = split_at_gaps(vo.t, sel.max_gap)
+    return [r for r, row in zip(ranges, sel.segments) if row.status != TOO_SHORT], sel
+
+
+def pooled_summary(sel: SegmentSelection, pooled: list[bool]) -> tuple[list[VOSegment], str]:
+    """Rows and the warning of a pooled solve: each segment's status (pooled, not pooled, dropped) and the time
+    left out; ``pooled`` is one flag per segment longer than ``min_vo_segment``, in time order."""
+    flags = iter(pooled)
+    rows = []
+    for r in sel.segments:
+        if r.status == TOO_SHORT:
+            rows.append(r)
+        else:
+            rows.append(replace(r, used=True, status=POOLED if next(flags) else NOT_POOLED))
+    n_gaps = len(rows) - 1
+    longest = max(b.start - a.end for a, b in zip(rows[:-1], rows[1:]))
+    dropped = [r for r in rows if r.status == TOO_SHORT]
+    solved = [r for r in rows if r.status != TOO_SHORT]
+    n_pooled = sum(r.status == POOLED for r in rows)
+    msg = (f"VO has {n_gaps} gap{'s' if n_gaps > 1 else ''} longer than max_vo_gap {sel.max_gap:.4g} s (longest "
+           f"{longest:.4g} s): split into "
+           f"{len(rows)} segments; solved {len(solved)} apart and pooled {n_pooled} into one scale and gravity "
+           f"(one VO map)")
+    not_pooled = [r for r in rows if r.status == NOT_POOLED]
+    if not_pooled:
+        msg += f"; not pooled (unreliable): {_listed(not_pooled)}"
+    if dropped:
+        msg += (f"; dropped as shorter than min_vo_segment: {_listed(dropped)} "
+                f"({sum(r.duration for r in dropped):.3g} s of VO left out)")
+    return rows, msg

@@ -179,7 +179,8 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
                         n_base_knots=problem.knots.count, n_factors=int(problem.graph.size()),
                         lm_iterations_per_round=[r.iterations for r in reports],
                         log_scale_sigma=sig["log_scale_sigma"] * infl,
-                        gravity_cov_vo=sig["gravity_cov_vo"] * infl**2)
+                        gravity_cov_vo=sig["gravity_cov_vo"] * infl**2,
+                        scale_gravity_cov_vo=sig["scale_gravity_cov_vo"] * infl**2)
     return SolveResult(
         base=Trajectory(t_vo, T_w_b, "base"), camera=Trajectory(t_vo, T_w_c, "camera"),
         scale=scale, scale_sigma=float(scale_sigma), R_w_vo=R_w_vo, gravity_vo=g_vo,

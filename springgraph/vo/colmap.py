@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import signal
 import tempfile
 import time
 from collections.abc import Iterable, Iterator
@@ -29,6 +30,17 @@ from springgraph.lie import inv_T
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
 from springgraph.vo.video import VideoFrame
+
+
+def _restore_python_sigterm() -> None:
+    """pycolmap's glog installs a C-level SIGTERM handler (a stack trace, then the process dies) over Python's:
+    hand the signal back to Python's handler, so that the CLI's unwinding on ``kill`` (cli/main.py: staging
+    folders removed) still runs. Only the main thread may set handlers; elsewhere nothing changes."""
+    with contextlib.suppress(ValueError):
+        signal.signal(signal.SIGTERM, signal.getsignal(signal.SIGTERM))
+
+
+_restore_python_sigterm()
 
 
 @dataclass(frozen=True)
