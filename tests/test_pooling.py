@@ -15,22 +15,22 @@ DOWN = np.array([0.0, 0.0, -1.0])
 
 
 def _result(scale: float, tilt_deg: tuple[float, float], rel_sigma: float, grav_sigma_deg: float, t0: float,
-            reliable: bool = True, systematic: float = 0.0) -> SolveResult:
+            reliable: bool = True, systematic: float = 0.0, frames: int = 20) -> SolveResult:
     """A segment's result: ``R_w_vo`` tilted by ``tilt_deg`` about x and y, isotropic marginals of the given sigmas
     (``systematic`` [fraction] added in quadrature to both reported sigmas only, as the knot term does)."""
     R = so3_exp(np.radians([tilt_deg[0], tilt_deg[1], 0.0]))
     g = R.T @ DOWN
     E = tangent_basis(g)
     s_g = np.radians(grav_sigma_deg)
-    t = t0 + np.arange(20) / 30.0
-    T = np.repeat(np.eye(4)[None], 20, axis=0)
+    t = t0 + np.arange(frames) / 30.0
+    T = np.repeat(np.eye(4)[None], frames, axis=0)
     return SolveResult(
         base=Trajectory(t, T, "base"), camera=Trajectory(t, T, "camera"), scale=scale,
         scale_sigma=scale * np.hypot(rel_sigma, systematic), R_w_vo=R, gravity_vo=g,
         gravity_sigma_deg=float(np.degrees(np.hypot(s_g, systematic))), cost=1.0, iterations=3, converged=True,
         warnings=[] if reliable else ["unreliable: a solution with gravity 170 deg away fits better"],
         knot_spacing=0.2, camera_knot_spacing=1 / 30, formulation="two_stage", reliable=reliable,
-        timings=dict(total=1.0), residual_t=t, physics_residuals=np.zeros((20, 6)), vo_residuals=np.zeros((20, 6)),
+        timings=dict(total=1.0), residual_t=t, physics_residuals=np.zeros((frames, 6)), vo_residuals=np.zeros((frames, 6)),
         info=dict(log_scale_sigma=rel_sigma, gravity_cov_vo=s_g ** 2 * E @ E.T, scale_gravity_cov_vo=np.zeros(3)))
 
 
@@ -95,6 +95,10 @@ def test_consistent_segments_pool_to_a_tighter_answer():
     g_mid = sphere_exp(a.gravity_vo, 0.5 * sphere_log(a.gravity_vo, b.gravity_vo))
     assert np.degrees(np.arccos(np.clip(pooled.gravity_vo @ g_mid, -1, 1))) < 0.01
     assert len(pooled.camera) == 40 and pooled.cost == pytest.approx(2.0) and pooled.iterations == 6
+    # the longest segment gives the other fields; it need not be the first (was: a ValueError comparing results)
+    longer = _result(0.153, (1.3, 0.2), 0.02, 1.0, 10.0, frames=30)
+    pooled, _ = pool_results([a, longer], ["1", "2"], 1e-3, 0.05, 2.0)
+    assert pooled.info["pooling"]["reference"] == "2" and len(pooled.camera) == 50
 
 
 def test_disagreeing_segments_are_unreliable_with_widened_sigmas():

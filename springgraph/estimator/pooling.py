@@ -156,7 +156,8 @@ def pool_results(results: list[SolveResult], names: list[str], alpha: float, sca
     elif not any(reliable):
         reasons.append("every segment is unreliable (see the segments' warnings): pooled all of them")
     pooled_rs = [r for r, u in zip(results, use) if u]
-    ref = max(pooled_rs, key=lambda r: len(r.camera))
+    i_ref = max((i for i, u in enumerate(use) if u), key=lambda i: len(results[i].camera))  # longest pooled
+    ref = results[i_ref]
     if len(pooled_rs) > 1 and any(use) and all(finite[i] for i, u in enumerate(use) if u):
         scale, g_vo, cov, numbers = _pooled_state(pooled_rs)
         scale_sigma = scale * float(np.sqrt(cov[0, 0]))
@@ -193,7 +194,7 @@ def pool_results(results: list[SolveResult], names: list[str], alpha: float, sca
         parts = [getattr(r, attr) for r in results]
         return Trajectory(np.concatenate([p.t for p in parts]), np.concatenate([p.T for p in parts]), parts[0].name)
 
-    numbers.update(segments=names, pooled=list(use), reference=names[results.index(ref)])
+    numbers.update(segments=names, pooled=list(use), reference=names[i_ref])
     info = dict(ref.info, pooling=numbers, segment_info=[r.info for r in results])
     out = replace(ref, base=traj("base"), camera=traj("camera"), scale=float(scale), scale_sigma=float(scale_sigma),
                   R_w_vo=R_w_vo, gravity_vo=g_vo, gravity_sigma_deg=float(grav_sigma),
