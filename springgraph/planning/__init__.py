@@ -1,0 +1,7 @@
+"""Experiment design: the Cramer-Rao bound of a recording plan's scale and gravity (docs/planning.md).
+
+Modules, in dependency order: :mod:`.rhs_batch` (the rig's right-hand side on many samples),
+:mod:`.tangent` (tangent-linear RK4 steps), :mod:`.plan` (:class:`RecordingPlan`, its base
+motion and linearised recording), :mod:`.sensitivity` (VO pose sensitivities and their Fisher
+information), :mod:`.bound` (priors, Schur complement, :class:`PlanBound`, what-if table).
+"""

@@ -1,0 +1,192 @@
+"""The rig's Newton-Euler right-hand side, vectorised: many states and base stages at once (numpy).
+
+The same arithmetic as the scalar :func:`springgraph.physics.rhs.make_rhs` (docs/physics.md)::
+
+    e      = Log(T_root_tip) - e0,  U(e) = 1/2 e^T K6 e + cubic terms - preload e_vz
+    W_tip  = -J_r(xi)^-T (dU/de + C6 de/dt + friction)           tip wrench [torque; force]
+    m a_w  = R_w_k f_k - c_d |v| v + m g_w,   J dw/dt = tau_k - w x (J w)
+
+with each scalar replaced by an array (one entry per sample) and the small-angle
+branch of the SO(3) log chosen per entry, so one call evaluates thousands of
+(state, base) pairs: what the batched finite differences of
+:mod:`springgraph.planning.tangent` need. State rows ``(q_xyzw, p_w_k, v_w_k,
+omega_k)`` (13, N); base rows as :func:`springgraph.physics.rhs.base_stage_tuples`
+(``R_root_w`` (9), ``p_w_root`` (3), root body twist ``[omega, v]`` (6)) (18, N).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from springgraph.physics.params import COULOMB_RATE_SCALE, Physics
+from springgraph.physics.rhs import NearPiError
+
+__all__ = ["make_rhs_batch"]
+
+
+def make_rhs_batch(phys: Physics) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``rhs(x, B) -> dx/dt``: ``x`` (13, N) states, ``B`` (18, N) base stages, result (13, N).
+
+    Raises :class:`~springgraph.physics.rhs.NearPiError` when a deflection reaches 180 deg.
+    """
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = phys.T_k_tip[:3, :3].tolist()  # R_k_tip
+    tx, ty, tz = phys.T_k_tip[:3, 3].tolist()
+    K = phys.K6.tolist()
+    e0 = phys.e0.tolist()
+    C = phys.C6.tolist()
+    beta, coul, drag, cubic, pre = phys.beta, phys.coulomb, phys.air_drag, phys.cubic, phys.preload
+    kd = [cubic * K[i][i] for i in range(3)]
+    rate_dep = phys.rate_dependent
+    inv_m = 1.0 / phys.mass
+    gx, gy, gz = phys.g_w.tolist()
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = phys.J.tolist()
+    (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = np.linalg.inv(phys.J).tolist()
+    sqrt, acos, sin, cos, tanh = np.sqrt, np.arccos, np.sin, np.cos, np.tanh
+    eps = COULOMB_RATE_SCALE
+
+    def cr(a0, a1, a2, b0, b1, b2):
+        return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+    def q_apply(f0, f1, f2, r0, r1, r2, c2, c3, c4, x0, x1, x2):
+        """Barfoot's Q(phi, rho) x (SE(3) left-Jacobian block), via cross products."""
+        a = cr(f0, f1, f2, x0, x1, x2)          # phi x
+        aa = cr(f0, f1, f2, *a)                 # phi phi x
+        b = cr(r0, r1, r2, x0, x1, x2)          # rho x
+        ra = cr(r0, r1, r2, *a)                 # rho phi x
+        raa = cr(r0, r1, r2, *aa)               # rho phi phi x
+        fb = cr(f0, f1, f2, *b)                 # phi rho x
+        ffb = cr(f0, f1, f2, *fb)               # phi phi rho x
+        fra = cr(f0, f1, f2, *ra)               # phi rho phi x
+        fraa = cr(f0, f1, f2, *raa)             # phi rho phi phi x
+        ffra = cr(f0, f1, f2, *fra)             # phi phi rho phi x
+        return tuple(
+            0.5 * b[i] + c2 * (fb[i] + ra[i] + fra[i]) + c3 * (ffb[i] + raa[i] - 3.0 * fra[i]) + c4 * (fraa[i] + ffra[i])
+            for i in range(3)
+        )
+
+    def rhs(x: np.ndarray, B: np.ndarray) -> np.ndarray:
+        qx, qy, qz, qw, px, py, pz, vx, vy, vz, wx, wy, wz = x
+        (b00, b01, b02, b10, b11, b12, b20, b21, b22, rx, ry, rz, ox, oy, oz, ux, uy, uz) = B  # R_root_w, p_w_root, V_root
+        s = 2.0 / (qx * qx + qy * qy + qz * qz + qw * qw)
+        r00 = 1 - s * (qy * qy + qz * qz); r01 = s * (qx * qy - qz * qw); r02 = s * (qx * qz + qy * qw)
+        r10 = s * (qx * qy + qz * qw); r11 = 1 - s * (qx * qx + qz * qz); r12 = s * (qy * qz - qx * qw)
+        r20 = s * (qx * qz - qy * qw); r21 = s * (qy * qz + qx * qw); r22 = 1 - s * (qx * qx + qy * qy)
+        # M = R_root_w R_w_k
+        m00 = b00 * r00 + b01 * r10 + b02 * r20; m01 = b00 * r01 + b01 * r11 + b02 * r21; m02 = b00 * r02 + b01 * r12 + b02 * r22
+        m10 = b10 * r00 + b11 * r10 + b12 * r20; m11 = b10 * r01 + b11 * r11 + b12 * r21; m12 = b10 * r02 + b11 * r12 + b12 * r22
+        m20 = b20 * r00 + b21 * r10 + b22 * r20; m21 = b20 * r01 + b21 * r11 + b22 * r21; m22 = b20 * r02 + b21 * r12 + b22 * r22
+        # R_rt = M R_k_tip ; p_rt = R_root_w (p - p_root) + M t
+        R00 = m00 * a00 + m01 * a10 + m02 * a20; R01 = m00 * a01 + m01 * a11 + m02 * a21; R02 = m00 * a02 + m01 * a12 + m02 * a22
+        R10 = m10 * a00 + m11 * a10 + m12 * a20; R11 = m10 * a01 + m11 * a11 + m12 * a21; R12 = m10 * a02 + m11 * a12 + m12 * a22
+        R20 = m20 * a00 + m21 * a10 + m22 * a20; R21 = m20 * a01 + m21 * a11 + m22 * a21; R22 = m20 * a02 + m21 * a12 + m22 * a22
+        dx, dy, dz = px - rx, py - ry, pz - rz
+        p0 = b00 * dx + b01 * dy + b02 * dz + m00 * tx + m01 * ty + m02 * tz
+        p1 = b10 * dx + b11 * dy + b12 * dz + m10 * tx + m11 * ty + m12 * tz
+        p2 = b20 * dx + b21 * dy + b22 * dz + m20 * tx + m21 * ty + m22 * tz
+        # SO(3) log
+        c = 0.5 * (R00 + R11 + R22 - 1.0)
+        th = acos(np.clip(c, -1.0, 1.0))
+        if np.any(th > math.pi - 1e-3):
+            raise NearPiError()
+        w0, w1, w2 = 0.5 * (R21 - R12), 0.5 * (R02 - R20), 0.5 * (R10 - R01)
+        t2 = th * th
+        small = th < 1e-4
+        ths = np.where(small, 1.0, th)
+        t2s = ths * ths
+        f_s = 1.0 + t2 / 6.0
+        D_s = 1.0 / 12.0 + t2 / 720.0
+        c2_s = 1.0 / 6.0 - t2 / 120.0
+        c3_s = 1.0 / 24.0 - t2 / 720.0
+        c4_s = 1.0 / 120.0 - t2 / 2520.0
+        sn, cs = sin(ths), cos(ths)
+        f = np.where(small, f_s, ths / sn)
+        D = np.where(small, D_s, (1.0 - ths * sn / (2.0 * (1.0 - cs))) / t2s)
+        c2 = np.where(small, c2_s, (ths - sn) / (t2s * ths))
+        c3 = np.where(small, c3_s, (t2s + 2.0 * cs - 2.0) / (2.0 * t2s * t2s))
+        c4 = np.where(small, c4_s, (2.0 * ths - 3.0 * sn + ths * cs) / (2.0 * t2s * t2s * ths))
+        f0, f1, f2 = f * w0, f * w1, f * w2
+        # rho = J_l^-1(phi) p = p - 1/2 phi x p + D phi x (phi x p)
+        h0, h1, h2 = cr(f0, f1, f2, p0, p1, p2)
+        k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+        q0, q1, q2 = p0 - 0.5 * h0 + D * k0, p1 - 0.5 * h1 + D * k1, p2 - 0.5 * h2 + D * k2
+        e = (f0 - e0[0], f1 - e0[1], f2 - e0[2], q0 - e0[3], q1 - e0[4], q2 - e0[5])
+        g = [K[i][0] * e[0] + K[i][1] * e[1] + K[i][2] * e[2] + K[i][3] * e[3] + K[i][4] * e[4] + K[i][5] * e[5] for i in range(6)]
+        if cubic:
+            g[0] += kd[0] * e[0] ** 3
+            g[1] += kd[1] * e[1] ** 3
+            g[2] += kd[2] * e[2] ** 3
+        g[5] -= pre
+        if rate_dep:
+            # tip twist (tip frame) relative to the root: V_tip - Ad(T_tip_root) V_root
+            vb0 = r00 * vx + r10 * vy + r20 * vz
+            vb1 = r01 * vx + r11 * vy + r21 * vz
+            vb2 = r02 * vx + r12 * vy + r22 * vz
+            c0_, c1_, c2_ = cr(wx, wy, wz, tx, ty, tz)
+            vb0 += c0_; vb1 += c1_; vb2 += c2_
+            wt0 = a00 * wx + a10 * wy + a20 * wz; wt1 = a01 * wx + a11 * wy + a21 * wz; wt2 = a02 * wx + a12 * wy + a22 * wz
+            vt0 = a00 * vb0 + a10 * vb1 + a20 * vb2; vt1 = a01 * vb0 + a11 * vb1 + a21 * vb2; vt2 = a02 * vb0 + a12 * vb1 + a22 * vb2
+            o0, o1, o2 = cr(ox, oy, oz, p0, p1, p2)
+            o0 += ux; o1 += uy; o2 += uz
+            V0 = wt0 - (R00 * ox + R10 * oy + R20 * oz)
+            V1 = wt1 - (R01 * ox + R11 * oy + R21 * oz)
+            V2 = wt2 - (R02 * ox + R12 * oy + R22 * oz)
+            V3 = vt0 - (R00 * o0 + R10 * o1 + R20 * o2)
+            V4 = vt1 - (R01 * o0 + R11 * o1 + R21 * o2)
+            V5 = vt2 - (R02 * o0 + R12 * o1 + R22 * o2)
+            # e_dot = J_r^-1(xi) V: A = J_r^-1(phi) = I + 1/2 [phi] + D [phi]^2
+            h0, h1, h2 = cr(f0, f1, f2, V0, V1, V2)
+            k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+            d0, d1, d2 = V0 + 0.5 * h0 + D * k0, V1 + 0.5 * h1 + D * k1, V2 + 0.5 * h2 + D * k2
+            # e_dot_v = A (V_v - Q^T e_dot_w), Q^T = Q(-phi, -rho)
+            s0, s1, s2 = q_apply(-f0, -f1, -f2, -q0, -q1, -q2, c2, c3, c4, d0, d1, d2)
+            y0, y1, y2 = V3 - s0, V4 - s1, V5 - s2
+            h0, h1, h2 = cr(f0, f1, f2, y0, y1, y2)
+            k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+            ed = (d0, d1, d2, y0 + 0.5 * h0 + D * k0, y1 + 0.5 * h1 + D * k1, y2 + 0.5 * h2 + D * k2)
+            if beta:
+                for i in range(6):
+                    Ci = C[i]
+                    g[i] += Ci[0] * ed[0] + Ci[1] * ed[1] + Ci[2] * ed[2] + Ci[3] * ed[3] + Ci[4] * ed[4] + Ci[5] * ed[5]
+            if coul:
+                g[0] += coul * tanh(ed[0] / eps)
+                g[1] += coul * tanh(ed[1] / eps)
+                g[2] += coul * tanh(ed[2] / eps)
+        # W = -J_r^-T g: W_v = -A^T g_v, W_w = -A^T (g_w - Q A^T g_v); A^T = I - 1/2 [phi] + D [phi]^2
+        h0, h1, h2 = cr(f0, f1, f2, g[3], g[4], g[5])
+        k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+        n0, n1, n2 = g[3] - 0.5 * h0 + D * k0, g[4] - 0.5 * h1 + D * k1, g[5] - 0.5 * h2 + D * k2
+        s0, s1, s2 = q_apply(f0, f1, f2, q0, q1, q2, c2, c3, c4, n0, n1, n2)
+        y0, y1, y2 = g[0] - s0, g[1] - s1, g[2] - s2
+        h0, h1, h2 = cr(f0, f1, f2, y0, y1, y2)
+        k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+        Tw0, Tw1, Tw2 = -(y0 - 0.5 * h0 + D * k0), -(y1 - 0.5 * h1 + D * k1), -(y2 - 0.5 * h2 + D * k2)
+        # to the COM: f_k = R_k_tip f_tip, tau_k = R_k_tip tau_tip + t x f_k
+        fk0 = -(a00 * n0 + a01 * n1 + a02 * n2); fk1 = -(a10 * n0 + a11 * n1 + a12 * n2); fk2 = -(a20 * n0 + a21 * n1 + a22 * n2)
+        c0_, c1_, c2_ = cr(tx, ty, tz, fk0, fk1, fk2)
+        tk0 = a00 * Tw0 + a01 * Tw1 + a02 * Tw2 + c0_
+        tk1 = a10 * Tw0 + a11 * Tw1 + a12 * Tw2 + c1_
+        tk2 = a20 * Tw0 + a21 * Tw1 + a22 * Tw2 + c2_
+        Fx = r00 * fk0 + r01 * fk1 + r02 * fk2
+        Fy = r10 * fk0 + r11 * fk1 + r12 * fk2
+        Fz = r20 * fk0 + r21 * fk1 + r22 * fk2
+        if drag:
+            sp = drag * sqrt(vx * vx + vy * vy + vz * vz)
+            Fx -= sp * vx; Fy -= sp * vy; Fz -= sp * vz
+        # Euler: J dw = tau - w x J w
+        Jw0 = j00 * wx + j01 * wy + j02 * wz; Jw1 = j10 * wx + j11 * wy + j12 * wz; Jw2 = j20 * wx + j21 * wy + j22 * wz
+        c0_, c1_, c2_ = cr(wx, wy, wz, Jw0, Jw1, Jw2)
+        u0, u1, u2 = tk0 - c0_, tk1 - c1_, tk2 - c2_
+        return np.stack((
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy + qz * wx - qx * wz),
+            0.5 * (qw * wz + qx * wy - qy * wx),
+            -0.5 * (qx * wx + qy * wy + qz * wz),
+            vx, vy, vz,
+            Fx * inv_m + gx, Fy * inv_m + gy, Fz * inv_m + gz,
+            i00 * u0 + i01 * u1 + i02 * u2, i10 * u0 + i11 * u1 + i12 * u2, i20 * u0 + i21 * u1 + i22 * u2,
+        ))
+
+    return rhs
