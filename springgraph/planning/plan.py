@@ -38,10 +38,12 @@ from springgraph.rig import Rig
 from springgraph.simulator import CameraSim, simulate_camera
 
 __all__ = ["BaseKind", "RecordingPlan", "PLAN_RANGES", "KNOT_FACTOR", "plan_base_motion", "default_knot_spacing",
-           "plan_physics", "Linearised", "linearise_plan"]
+           "plan_physics", "grid_rate", "Linearised", "linearise_plan", "GRID_FPS_MULTIPLE"]
 
 KNOT_FACTOR = 0.30
 """Default base knot spacing ``KNOT_FACTOR / f_min`` [s], as the estimator's ``base_knot_factor``."""
+GRID_FPS_MULTIPLE = 2
+"""The integration grid is a multiple of this many times the frame rate (the 2x frame-rate what-if reuses it)."""
 KNOT_CLIP = (0.05, 0.4)
 """Clip of the default knot spacing [s] (the estimator's)."""
 
@@ -180,22 +182,22 @@ class Linearised:
         return int(round(n))
 
 
-def grid_rate(plan: RecordingPlan, fps_multiple: int = 1) -> float:
-    """Integration rate [Hz]: a multiple of ``fps * fps_multiple`` with the rig's RK4 accuracy (docs/physics.md)."""
-    phys = plan_physics(plan)
-    f = plan.fps * fps_multiple
-    return f * auto_substeps(phys, f, min_rate_hz=plan.min_rate_hz)
+def grid_rate(plan: RecordingPlan) -> float:
+    """Integration rate [Hz]: a multiple of ``GRID_FPS_MULTIPLE * fps`` at least ``min_rate_hz`` and fast
+    enough for the rig's modes (:func:`springgraph.physics.auto_substeps`: RK4 error per step)."""
+    f = plan.fps * GRID_FPS_MULTIPLE
+    return f * auto_substeps(plan_physics(plan), f, min_rate_hz=plan.min_rate_hz)
 
 
-def linearise_plan(plan: RecordingPlan, seconds: float | None = None, fps_multiple: int = 1) -> Linearised:
+def linearise_plan(plan: RecordingPlan, seconds: float | None = None) -> Linearised:
     """Integrate the plan's rig on its base and linearise every step of ``[0, seconds]`` (default the plan's).
 
-    The step grid is a multiple of ``fps * fps_multiple`` (so frame rates ``fps`` and ``fps *
-    fps_multiple`` share it). Raises :class:`ConfigError` on a too-long integration.
+    The step grid is :func:`grid_rate` (frame rates ``fps`` and ``2 fps`` share it). Raises
+    :class:`ConfigError` on a too-long integration.
     """
     seconds = plan.seconds if seconds is None else float(seconds)
     phys = plan_physics(plan)
-    rate = grid_rate(plan, fps_multiple)
+    rate = grid_rate(plan)
     h = 1.0 / rate
     n_frames = int(round(seconds * plan.fps))
     n_steps = int(round((n_frames - 1) / plan.fps * rate))
