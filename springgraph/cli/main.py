@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "bench": "run benchmarks (simulation protocol, timing)",
     "discover": "model-discrepancy workflow: find and add missing physical effects",
     "demo": "simulate a rig, render a clip, run VO and solve it with the shipped model",
+    "plan": "predict the scale and gravity accuracy of a recording before making it (Cramer-Rao bound)",
 }
 
 

@@ -5,3 +5,9 @@ Modules, in dependency order: :mod:`.rhs_batch` (the rig's right-hand side on ma
 motion and linearised recording), :mod:`.sensitivity` (VO pose sensitivities and their Fisher
 information), :mod:`.bound` (priors, Schur complement, :class:`PlanBound`, what-if table).
 """
+
+from springgraph.planning.bound import PlanBound, plan_bound
+from springgraph.planning.plan import BaseKind, RecordingPlan
+from springgraph.planning.whatif import WhatIf, what_if
+
+__all__ = ["BaseKind", "RecordingPlan", "PlanBound", "plan_bound", "WhatIf", "what_if"]
