@@ -71,6 +71,9 @@ def format_report(bound, rows) -> str:
         lines += ["", "what changes them most (gain = old sigma / new sigma):",
                   f"  {'change':<32} {'sigma_s/s':>12} {'sigma_G':>12} {'scale gain':>11} {'gravity gain':>13}"]
         for r in rows:
+            if r.note and not math.isfinite(r.sigma_scale_rel):  # not applicable to this plan
+                lines.append(f"  {r.change:<32} {'n/a':>12} {'n/a':>12} {'':>11} {'':>13}  ({r.note})")
+                continue
             lines.append(f"  {r.change:<32} {_pct(r.sigma_scale_rel):>12} {_deg(r.sigma_gravity_deg):>12} "
                          f"{_gain(r.scale_gain):>11} {_gain(r.gravity_gain):>13}" + (f"  ({r.note})" if r.note else ""))
     lines.append(f"({bound.seconds_compute:.1f} s; a lower bound for an unbiased estimator with this base model, "
