@@ -158,7 +158,6 @@ def test_bound_matches_monte_carlo_of_gauss_newton_on_the_forward_model(small):
     est = np.array(est)
     ratio_s = est[:, 0].std() / math.sqrt(C[0, 0])
     ratio_g = math.sqrt(np.mean((est[:, 1:3] ** 2).sum(1)) / np.trace(C[1:3, 1:3]))
-    print(f"MC ratio scale {ratio_s:.3f} gravity {ratio_g:.3f}; bound {100 * math.sqrt(C[0, 0]):.3g} % {bound.sigma_gravity_deg:.3g} deg")
     assert 0.7 < ratio_s < 1.35, ratio_s
     assert 0.7 < ratio_g < 1.35, ratio_g
     assert abs(bound.sigma_scale_rel - math.sqrt(C[0, 0])) < 1e-12

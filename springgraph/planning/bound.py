@@ -119,8 +119,10 @@ def swing_rms(lin: Linearised, n_frames: int, n_s: int) -> tuple[float, float]:
 
 def bound_from_fisher(plan: RecordingPlan, fd: FisherData, knot_dt: float, swing: tuple[float, float],
                       data_weight: float = 1.0, t_start: float | None = None) -> PlanBound:
-    """:class:`PlanBound` of ``data_weight * fd.info`` plus the plan's base prior (``data_weight = 4``:
-    the same data at half the VO noise)."""
+    """:class:`PlanBound` of ``plan`` from ``data_weight * fd.info`` plus the plan's base prior.
+
+    ``fd`` may have been computed at another VO noise: ``data_weight = (sigma_fd / sigma_plan)^2``
+    (e.g. 4 for ``plan`` at half ``fd``'s noise, both axes alike)."""
     info = data_weight * fd.info
     if plan.jerk_psd is not None:
         a = N_STATIC + N_INIT
@@ -133,8 +135,7 @@ def bound_from_fisher(plan: RecordingPlan, fd: FisherData, knot_dt: float, swing
         s_rel = float(np.sqrt(C[0, 0]))
         ev = np.sort(np.linalg.eigvalsh(0.5 * (C[1:3, 1:3] + C[1:3, 1:3].T)))[::-1]
         tilt = tuple(float(np.degrees(np.sqrt(max(v, 0.0)))) for v in ev)
-    sig_r = np.radians(plan.vo_noise_deg) / math.sqrt(data_weight)
-    sig_p = plan.vo_noise_mm * 1e-3 / math.sqrt(data_weight)
+    sig_r, sig_p = math.radians(plan.vo_noise_deg), plan.vo_noise_mm * 1e-3
     pct = {"rotation": 100 * sig_r * math.sqrt(3) / swing[0] if swing[0] > 0 else math.inf,
            "translation": 100 * sig_p * math.sqrt(3) / swing[1] if swing[1] > 0 else math.inf}
     summary = plan.describe()
