@@ -138,7 +138,7 @@ def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics
         if plots:  # after the results: a failed plot is reported, never discards them
             pngs, plot_warnings = render_pngs_or_warn({
                 "trajectories.png": lambda: trajectory_figure({"base": result.base, "camera": result.camera},
-                                                              ("xz", "xy")),
+                                                              ("xz", "xy"), shares=result.info.get("information_shares")),
                 "residuals.png": lambda: residual_figure(result),
             })
         for name, data in pngs.items():

@@ -14,6 +14,7 @@ import io
 import os
 from collections.abc import Callable, Mapping, Sequence
 
+import numpy as np
 from matplotlib.figure import Figure
 
 from springgraph.atomic import atomic_output_file
@@ -29,12 +30,21 @@ def _check_planes(planes: Sequence[str]) -> None:
 
 
 def trajectory_figure(
-    trajectories: Mapping[str, Trajectory], planes: Sequence[str] = ("xz", "xy"), title: str | None = None
+    trajectories: Mapping[str, Trajectory], planes: Sequence[str] = ("xz", "xy"), title: str | None = None,
+    shares: Mapping | None = None,
 ) -> Figure:
-    """One subplot per plane, every trajectory's positions ``p_w`` (m) drawn in each, equal axes."""
+    """One subplot per plane, every trajectory's positions ``p_w`` (m) drawn in each, equal axes; with
+    ``shares`` (:func:`springgraph.estimator.information.information_shares`) a panel under them: each
+    time window's share of the scale and gravity information (bars, %)."""
     _check_planes(planes)
-    fig = Figure(figsize=(5.0 * len(planes), 4.6), layout="constrained")
-    axes = fig.subplots(1, len(planes), squeeze=False)[0]
+    if shares is None:
+        fig = Figure(figsize=(5.0 * len(planes), 4.6), layout="constrained")
+        axes = fig.subplots(1, len(planes), squeeze=False)[0]
+    else:
+        fig = Figure(figsize=(5.0 * len(planes), 7.0), layout="constrained")
+        grid = fig.add_gridspec(2, len(planes), height_ratios=(3.0, 1.4))
+        axes = [fig.add_subplot(grid[0, i]) for i in range(len(planes))]
+        _share_axes(fig.add_subplot(grid[1, :]), shares)
     for ax, plane in zip(axes, planes):
         a, b = _AXES[plane[0]], _AXES[plane[1]]
         for label, traj in trajectories.items():
@@ -51,6 +61,23 @@ def trajectory_figure(
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _share_axes(ax, shares: Mapping) -> None:
+    """Bars of each window's share of the scale and gravity information (%), over time [s]."""
+    t0 = np.asarray(shares["t_start"], float)
+    t1 = np.asarray(shares["t_end"], float)
+    w = 0.4 * (t1 - t0)
+    ax.bar(t0 + 0.5 * (t1 - t0) - 0.5 * w, 100 * np.asarray(shares["scale_share"]), w, label="scale", align="center")
+    ax.bar(t0 + 0.5 * (t1 - t0) + 0.5 * w, 100 * np.asarray(shares["gravity_share"]), w, label="gravity",
+           align="center")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("information (%)")
+    ax.set_title(f"share of the scale / gravity information per {shares['window_s']:g} s window "
+                 f"(prior: {100 * shares['prior_scale_share']:.2g} % / {100 * shares['prior_gravity_share']:.2g} %)",
+                 fontsize="small")
+    ax.grid(True, axis="y", linewidth=0.3)
+    ax.legend(loc="best", fontsize="small")
 
 
 def render_png(fig: Figure, dpi: int = 120) -> bytes:

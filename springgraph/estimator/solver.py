@@ -26,6 +26,7 @@ from springgraph.errors import EstimationError
 from springgraph.estimator.camera_fit import vo_residuals
 from springgraph.estimator.config import PhysicsNoise, SolveResult
 from springgraph.estimator.consistency import check_consistency
+from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
 from springgraph.factors import G, S
@@ -181,6 +182,7 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
                         log_scale_sigma=sig["log_scale_sigma"] * infl,
                         gravity_cov_vo=sig["gravity_cov_vo"] * infl**2,
                         scale_gravity_cov_vo=sig["scale_gravity_cov_vo"] * infl**2)
+    problem.info["information_shares"] = information_shares(problem, values)  # where scale and gravity came from
     return SolveResult(
         base=Trajectory(t_vo, T_w_b, "base"), camera=Trajectory(t_vo, T_w_c, "camera"),
         scale=scale, scale_sigma=float(scale_sigma), R_w_vo=R_w_vo, gravity_vo=g_vo,
