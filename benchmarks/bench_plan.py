@@ -8,7 +8,7 @@ Run: ``python benchmarks/bench_plan.py [--seconds 10 30] [--noise 3 5 10] [--no-
    wall time of the ``springgraph plan`` command (process start included) at the longest
    length (target: <= 30 s for a 30 s plan on 2 cores).
 2. The bound for the smooth and the hand-held base (default rig, pattern C, seed 1, 30 Hz, the
-   default knot spacing, no jerk prior) at the bench's noise levels: level p is per-axis noise
+   default knot spacing, quintic base spline, no jerk prior) at the bench's noise levels: level p is per-axis noise
    ``p/100 RMS|e| / sqrt(3)`` on rotation and position, ``e`` the spring deflection minus its
    mean (``springgraph.bench_sim``), so the mm / deg differ per base; both are printed.
 """
@@ -60,7 +60,7 @@ def main() -> int:
         print(f"  springgraph plan --seconds {T:g} (with the what-if table): {time.perf_counter() - t0:.2f} s wall "
               f"(target <= 30 s for 30 s on 2 cores)")
 
-    print("\n2. bound at the bench's noise levels (pattern C, seed 1, 30 Hz, default knots, no jerk prior)")
+    print("\n2. bound at the bench's noise levels (pattern C, seed 1, 30 Hz, default knots, order 6, no jerk prior)")
     print(f"  {'base':<9} {'T [s]':>5} {'noise':>6} {'VO mm':>7} {'VO deg':>7} {'sigma_s/s':>10} {'sigma_G':>10}")
     for base in ("smooth", "handheld"):
         for T in args.seconds:
@@ -71,7 +71,8 @@ def main() -> int:
             knot_dt = knot_spacing_of(plan)
             # Fisher at level 1 %; at level p the data information is 1 / p^2 of it
             s1_r, s1_p = 0.01 * rot / math.sqrt(3), 0.01 * trans / math.sqrt(3)
-            fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, knot_dt, s1_r, s1_p)[plan.n_frames]
+            fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, knot_dt, s1_r, s1_p,
+                                    order=plan.base_order)[plan.n_frames]
             for p in args.noise:
                 noisy = plan.replace(vo_noise_mm=1e3 * p * s1_p, vo_noise_deg=math.degrees(p * s1_r))
                 b = bound_from_fisher(noisy, fd, knot_dt, (rot, trans), data_weight=1.0 / p ** 2)

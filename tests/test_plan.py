@@ -25,8 +25,8 @@ from springgraph.planning import RecordingPlan, plan_bound
 from springgraph.planning.bound import bound_from_fisher, marginal_covariance, swing_rms
 from springgraph.planning.plan import linearise_plan, plan_base_motion, plan_physics
 from springgraph.planning.rhs_batch import make_rhs_batch
-from springgraph.planning.sensitivity import (N_INIT, N_STATIC, PerturbedBase, fisher_information, init_map,
-                                              pose_sensitivities)
+from springgraph.planning.sensitivity import (N_INIT, N_STATIC, BaseGrid, PerturbedBase, bspline_weights,
+                                              fisher_information, init_map, pose_sensitivities)
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate_camera
 
@@ -77,7 +77,8 @@ def test_batched_rhs_equals_the_simulators(rig):
 
 def test_sensitivities_match_finite_differences_of_simulate_camera(small):
     plan, lin, motion = small
-    H, grid = pose_sensitivities(lin.jac, lin.r_c, lin.steps_per_frame(plan.fps), plan.n_frames, 0.3)
+    H, grid = pose_sensitivities(lin.jac, lin.r_c, lin.steps_per_frame(plan.fps), plan.n_frames, 0.3,
+                                 plan.base_order)
     assert H.shape == (plan.n_frames, 6, N_INIT + 6 * grid.count)
     zero = np.zeros((grid.count, 6))
     nominal = _camera(plan, lin, motion, grid, zero)
@@ -96,6 +97,22 @@ def test_sensitivities_match_finite_differences_of_simulate_camera(small):
         d[i] = eps
         fd = _pose_change(_camera(plan, lin, motion, grid, zero, d), _camera(plan, lin, motion, grid, zero, -d), eps)
         assert np.abs(fd - H[:, :, i]).max() < 1e-6 * np.abs(fd).max(), i
+
+
+def test_bspline_weights_cubic_formula_and_partition_of_unity():
+    t = np.linspace(0.0, 0.9, 37)
+    s, B, dB = bspline_weights(BaseGrid.covering(0.9, 0.2, 0.0, 4), t)
+    u = t / 0.2 - s
+    cubic = np.stack([(1 - u) ** 3, 3 * u ** 3 - 6 * u ** 2 + 4, -3 * u ** 3 + 3 * u ** 2 + 3 * u + 1, u ** 3], -1) / 6
+    assert np.allclose(B, cubic, atol=1e-14)
+    h = 1e-7
+    _, Bp, _ = bspline_weights(BaseGrid.covering(0.9, 0.2, 0.0, 4), t[1:-1] + h)
+    _, Bm, _ = bspline_weights(BaseGrid.covering(0.9, 0.2, 0.0, 4), t[1:-1] - h)
+    inner = (np.abs(u[1:-1] - 0.5) < 0.49)  # central differences inside a segment
+    assert np.allclose(((Bp - Bm) / (2 * h))[inner], dB[1:-1][inner], atol=1e-6)
+    _, B6, dB6 = bspline_weights(BaseGrid.covering(0.9, 0.2, 0.0, 6), t)
+    assert np.allclose(B6.sum(1), 1.0, atol=1e-12) and np.allclose(dB6.sum(1), 0.0, atol=1e-9)
+    assert np.all(B6 >= -1e-15)
 
 
 def test_init_map_is_the_first_order_of_the_state_perturbation(small):
@@ -127,11 +144,12 @@ def test_bound_matches_monte_carlo_of_gauss_newton_on_the_forward_model(small):
     plan, lin, motion = small
     n_s = lin.steps_per_frame(plan.fps)
     sig_r, sig_p = math.radians(plan.vo_noise_deg), plan.vo_noise_mm * 1e-3
-    fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, 0.3, sig_r, sig_p)[plan.n_frames]
+    fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, 0.3, sig_r, sig_p,
+                            order=plan.base_order)[plan.n_frames]
     bound = bound_from_fisher(plan, fd, 0.3, swing_rms(lin, plan.n_frames, n_s))
     C = marginal_covariance(fd.info)
     # the whitened Jacobian, assembled from the pose sensitivities (an independent path to fd.info)
-    H, grid = pose_sensitivities(lin.jac, lin.r_c, n_s, plan.n_frames, 0.3)
+    H, grid = pose_sensitivities(lin.jac, lin.r_c, n_s, plan.n_frames, 0.3, plan.base_order)
     truth = _camera(plan, lin, motion, grid, np.zeros((grid.count, 6)))
     R_w_c, p_w_c = truth[:, :3, :3], truth[:, :3, 3]
     N = plan.n_frames
@@ -171,7 +189,7 @@ def test_priors_and_data_only_lower_the_bound(small, rig):
     assert prior.sigma_gravity_deg < free.sigma_gravity_deg
     quiet = plan_bound(plan.replace(vo_noise_mm=plan.vo_noise_mm / 2, vo_noise_deg=plan.vo_noise_deg / 2), lin)
     assert quiet.sigma_scale_rel == pytest.approx(free.sigma_scale_rel / 2, rel=1e-6)
-    assert free.n_frames == plan.n_frames and free.n_knots == 10
+    assert free.n_frames == plan.n_frames and free.n_knots == 7 + plan.base_order - 1  # 7 segments of 0.3 s
 
 
 def test_cli_json_has_the_sigmas_and_the_what_if_rows(capsys):

@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--knot-spacing", type=float, default=None, metavar="S",
                         help="base spline knot spacing of the nuisance [s] (default: 0.30 / the rig's lowest "
                              "mode, as the estimator)")
+    parser.add_argument("--base-order", type=int, default=6,
+                        help="order of the base spline nuisance: 6 quintic (default, as the estimator), 4 cubic")
     parser.add_argument("--jerk-psd", nargs=2, type=float, default=None, metavar=("TRANS", "ROT"),
                         help="white-noise-on-jerk base prior: PSD translation [m^2/s^5] and rotation "
                              "[rad^2/s^5] (default: none, the knot spacing alone)")
@@ -63,7 +65,7 @@ def format_report(bound, rows) -> str:
         f"{p['vo_noise_mm']:g} mm / {p['vo_noise_deg']:g} deg per axis",
         f"swing (RMS about its mean): {bound.swing_rms_deg:.3g} deg / {bound.swing_rms_mm:.3g} mm; the VO noise is "
         f"{pct['rotation']:.3g} % / {pct['translation']:.3g} % of it",
-        f"base nuisance: cubic spline, knots every {bound.knot_spacing_s:.3g} s ({bound.n_knots} controls), {prior}",
+        f"base nuisance: spline of order {p['base_order']}, knots every {bound.knot_spacing_s:.3g} s ({bound.n_knots} controls), {prior}",
         f"predicted (Cramer-Rao bound): sigma_s / s = {_pct(bound.sigma_scale_rel)}, "
         f"sigma_G = {_deg(bound.sigma_gravity_deg)}",
     ]
@@ -90,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     plan = RecordingPlan(
         rig=load_rig(args.rig), base=args.base, pattern=args.pattern, seconds=args.seconds, fps=args.fps,
         vo_noise_mm=args.vo_noise[0], vo_noise_deg=args.vo_noise[1], intensity=args.intensity, seed=args.seed,
-        knot_spacing=args.knot_spacing, jerk_psd=tuple(args.jerk_psd) if args.jerk_psd else None,
+        knot_spacing=args.knot_spacing, base_order=args.base_order, jerk_psd=tuple(args.jerk_psd) if args.jerk_psd else None,
     )
     if args.no_table:
         bound, rows = plan_bound(plan), []

@@ -153,5 +153,5 @@ def plan_bound(plan: RecordingPlan, lin: Linearised | None = None) -> PlanBound:
     knot_dt = knot_spacing_of(plan)
     n_s = lin.steps_per_frame(plan.fps)
     fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, knot_dt, math.radians(plan.vo_noise_deg),
-                            plan.vo_noise_mm * 1e-3)[plan.n_frames]
+                            plan.vo_noise_mm * 1e-3, order=plan.base_order)[plan.n_frames]
     return bound_from_fisher(plan, fd, knot_dt, swing_rms(lin, plan.n_frames, n_s), t_start=t0)

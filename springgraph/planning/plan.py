@@ -10,10 +10,11 @@ Base kinds (:class:`BaseKind`): ``smooth`` is the seeded multi-sine base of
 :func:`springgraph.motion.make_base_motion` (0.2-1.3 Hz, ``handheld = 0``); ``handheld`` adds
 its footfalls, taps and stop-and-go moves (``handheld = 1``); a TUM/EuRoC file replays a
 recorded platform trajectory (:func:`springgraph.recorded_base.load_recorded_base`, first-pose
-mount). The base-motion nuisance is a cubic B-spline perturbation of the base with knot spacing
-``knot_spacing`` (default as the estimator's: ``0.30 / f_min``, ``f_min`` the rig's lowest
-mode, clipped to [0.05, 0.4] s) and, optionally, the estimator's white-noise-on-jerk prior
-with PSDs ``jerk_psd = (m^2/s^5, rad^2/s^5)`` on its third differences.
+mount). The base-motion nuisance is a B-spline perturbation of the base of order ``base_order``
+(default 6, quintic, as the estimator's base spline) with knot spacing ``knot_spacing``
+(default as the estimator's: ``0.30 / f_min``, ``f_min`` the rig's lowest mode, clipped to
+[0.05, 0.4] s) and, optionally, the estimator's white-noise-on-jerk prior with PSDs
+``jerk_psd = (m^2/s^5, rad^2/s^5)`` on third differences of its controls.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ PLAN_RANGES: dict[str, Range] = {
     "jerk_psd": Range(0.0, 1e12, lo_open=True, unit="m^2/s^5 or rad^2/s^5"),
     "min_rate_hz": Range(50.0, 1e5, unit="Hz"),
     "preroll": Range(0.0, 60.0, unit="s"),
+    "base_order": Range(3, 8, unit="1"),
 }
 """Allowed values of the plan's numbers (checked before any compute)."""
 
@@ -74,7 +76,8 @@ class RecordingPlan:
     ``pattern`` (A-D), ``seed`` and ``intensity`` (amplitude scale; simulated bases only);
     ``seconds`` [s] of VO at ``fps`` [Hz] with per-axis noise ``vo_noise_mm`` [mm] on position and
     ``vo_noise_deg`` [deg] on rotation; base nuisance ``knot_spacing`` [s] (None: default, module
-    docstring) and ``jerk_psd`` (translation m^2/s^5, rotation rad^2/s^5; None: no prior);
+    docstring) of a spline of order ``base_order`` and ``jerk_psd`` (translation m^2/s^5, rotation
+    rad^2/s^5; None: no prior);
     integration at >= ``min_rate_hz``; ``preroll`` [s] of base ramp-up before the first frame."""
 
     rig: Rig
@@ -90,10 +93,15 @@ class RecordingPlan:
     jerk_psd: tuple[float, float] | None = None
     min_rate_hz: float = 240.0
     preroll: float = 1.0
+    base_order: int = 6
 
     def __post_init__(self) -> None:
         for name in ("seconds", "fps", "vo_noise_mm", "vo_noise_deg", "intensity", "min_rate_hz", "preroll"):
             object.__setattr__(self, name, check_range(getattr(self, name), PLAN_RANGES[name], name))
+        order = check_range(self.base_order, PLAN_RANGES["base_order"], "base_order")
+        if order != int(order):
+            raise ConfigError(f"base_order must be a whole number, got {fmt_num(order)}")
+        object.__setattr__(self, "base_order", int(order))
         if self.knot_spacing is not None:
             object.__setattr__(self, "knot_spacing", check_range(self.knot_spacing, PLAN_RANGES["knot_spacing"],
                                                                  "knot_spacing"))
@@ -137,7 +145,7 @@ class RecordingPlan:
         return {"rig": self.rig.name, "rig_fingerprint": self.rig.fingerprint(), "base": self.base,
                 "pattern": self.pattern, "seed": self.seed, "intensity": self.intensity, "seconds": self.seconds,
                 "fps": self.fps, "vo_noise_mm": self.vo_noise_mm, "vo_noise_deg": self.vo_noise_deg,
-                "knot_spacing_s": self.knot_spacing, "jerk_psd": list(self.jerk_psd) if self.jerk_psd else None,
+                "knot_spacing_s": self.knot_spacing, "base_order": self.base_order, "jerk_psd": list(self.jerk_psd) if self.jerk_psd else None,
                 "min_rate_hz": self.min_rate_hz, "preroll_s": self.preroll}
 
 

@@ -8,8 +8,9 @@ Parameters (columns, in this order; :data:`INTEREST` are the first three):
 - ``t_vo`` (3) [m]: VO offset;
 - ``x0`` (12): spring state at the first frame: body rotation [rad], COM position [m],
   world velocity [m/s], body angular velocity [rad/s];
-- ``c_k`` (6 each): controls of a uniform cubic B-spline base perturbation
-  ``d(t) = sum_k B_k(t) c_k`` (``[dtheta_b, dp_w]``, rad and m; :class:`BaseGrid`).
+- ``c_k`` (6 each): controls of a uniform B-spline base perturbation of order ``k`` (4 cubic,
+  6 quintic as the estimator's base) ``d(t) = sum_k B_k(t) c_k`` (``[dtheta_b, dp_w]``, rad and m;
+  :class:`BaseGrid`).
 
 VO model at frame ``i`` (the measured pose is the camera's in an unknown Sim(3), noise on the
 metric position [m] and right-multiplied on the rotation [rad], as
@@ -40,6 +41,7 @@ import numpy as np
 from springgraph.lie import hat, quat_xyzw_to_R
 from springgraph.motion import BaseState
 from springgraph.planning.tangent import StepJacobians, perturb_base
+from springgraph.spline import cumulative_basis
 
 __all__ = ["INTEREST", "N_STATIC", "N_INIT", "BaseGrid", "bspline_weights", "init_map", "pose_map",
            "FisherData", "pose_sensitivities", "fisher_information", "PerturbedBase"]
@@ -52,32 +54,33 @@ N_INIT = 12  # spring state at the first frame
 
 @dataclass(frozen=True)
 class BaseGrid:
-    """Uniform cubic B-spline knots of the base perturbation: first segment starts at ``t0`` [s],
-    spacing ``dt`` [s], ``count`` controls (``count - 3`` segments); control ``k`` acts on
-    ``[t0 + (k - 3) dt, t0 + (k + 1) dt]``."""
+    """Uniform B-spline knots of order ``order`` of the base perturbation: first segment starts at
+    ``t0`` [s], spacing ``dt`` [s], ``count`` controls (``count - order + 1`` segments); control
+    ``k`` acts on ``[t0 + (k - order + 1) dt, t0 + (k + 1) dt]``."""
 
     t0: float
     dt: float
     count: int
+    order: int = 4
 
     @classmethod
-    def covering(cls, t_last: float, dt: float, t0: float = 0.0) -> "BaseGrid":
+    def covering(cls, t_last: float, dt: float, t0: float = 0.0, order: int = 4) -> "BaseGrid":
         """The grid from ``t0`` whose segments cover ``[t0, t_last]``."""
         n_seg = max(1, int(math.ceil((t_last - t0) / dt - 1e-9)))
-        return cls(float(t0), float(dt), n_seg + 3)
+        return cls(float(t0), float(dt), n_seg + order - 1, int(order))
 
 
 def bspline_weights(grid: BaseGrid, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """First control index ``s`` (N,), weights ``B`` (N, 4) and ``dB/dt`` (N, 4) [1/s] of controls
-    ``s .. s+3`` at times ``t``: the uniform cubic B-spline basis
-    ``B = [(1-u)^3, 3u^3 - 6u^2 + 4, -3u^3 + 3u^2 + 3u + 1, u^3] / 6`` of the segment's ``u``."""
+    """First control index ``s`` (N,), weights ``B`` (N, k) and ``dB/dt`` (N, k) [1/s] of controls
+    ``s .. s+k-1`` at times ``t`` (``k`` the order): ``B_j = lambda_j - lambda_{j+1}`` of the
+    cumulative basis :func:`springgraph.spline.cumulative_basis` (``lambda_0 = 1``, ``lambda_k = 0``);
+    for ``k = 4``, ``B = [(1-u)^3, 3u^3 - 6u^2 + 4, -3u^3 + 3u^2 + 3u + 1, u^3] / 6``."""
+    k = grid.order
     x = (np.asarray(t, float) - grid.t0) / grid.dt
-    s = np.clip(np.floor(x).astype(int), 0, grid.count - 4)
-    u = x - s
-    u2, u3 = u * u, u * u * u
-    B = np.stack([(1 - u) ** 3, 3 * u3 - 6 * u2 + 4, -3 * u3 + 3 * u2 + 3 * u + 1, u3], -1) / 6.0
-    dB = np.stack([-3 * (1 - u) ** 2, 9 * u2 - 12 * u, -9 * u2 + 6 * u + 3, 3 * u2], -1) / (6.0 * grid.dt)
-    return s, B, dB
+    s = np.clip(np.floor(x).astype(int), 0, grid.count - k)
+    lam, dlam, _ = cumulative_basis(x - s, k, grid.dt)
+    zero = np.zeros_like(lam[:, :1])
+    return s, lam - np.concatenate([lam[:, 1:], zero], 1), dlam - np.concatenate([dlam[:, 1:], zero], 1)
 
 
 def init_map(state: np.ndarray) -> np.ndarray:
@@ -128,9 +131,9 @@ def _intervals(jac: StepJacobians, grid: BaseGrid, n_s: int, n_int: int):
     s_all, W_all, dW_all = bspline_weights(grid, tau.reshape(-1))
     s_all = s_all.reshape(n_int, n_s, 3)
     k_lo = s_all.min(axis=(1, 2))
-    n_act = min(grid.count, int((s_all.max(axis=(1, 2)) - k_lo).max()) + 4)
+    n_act = min(grid.count, int((s_all.max(axis=(1, 2)) - k_lo).max()) + grid.order)
     k_lo = np.minimum(k_lo, grid.count - n_act)
-    W_all, dW_all = W_all.reshape(n_int, n_s, 3, 4), dW_all.reshape(n_int, n_s, 3, 4)
+    W_all, dW_all = W_all.reshape(n_int, n_s, 3, grid.order), dW_all.reshape(n_int, n_s, 3, grid.order)
     Psi = np.broadcast_to(np.eye(13), (n_int, 13, 13)).copy()
     G = np.zeros((n_int, 13, n_act, 6))
     rows = np.arange(n_int)[:, None, None]
@@ -140,7 +143,7 @@ def _intervals(jac: StepJacobians, grid: BaseGrid, n_s: int, n_int: int):
         Ph, Ga = jac.Phi[j], jac.Gamma[j]  # (n_int, 13, 13), (n_int, 13, 3, 12)
         Psi = Ph @ Psi
         G = np.einsum("nij,njac->niac", Ph, G)
-        col = s_all[:, l, :, None] - k_lo[:, None, None] + np.arange(4)[None, None, :]  # (n_int, 3, 4)
+        col = s_all[:, l, :, None] - k_lo[:, None, None] + np.arange(grid.order)[None, None, :]  # (n_int, 3, k)
         Wl = np.zeros((n_int, 3, n_act))
         dWl = np.zeros((n_int, 3, n_act))
         np.add.at(Wl, (rows, stage, col), W_all[:, l])
@@ -175,11 +178,12 @@ def _check_frames(jac: StepJacobians, n_s: int, n_frames: int) -> np.ndarray:
 
 
 def pose_sensitivities(jac: StepJacobians, r_c: np.ndarray, n_s: int, n_frames: int,
-                       knot_dt: float) -> tuple[np.ndarray, BaseGrid]:
+                       knot_dt: float, order: int = 4) -> tuple[np.ndarray, BaseGrid]:
     """``dT_w_c / d(x0, c)``: (n_frames, 6, N_INIT + 6 count) camera pose changes ``[dtheta_c (body,
-    rad); dp_w_c (m)]`` per unit initial state and base control (module docstring), and the grid."""
+    rad); dp_w_c (m)]`` per unit initial state and base control (module docstring), and the grid
+    (knots every ``knot_dt`` [s], spline ``order``)."""
     t_frames = _check_frames(jac, n_s, n_frames)
-    grid = BaseGrid.covering(float(t_frames[-1]), knot_dt, float(jac.t[0]))
+    grid = BaseGrid.covering(float(t_frames[-1]), knot_dt, float(jac.t[0]), order)
     out = np.zeros((n_frames, 6, N_INIT + 6 * grid.count))
     for m, _, H, used in _frame_sensitivities(jac, r_c, n_s, n_frames, grid):
         out[m, :, :used] = H
@@ -188,15 +192,15 @@ def pose_sensitivities(jac: StepJacobians, r_c: np.ndarray, n_s: int, n_frames: 
 
 def fisher_information(jac: StepJacobians, r_c: np.ndarray, n_s: int, n_frames: int, knot_dt: float,
                        sigma_rot: float, sigma_pos: float, snapshots: tuple[int, ...] = (),
-                       block: int = 96) -> dict[int, FisherData]:
+                       block: int = 96, order: int = 4) -> dict[int, FisherData]:
     """Fisher information ``J^T J`` (whitened) of frames ``0, n_s, 2 n_s, ...`` (``n_frames``) of ``jac``.
 
-    ``r_c`` optical centre in the COM frame [m]; ``knot_dt`` base knot spacing [s]; VO noise
+    ``r_c`` optical centre in the COM frame [m]; ``knot_dt`` base knot spacing [s] (spline ``order``); VO noise
     ``sigma_rot`` [rad] and ``sigma_pos`` [m] per axis. Returns ``{k: FisherData}`` for the first
     ``k`` frames, ``k`` in ``snapshots`` and ``n_frames``.
     """
     t_frames = _check_frames(jac, n_s, n_frames)
-    grid = BaseGrid.covering(float(t_frames[-1]), knot_dt, float(jac.t[0]))
+    grid = BaseGrid.covering(float(t_frames[-1]), knot_dt, float(jac.t[0]), order)
     P = N_STATIC + N_INIT + 6 * grid.count
     info = np.zeros((P, P))
     buf = np.zeros((6 * block, P))
@@ -222,9 +226,10 @@ def fisher_information(jac: StepJacobians, r_c: np.ndarray, n_s: int, n_frames: 
             buf[: 6 * nb] = 0.0
             nb = 0
         if (m + 1) in wanted:
-            count = BaseGrid.covering(float(t_frames[m]), knot_dt, float(jac.t[0])).count
+            count = BaseGrid.covering(float(t_frames[m]), knot_dt, float(jac.t[0]), order).count
             w = N_STATIC + N_INIT + 6 * count
-            out[m + 1] = FisherData(info[:w, :w].copy(), BaseGrid(grid.t0, grid.dt, count), t_frames[: m + 1].copy())
+            out[m + 1] = FisherData(info[:w, :w].copy(), BaseGrid(grid.t0, grid.dt, count, order),
+                                    t_frames[: m + 1].copy())
     return out
 
 
@@ -240,7 +245,7 @@ class PerturbedBase:
     def evaluate(self, t: np.ndarray) -> BaseState:
         t = np.atleast_1d(np.asarray(t, float))
         s, B, dB = bspline_weights(self.grid, t)
-        idx = s[:, None] + np.arange(4)[None, :]
-        c = self.controls[idx]  # (N, 4, 6)
+        idx = s[:, None] + np.arange(self.grid.order)[None, :]
+        c = self.controls[idx]  # (N, k, 6)
         d = np.concatenate([np.einsum("nk,nkc->nc", B, c), np.einsum("nk,nkc->nc", dB, c)], 1)
         return perturb_base(self.base.evaluate(t), d)

@@ -68,7 +68,8 @@ def what_if(plan: RecordingPlan) -> tuple[PlanBound, list[WhatIf]]:
     knot_dt = knot_spacing_of(plan)
     n_s = lin.steps_per_frame(plan.fps)
     sig_r, sig_p = math.radians(plan.vo_noise_deg), plan.vo_noise_mm * 1e-3
-    fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, knot_dt, sig_r, sig_p)[plan.n_frames]
+    fd = fisher_information(lin.jac, lin.r_c, n_s, plan.n_frames, knot_dt, sig_r, sig_p,
+                            order=plan.base_order)[plan.n_frames]
     swing = swing_rms(lin, plan.n_frames, n_s)
     base = bound_from_fisher(plan, fd, knot_dt, swing, t_start=t0)
     rows = [_row("half the VO noise", base, bound_from_fisher(plan.replace(vo_noise_mm=plan.vo_noise_mm / 2,
@@ -78,7 +79,7 @@ def what_if(plan: RecordingPlan) -> tuple[PlanBound, list[WhatIf]]:
     fast = plan.replace(fps=2 * plan.fps) if 2 * plan.fps <= PLAN_RANGES["fps"].hi else None
     if fast is not None and n_s % 2 == 0:
         n2 = 2 * plan.n_frames - 1
-        fd2 = fisher_information(lin.jac, lin.r_c, n_s // 2, n2, knot_dt, sig_r, sig_p)[n2]
+        fd2 = fisher_information(lin.jac, lin.r_c, n_s // 2, n2, knot_dt, sig_r, sig_p, order=plan.base_order)[n2]
         rows.append(_row(f"2x frame rate ({fmt_num(fast.fps)} Hz)", base, bound_from_fisher(fast, fd2, knot_dt, swing)))
     else:
         rows.append(_row("2x frame rate", base, None, "outside the allowed frame rates or the integration grid"))
