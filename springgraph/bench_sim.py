@@ -31,15 +31,17 @@ from pathlib import Path
 import numpy as np
 
 from springgraph.errors import ConfigError
-from springgraph.estimator import SpringProblem
+from springgraph.estimator import SolveConfig, SpringProblem
 from springgraph.lie import make_T, so3_exp
 from springgraph.metrics import MetricsError, align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
+from springgraph.motion import make_base_motion
+from springgraph.planning import RecordingPlan, plan_bound
 from springgraph.recorded_base import RecordedBaseMotion, pick_window_start, read_recording, recording_citation
 from springgraph.simulator import simulate
 from springgraph.trajectory import Trajectory, associate
 
 __all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "BaseKind", "parse_bases", "make_vo",
-           "ground_truth_metrics", "run_case"]
+           "ground_truth_metrics", "run_case", "case_bound"]
 
 NOISE_LEVELS = (0.0, 3.0, 5.0, 10.0)  # % (outliers 0)
 OUTLIER_LEVELS = (1.0, 3.0, 5.0)  # % at 3 % noise
@@ -69,6 +71,15 @@ class BenchRow:
     converged: bool
     warnings: int
     reliable: bool = True  # the estimator's own consistency verdict (SolveResult.reliable)
+    crb_scale_rel: float = float("nan")  # Cramer-Rao bound of the case (springgraph.planning; NaN: not computed)
+    crb_gravity_deg: float = float("nan")
+
+    @property
+    def crb_ratios(self) -> tuple[float, float]:
+        """``(err_s / crb_scale_rel, err_G / crb_gravity_deg)``: the errors in Cramer-Rao sigmas (NaN without a bound)."""
+        def ratio(err: float, crb: float) -> float:
+            return float(err / crb) if crb > 0 else float("nan")
+        return ratio(self.err_s, self.crb_scale_rel), ratio(self.err_G_deg, self.crb_gravity_deg)
 
     @property
     def max_sigmas(self) -> float:
@@ -197,8 +208,9 @@ def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, second
              effects: dict | None = None, base_motion=None) -> tuple[BenchRow, dict]:
     """Simulate (seeded; ``handheld`` footfall knob, rig ``effects``; ``base_motion``, e.g. a
     recorded window, replaces the pattern), make VO, solve, score one case."""
+    motion = base_motion if base_motion is not None else make_base_motion("C", seconds, seed, handheld=handheld)
     sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=handheld, effects=effects,
-                   base_motion=base_motion)
+                   base_motion=motion)
     step = int(round(360.0 / vo_rate_hz))
     idx = np.arange(0, len(sim.camera), step)
     e = np.asarray(sim.arrays["e"])
@@ -217,10 +229,30 @@ def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, second
     m["err_G_deg"] = gravity_error_deg(truth["gravity_vo"], res.gravity_vo)
     m["covered_s"] = bool(res.scale > 0 and m["err_s"] <= 3 * res.scale_sigma / res.scale)
     m["covered_G"] = bool(m["err_G_deg"] <= 3 * res.gravity_sigma_deg)
+    crb = case_bound(rig, effects, motion, seconds, vo_rate_hz, truth, res, config)
     row = BenchRow(noise_pct, outlier_pct, seed, m["err_s"], m["err_G_deg"], m["ape_base_m"]["rmse"],
                    res.scale_sigma / res.scale if res.scale > 0 else float("inf"), res.gravity_sigma_deg, m["covered_s"], m["covered_G"], dt,
-                   res.converged, len(res.warnings), res.reliable)
-    return row, dict(metrics=m, result=res.to_dict(), swing_rms=swing)
+                   res.converged, len(res.warnings), res.reliable,
+                   crb.sigma_scale_rel if crb else float("nan"), crb.sigma_gravity_deg if crb else float("nan"))
+    return row, dict(metrics=m, result=res.to_dict(), swing_rms=swing, crb=crb.to_dict() if crb else None)
+
+
+def case_bound(rig, effects: dict | None, motion, seconds: float, vo_rate_hz: float, truth: dict, res,
+               config=None):
+    """The Cramer-Rao bound (:func:`springgraph.planning.plan_bound`) of a bench case: its base ``motion``,
+    VO rate and inlier noise (``truth`` of :func:`make_vo`), the solve's base knot spacing, the config's
+    spline order and the jerk PSDs the solve used (when both channels have one); None at noise 0 (the
+    data are exact). Outliers are not in the bound: it is that of the inliers' noise."""
+    if not (truth["sigma_rot"] > 0 and truth["sigma_trans"] > 0):
+        return None
+    cfg = config or SolveConfig()
+    solved = res.info.get("jerk_psds")  # the PSDs the solve used ("auto" ones as estimated)
+    psd = (solved["trans"], solved["rot"]) if solved else (cfg.jerk_psd_trans, cfg.jerk_psd_rot)
+    jerk = tuple(float(q) for q in psd) if all(isinstance(q, (int, float)) and q > 0 for q in psd) else None
+    plan = RecordingPlan(rig.with_effects(effects), base="bench", seconds=seconds, fps=vo_rate_hz,
+                         vo_noise_mm=1e3 * truth["sigma_trans"], vo_noise_deg=float(np.degrees(truth["sigma_rot"])),
+                         knot_spacing=res.knot_spacing, base_order=cfg.order, jerk_psd=jerk, base_motion=motion)
+    return plan_bound(plan)
 
 
 def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:

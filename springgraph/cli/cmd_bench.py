@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 _COLUMNS = ("| noise % | outliers % | APE mean / median / std [m] (seed) | err_s mean (seed) | err_G mean [deg] (seed) "
             "| 3-sigma coverage s / G | median rel. sigma_s | median sigma_G [deg] | reliable | reliable but outside 3 sigma "
-            "| worst reliable error [sigma] | s/solve |")
+            "| worst reliable error [sigma] | s/solve | median sigma_CRB s / G [%, deg] | median err / sigma_CRB s / G |")
 
 
 def _row_cells(k: tuple[float, float], rr: list) -> str:
@@ -65,7 +65,16 @@ def _row_cells(k: tuple[float, float], rr: list) -> str:
             f"{np.mean([r.covered_s for r in rr]):.0%} / {np.mean([r.covered_G for r in rr]):.0%} | "
             f"{np.median([r.scale_rel_sigma for r in rr]):.3g} | {np.median([r.gravity_sigma_deg for r in rr]):.3g} | "
             f"{sum(r.reliable for r in rr)}/{len(rr)} | {sum(r.confidently_wrong for r in rr)} | "
-            f"{_worst(rr)} | {np.mean([r.seconds for r in rr]):.1f} |")
+            f"{_worst(rr)} | {np.mean([r.seconds for r in rr]):.1f} | {_crb_cells(rr)} |")
+
+
+def _crb_cells(rr: list) -> str:
+    """Median Cramer-Rao bound of the runs (scale %, gravity deg) and median error in bound sigmas ("-" without one)."""
+    crb = [(r.crb_scale_rel, r.crb_gravity_deg, *r.crb_ratios) for r in rr if np.isfinite(r.crb_scale_rel)]
+    if not crb:
+        return "- | -"
+    m = np.median(np.array(crb), axis=0)
+    return f"{100 * m[0]:.3g} / {m[1]:.3g} | {m[2]:.3g} / {m[3]:.3g}"
 
 
 def _worst(rr: list) -> str:
@@ -91,10 +100,11 @@ def _table(rows, seeds, seconds, setting: str = "", bases: list[str] | None = No
         f"springgraph bench sim: {what} ({setting}), {seconds:g} s, VO 30 Hz from camera truth with a random "
         f"Sim(3), {seeds} seeds per row" + (" (pattern C for the simulated bases)." if with_base else "."),
         "Noise unit: level p = per-axis Gaussian noise whose RMS norm is p% of the RMS spring swing "
-        "(rotation and translation separately). Outliers: random poses.",
+        "(rotation and translation separately). Outliers: random poses. sigma_CRB: the Cramer-Rao bound of the "
+        "case (springgraph plan, docs/planning.md; the inliers' noise, the solve's knot spacing).",
         "",
         ("| base " if with_base else "") + _COLUMNS,
-        "|---" * (12 + with_base) + "|",
+        "|---" * (14 + with_base) + "|",
     ]
     for b in dict.fromkeys(labels):
         mine = [r for r, rb in zip(rows, labels) if rb == b]

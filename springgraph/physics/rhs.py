@@ -20,7 +20,7 @@ from springgraph.motion import BaseState
 from springgraph.physics.modes import equilibrium_pose
 from springgraph.physics.params import COULOMB_RATE_SCALE, Physics
 
-__all__ = ["make_rhs", "NearPiError", "base_stage_tuples", "equilibrium_state", "state_from_pose"]
+__all__ = ["make_rhs", "NearPiError", "base_stage_tuples", "base_stage_array", "equilibrium_state", "state_from_pose"]
 
 
 def make_rhs(phys: Physics) -> Callable:
@@ -192,6 +192,11 @@ class NearPiError(ArithmeticError):
 
 def base_stage_tuples(phys: Physics, base: BaseState) -> list:
     """Per-time tuples (R_root_w (9), p_w_root (3), root body twist [omega (3), v (3)])."""
+    return [tuple(r) for r in base_stage_array(phys, base).tolist()]
+
+
+def base_stage_array(phys: Physics, base: BaseState) -> np.ndarray:
+    """(N, 18): the entries of :func:`base_stage_tuples` as one array."""
     T_w_root = base.T_w_b @ phys.T_b_root
     R_rw = np.swapaxes(T_w_root[:, :3, :3], 1, 2)
     R_root_b = phys.T_b_root[:3, :3].T
@@ -200,8 +205,7 @@ def base_stage_tuples(phys: Physics, base: BaseState) -> list:
     w_w = np.einsum("nij,nj->ni", R_w_b, base.omega_b)
     v_w_root = base.v_w + np.cross(w_w, T_w_root[:, :3, 3] - base.T_w_b[:, :3, 3])
     v_root = np.einsum("nij,nj->ni", R_rw, v_w_root)
-    arr = np.concatenate([R_rw.reshape(-1, 9), T_w_root[:, :3, 3], w_root, v_root], axis=1)
-    return [tuple(r) for r in arr.tolist()]
+    return np.concatenate([R_rw.reshape(-1, 9), T_w_root[:, :3, 3], w_root, v_root], axis=1)
 
 
 def equilibrium_state(phys: Physics, base_state: BaseState, i: int = 0) -> np.ndarray:

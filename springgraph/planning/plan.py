@@ -20,7 +20,7 @@ mount). The base-motion nuisance is a B-spline perturbation of the base of order
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -36,7 +36,7 @@ from springgraph.planning.tangent import StepJacobians, linearise
 from springgraph.ranges import Range, check_range
 from springgraph.recorded_base import load_recorded_base
 from springgraph.rig import Rig
-from springgraph.simulator import CameraSim, simulate_camera
+from springgraph.simulator import CameraSim, EvaluatesBase, simulate_camera
 
 __all__ = ["BaseKind", "RecordingPlan", "PLAN_RANGES", "KNOT_FACTOR", "plan_base_motion", "default_knot_spacing",
            "plan_physics", "grid_rate", "Linearised", "linearise_plan", "GRID_FPS_MULTIPLE"]
@@ -78,7 +78,9 @@ class RecordingPlan:
     ``vo_noise_deg`` [deg] on rotation; base nuisance ``knot_spacing`` [s] (None: default, module
     docstring) of a spline of order ``base_order`` and ``jerk_psd`` (translation m^2/s^5, rotation
     rad^2/s^5; None: no prior);
-    integration at >= ``min_rate_hz``; ``preroll`` [s] of base ramp-up before the first frame."""
+    integration at >= ``min_rate_hz``; ``preroll`` [s] of base ramp-up before the first frame.
+    ``base_motion``: a given base (``evaluate(t) -> BaseState`` over ``[-preroll, seconds]``, e.g. the
+    bench's own) instead of making one from ``base``, which then only names it."""
 
     rig: Rig
     base: str = "smooth"
@@ -94,6 +96,7 @@ class RecordingPlan:
     min_rate_hz: float = 240.0
     preroll: float = 1.0
     base_order: int = 6
+    base_motion: Any = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("seconds", "fps", "vo_noise_mm", "vo_noise_deg", "intensity", "min_rate_hz", "preroll"):
@@ -117,7 +120,12 @@ class RecordingPlan:
             raise ConfigError(f"unknown pattern {self.pattern!r} (choose from A, B, C, D)") from None
         if self.pattern == Pattern.REST.value:
             raise ConfigError("pattern 'rest' keeps the base still: nothing to plan (choose from A, B, C, D)")
-        if not self.simulated:
+        if self.base_motion is not None:
+            if not isinstance(self.base_motion, EvaluatesBase):
+                raise ConfigError("base_motion must have evaluate(t) -> BaseState")
+            if self.intensity != 1.0:
+                raise ConfigError("intensity scales a simulated base only, not a given base_motion")
+        elif not self.simulated:
             if not Path(self.base).is_file():
                 raise ConfigError(f"base {self.base!r}: neither smooth, handheld nor an existing trajectory file")
             if self.intensity != 1.0:
@@ -128,8 +136,8 @@ class RecordingPlan:
 
     @property
     def simulated(self) -> bool:
-        """True for the simulated bases (smooth, handheld), False for a trajectory file."""
-        return self.base in (BaseKind.SMOOTH.value, BaseKind.HANDHELD.value)
+        """True for the simulated bases (smooth, handheld), False for a trajectory file or a given base_motion."""
+        return self.base_motion is None and self.base in (BaseKind.SMOOTH.value, BaseKind.HANDHELD.value)
 
     @property
     def n_frames(self) -> int:
@@ -163,6 +171,10 @@ def default_knot_spacing(rig: Rig) -> float:
 def plan_base_motion(plan: RecordingPlan, seconds: float | None = None) -> Any:
     """The plan's base motion over ``[0, seconds]`` (default the plan's) with its ramp-up before 0."""
     seconds = plan.seconds if seconds is None else float(seconds)
+    if plan.base_motion is not None:
+        if seconds > plan.seconds + 1e-9:
+            raise ConfigError(f"the given base motion covers the plan's {fmt_num(plan.seconds)} s only")
+        return plan.base_motion
     if plan.simulated:
         handheld = 1.0 if plan.base == BaseKind.HANDHELD.value else 0.0
         return make_base_motion(plan.pattern, seconds, plan.seed, "upright", plan.intensity, handheld,

@@ -30,7 +30,7 @@ import numpy as np
 from springgraph.lie import so3_exp, so3_right_jacobian
 from springgraph.motion import BaseState
 from springgraph.physics.params import Physics
-from springgraph.physics.rhs import base_stage_tuples
+from springgraph.physics.rhs import base_stage_array
 from springgraph.planning.rhs_batch import make_rhs_batch
 
 __all__ = ["BASE_PERTURBATION_DIM", "StepJacobians", "perturb_base", "linearise", "STATE_STEP", "BASE_STEP"]
@@ -71,10 +71,10 @@ def perturb_base(base: BaseState, d: np.ndarray) -> BaseState:
     return BaseState(base.t, T, w, base.alpha_b, base.v_w + d[:, 9:12], base.a_w)
 
 
-def _stage_jacobians(phys: Physics, rhs, X: np.ndarray, base: BaseState) -> tuple[np.ndarray, np.ndarray]:
-    """``df/dx`` (N, 13, 13) and ``df/dd`` (N, 13, 12) at the states ``X`` (N, 13) on ``base`` (N samples)."""
+def _stage_jacobians(rhs, X: np.ndarray, B0: np.ndarray, Bp: np.ndarray, Bm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``df/dx`` (N, 13, 13) and ``df/dd`` (N, 13, 12) at the states ``X`` (N, 13) on the base stages ``B0``
+    (18, N), with ``Bp``, ``Bm`` (12, 18, N) the stages under ``+-BASE_STEP`` of each perturbation entry."""
     n = len(X)
-    B0 = np.asarray(base_stage_tuples(phys, base), float).T  # (18, N)
     A = np.empty((n, 13, 13))
     G = np.empty((n, 13, BASE_PERTURBATION_DIM))
     xs = X.T
@@ -83,12 +83,22 @@ def _stage_jacobians(phys: Physics, rhs, X: np.ndarray, base: BaseState) -> tupl
         dx[i] = STATE_STEP
         A[:, :, i] = ((rhs(xs + dx, B0) - rhs(xs - dx, B0)) / (2 * STATE_STEP)).T
     for i in range(BASE_PERTURBATION_DIM):
+        G[:, :, i] = ((rhs(xs, Bp[i]) - rhs(xs, Bm[i])) / (2 * BASE_STEP)).T
+    return A, G
+
+
+def _perturbed_stages(phys: Physics, base: BaseState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Base stage arrays (18, N) of ``base`` and (12, 18, N) under ``+-BASE_STEP`` on each perturbation entry."""
+    n = len(base.t)
+    B0 = base_stage_array(phys, base).T
+    Bp = np.empty((BASE_PERTURBATION_DIM, 18, n))
+    Bm = np.empty_like(Bp)
+    for i in range(BASE_PERTURBATION_DIM):
         d = np.zeros((n, BASE_PERTURBATION_DIM))
         d[:, i] = BASE_STEP
-        Bp = np.asarray(base_stage_tuples(phys, perturb_base(base, d)), float).T
-        Bm = np.asarray(base_stage_tuples(phys, perturb_base(base, -d)), float).T
-        G[:, :, i] = ((rhs(xs, Bp) - rhs(xs, Bm)) / (2 * BASE_STEP)).T
-    return A, G
+        Bp[i] = base_stage_array(phys, perturb_base(base, d)).T
+        Bm[i] = base_stage_array(phys, perturb_base(base, -d)).T
+    return B0, Bp, Bm
 
 
 def _take(base: BaseState, idx: np.ndarray) -> BaseState:
@@ -110,19 +120,20 @@ def linearise(phys: Physics, base_half: BaseState, states: np.ndarray, t: np.nda
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         x = states[a:b]
-        b0, bh, b1 = (_take(base_half, 2 * np.arange(a, b) + s) for s in range(3))
-        Bt = [np.asarray(base_stage_tuples(phys, bb), float).T for bb in (b0, bh, b1)]
-        k1 = rhs(x.T, Bt[0]).T
+        # stages of steps a..b-1 are the half-step samples 2a .. 2b (start, half, end of each step)
+        B0, Bp, Bm = _perturbed_stages(phys, _take(base_half, np.arange(2 * a, 2 * b + 1)))
+        i0, ih, i1 = (2 * np.arange(b - a) + s for s in range(3))
+        k1 = rhs(x.T, B0[:, i0]).T
         x2 = x + 0.5 * h * k1
-        k2 = rhs(x2.T, Bt[1]).T
+        k2 = rhs(x2.T, B0[:, ih]).T
         x3 = x + 0.5 * h * k2
-        k3 = rhs(x3.T, Bt[1]).T
+        k3 = rhs(x3.T, B0[:, ih]).T
         x4 = x + h * k3
-        k4 = rhs(x4.T, Bt[2]).T
-        A1, G1 = _stage_jacobians(phys, rhs, x, b0)
-        A2, G2 = _stage_jacobians(phys, rhs, x2, bh)
-        A3, G3 = _stage_jacobians(phys, rhs, x3, bh)
-        A4, G4 = _stage_jacobians(phys, rhs, x4, b1)
+        k4 = rhs(x4.T, B0[:, i1]).T
+        A1, G1 = _stage_jacobians(rhs, x, B0[:, i0], Bp[:, :, i0], Bm[:, :, i0])
+        A2, G2 = _stage_jacobians(rhs, x2, B0[:, ih], Bp[:, :, ih], Bm[:, :, ih])
+        A3, G3 = _stage_jacobians(rhs, x3, B0[:, ih], Bp[:, :, ih], Bm[:, :, ih])
+        A4, G4 = _stage_jacobians(rhs, x4, B0[:, i1], Bp[:, :, i1], Bm[:, :, i1])
         m = b - a
         Z = np.zeros((m, 13, 3, BASE_PERTURBATION_DIM))
         # stage tangents: dk = Kx dx + Kd [d0, dh, d1]

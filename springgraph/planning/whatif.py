@@ -95,8 +95,8 @@ def what_if(plan: RecordingPlan) -> tuple[PlanBound, list[WhatIf]]:
         except ConfigError as exc:  # e.g. the spring deflects past 180 deg
             rows.append(_row("2x excitation", base, None, str(exc)))
     else:
-        rows.append(_row("2x excitation", base, None, "a recorded base has a fixed amplitude" if not plan.simulated
-                         else "intensity would leave its allowed range"))
+        rows.append(_row("2x excitation", base, None, "a recorded or given base has a fixed amplitude"
+                         if not plan.simulated else "intensity would leave its allowed range"))
     rows.sort(key=_score, reverse=True)
     base = replace(base, seconds_compute=time.perf_counter() - t0)
     return base, rows
