@@ -16,6 +16,8 @@ import math
 import numpy as np
 import pytest
 
+from springgraph.bench_sim import BenchRow
+from springgraph.cli.cmd_bench import _table
 from springgraph.cli.main import main
 from springgraph.errors import ConfigError
 from springgraph.lie import R_to_quat_xyzw, hat, quat_xyzw_to_R, so3_exp, so3_log
@@ -232,3 +234,14 @@ def test_plan_refuses_a_still_base_and_intensity_on_a_file(rig, tmp_path):
     f.write_text("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n")
     with pytest.raises(ConfigError, match="intensity"):
         RecordingPlan(rig, base=str(f), intensity=2.0)
+
+
+def test_bench_table_prints_the_bound_beside_the_row():
+    rows = [BenchRow(3.0, 0.0, seed, err_s, 1.0, 0.003, 0.02, 2.0, True, True, 1.0, True, 0, True, crb_s, crb_g)
+            for seed, err_s, crb_s, crb_g in ((1, 0.01, 0.005, 0.5), (2, 0.03, 0.01, 0.25), (3, 0.02, 0.01, 0.5))]
+    assert rows[0].crb_ratios == pytest.approx((2.0, 2.0))
+    table = _table(rows, 3, 10.0, "test")
+    assert "median sigma_CRB s / G [%, deg] | median err / sigma_CRB s / G |" in table
+    assert "| 1 / 0.5 | 2 / 2 |" in table  # medians: 1 % / 0.5 deg; errors 2 / 2 bound sigmas
+    no_bound = BenchRow(0.0, 0.0, 1, 0.01, 1.0, 0.003, 0.02, 2.0, True, True, 1.0, True, 0, True)
+    assert _table([no_bound], 1, 10.0, "test").rstrip().splitlines()[5].endswith("| - | - |")

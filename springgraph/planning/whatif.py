@@ -83,11 +83,14 @@ def what_if(plan: RecordingPlan) -> tuple[PlanBound, list[WhatIf]]:
         rows.append(_row(f"2x frame rate ({fmt_num(fast.fps)} Hz)", base, bound_from_fisher(fast, fd2, knot_dt, swing)))
     else:
         rows.append(_row("2x frame rate", base, None, "outside the allowed frame rates or the integration grid"))
-    try:
-        longer = plan.replace(seconds=2 * plan.seconds)
-        rows.append(_row(f"2x longer ({fmt_num(longer.seconds)} s)", base, plan_bound(longer)))
-    except ConfigError as exc:
-        rows.append(_row("2x longer", base, None, str(exc)))
+    if plan.base_motion is not None:
+        rows.append(_row("2x longer", base, None, "a given base motion has a fixed length"))
+    else:
+        try:
+            longer = plan.replace(seconds=2 * plan.seconds)
+            rows.append(_row(f"2x longer ({fmt_num(longer.seconds)} s)", base, plan_bound(longer)))
+        except ConfigError as exc:
+            rows.append(_row("2x longer", base, None, str(exc)))
     if plan.simulated and 2 * plan.intensity <= PLAN_RANGES["intensity"].hi:
         stronger = plan.replace(intensity=2 * plan.intensity)
         try:
