@@ -245,3 +245,20 @@ def test_bench_table_prints_the_bound_beside_the_row():
     assert "| 1 / 0.5 | 2 / 2 |" in table  # medians: 1 % / 0.5 deg; errors 2 / 2 bound sigmas
     no_bound = BenchRow(0.0, 0.0, 1, 0.01, 1.0, 0.003, 0.02, 2.0, True, True, 1.0, True, 0, True)
     assert _table([no_bound], 1, 10.0, "test").rstrip().splitlines()[5].endswith("| - | - |")
+
+
+def test_bench_case_bound_is_the_plan_bound_of_the_case(rig):
+    """``case_bound``: the bench's own base motion, VO rate, inlier noise and the solve's knot spacing."""
+    from types import SimpleNamespace
+
+    from springgraph.bench_sim import case_bound
+    from springgraph.motion import make_base_motion
+
+    motion = make_base_motion("C", 2.0, 1, handheld=1.0)
+    truth = {"sigma_rot": math.radians(0.05), "sigma_trans": 0.5e-3}
+    res = SimpleNamespace(knot_spacing=0.3, info={})
+    got = case_bound(rig, None, motion, 2.0, 15.0, truth, res)
+    want = plan_bound(RecordingPlan(rig, base="handheld", seconds=2.0, fps=15.0, knot_spacing=0.3))
+    assert got.sigma_scale_rel == pytest.approx(want.sigma_scale_rel, rel=1e-9)
+    assert got.sigma_gravity_deg == pytest.approx(want.sigma_gravity_deg, rel=1e-9)
+    assert case_bound(rig, None, motion, 2.0, 15.0, {"sigma_rot": 0.0, "sigma_trans": 0.0}, res) is None
