@@ -2,7 +2,7 @@
 
 Parameters (columns, in this order; :data:`INTEREST` are the first three):
 
-- ``log_s`` log-scale (VO units per metre, first order = relative scale);
+- ``log_s`` log-scale, ``s`` in metres per VO unit (first order: the relative scale error);
 - ``phi = [tilt_x, tilt_y, yaw]`` [rad]: left perturbation ``R_vo_w = Exp(phi) R_vo_w0`` of the
   VO frame's orientation (gravity in the VO frame moves by ``phi x g``; ``yaw`` does not move it);
 - ``t_vo`` (3) [m]: VO offset;
