@@ -77,8 +77,18 @@ def test_batched_rhs_equals_the_simulators(rig):
     assert np.allclose(batched, scalar, rtol=0, atol=1e-9 * np.abs(scalar).max())
 
 
-def test_sensitivities_match_finite_differences_of_simulate_camera(small):
-    plan, lin, motion = small
+@pytest.fixture(scope="module")
+def offset(rig):
+    """A 1.5 s hand-held plan on the rig with its optical centre 3 cm off the COM and cubic stiffness."""
+    plan = RecordingPlan(rig.with_effects({"com_offset": [0.01, -0.02, 0.03], "cubic_stiffness": 3.0}),
+                         base="handheld", seconds=1.5, fps=20.0, knot_spacing=0.3, base_order=4)
+    return plan, linearise_plan(plan), plan_base_motion(plan)
+
+
+@pytest.mark.parametrize("case", ["small", "offset"])
+def test_sensitivities_match_finite_differences_of_simulate_camera(case, request):
+    plan, lin, motion = request.getfixturevalue(case)
+    assert np.any(lin.r_c != 0) == (case == "offset")
     H, grid = pose_sensitivities(lin.jac, lin.r_c, lin.steps_per_frame(plan.fps), plan.n_frames, 0.3,
                                  plan.base_order)
     assert H.shape == (plan.n_frames, 6, N_INIT + 6 * grid.count)
@@ -87,7 +97,8 @@ def test_sensitivities_match_finite_differences_of_simulate_camera(small):
     n_s = lin.steps_per_frame(plan.fps)
     assert np.allclose(nominal, lin.camera.T_w_c[-len(lin.jac.states)::n_s], atol=1e-12)
     eps = 1e-5
-    for k, c in [(1, 0), (4, 2), (5, 3), (8, 5)]:  # base controls: rotation and translation channels
+    mid = grid.count // 2
+    for k, c in [(1, 0), (mid, 2), (mid + 1, 3), (grid.count - 3, 5)]:  # base controls: rotation, translation
         C = zero.copy()
         C[k, c] = eps
         fd = _pose_change(_camera(plan, lin, motion, grid, C), _camera(plan, lin, motion, grid, -C), eps)
