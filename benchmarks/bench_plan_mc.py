@@ -77,7 +77,8 @@ def main() -> int:
               f"({ls_err.mean() / crb.sigma_scale_rel:+.2f} bound sigmas), median reported {100 * np.median(s_rel_sig):.3g} %")
         print(f"  gravity: bound sqrt(trace) {tilt_rms_bound:.3g} deg (worst axis {crb.sigma_gravity_deg:.3g}), "
               f"RMS error {math.sqrt(np.mean(g_err ** 2)):.3g} deg "
-              f"({math.sqrt(np.mean(g_err ** 2)) / tilt_rms_bound:.2f}x), median reported {np.median(g_sig):.3g} deg")
+              f"({math.sqrt(np.mean(g_err ** 2)) / tilt_rms_bound:.2f}x; median {np.median(g_err):.3g}, max "
+              f"{g_err.max():.3g} deg), median reported {np.median(g_sig):.3g} deg")
     return 0
 
 
