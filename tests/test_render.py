@@ -14,6 +14,8 @@ from springgraph.render import (
     default_scene,
     frame_times,
     interpolate_poses,
+    RenderSettings,
+    SensorNoise,
     render_frames,
     render_video,
     synthetic_camera_path,
@@ -58,7 +60,8 @@ def test_render_is_seeded_and_deterministic():
     traj = synthetic_camera_path(seconds=0.2, seed=0)
     def frames(seed):
         scene = default_scene(seed, center_w=traj.positions.mean(axis=0), texel_m=0.03)
-        return [f for _, _, f in render_frames(traj, _intr(), fps=10, scene=scene, seed=seed, noise_sigma=2.0)]
+        return [f for _, _, f in render_frames(traj, _intr(), fps=10, scene=scene, seed=seed,
+                                                 settings=RenderSettings(noise=SensorNoise(4000, 5)))]
 
     a, b, c = frames(5), frames(5), frames(6)
     assert len(a) == 3
@@ -92,11 +95,12 @@ def test_motion_blur_and_noise_options():
     traj = synthetic_camera_path(seconds=0.1, seed=0, speed_mps=2.0)
     scene = default_scene(2, center_w=traj.positions.mean(axis=0), texel_m=0.02)
     sharp = next(render_frames(traj, _intr(), fps=10, scene=scene))[2]
-    blur = next(render_frames(traj, _intr(), fps=10, scene=scene, motion_blur_subframes=4, exposure_fraction=1.0))[2]
-    noisy = next(render_frames(traj, _intr(), fps=10, scene=scene, noise_sigma=5.0))[2]
+    blur = next(render_frames(traj, _intr(), fps=10, scene=scene, settings=RenderSettings(exposure_s=0.1)))[2]
+    noisy = next(render_frames(traj, _intr(), fps=10, scene=scene, settings=RenderSettings(noise=SensorNoise(1000, 20))))[2]
     lap = lambda im: cv2.Laplacian(cv2.cvtColor(im, cv2.COLOR_BGR2GRAY), cv2.CV_64F).var()
     assert lap(blur) < lap(sharp)
-    assert 3.0 < np.std(noisy.astype(float) - sharp) < 7.0
+    # read noise alone is 20 / (1000 / 255) = 5.1 DN; shot noise adds sqrt(S / 3.9) (S ~ 128: 5.7 DN)
+    assert 5.0 < np.std(noisy.astype(float) - sharp) < 10.0
 
 
 def test_interpolate_poses_slerp_and_range():

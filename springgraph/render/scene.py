@@ -1,5 +1,10 @@
 """Scene of the synthetic video: textured planes (a box room plus free-standing panels).
 
+Two texture kinds (:class:`SceneKind`): ``rich`` (:func:`procedural_texture`:
+multi-scale noise and hundreds of shapes per wall, corners everywhere) and
+``poor`` (:func:`poor_texture`: smooth low-contrast shading and a few sparse
+blobs, the white-wall case where a front end finds few corners).
+
 Frames: world ``w`` gravity-aligned, z up (docs/conventions.md), metres; plane
 frame ``p``: the plane is ``z_p = 0``, centred on the origin, its texture's
 columns along ``x_p`` and rows along ``y_p``.
@@ -7,12 +12,21 @@ columns along ``x_p`` and rows along ``y_p``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import cv2
 import numpy as np
 
 from springgraph.lie import make_T
+
+
+class SceneKind(StrEnum):
+    """Texture of every plane: ``rich`` (:func:`procedural_texture`) or ``poor`` (:func:`poor_texture`)."""
+
+    RICH = "rich"
+    POOR = "poor"
 
 
 @dataclass(frozen=True)
@@ -98,6 +112,35 @@ def procedural_texture(rng: np.random.Generator, height: int, width: int) -> np.
     return cv2.GaussianBlur(canvas, (0, 0), 0.7)
 
 
+def poor_texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    """Texture-poor surface (H, W, 3) uint8 BGR: a plain paint colour with smooth shading and sparse blobs.
+
+    A random mid-tone base colour, plus two value-noise octaves (cells of 128
+    and 256 texels) of +-12 DN, plus one soft filled circle per 40000 texels
+    (diameter 10-60 texels, contrast up to +-60 DN), blurred with sigma 1.5
+    texels: corners only at the blobs.
+    """
+    base = rng.uniform(90, 190, 3).astype(np.float32)
+    img = np.empty((height, width, 3), np.float32)
+    img[:] = base
+    for cell in (256, 128):
+        gh, gw = height // cell + 2, width // cell + 2
+        grid = rng.random((gh, gw, 1), dtype=np.float32)
+        up = cv2.resize(grid, (gw * cell, gh * cell), interpolation=cv2.INTER_CUBIC)[:height, :width]
+        img += 24.0 * (up.reshape(height, width, 1) - 0.5)
+    canvas = np.clip(img, 0, 255).astype(np.uint8)
+    for _ in range(max(1, int(height * width / 40000))):
+        shift = rng.uniform(-60, 60)
+        color = tuple(int(np.clip(c + shift, 0, 255)) for c in base)
+        radius = max(1, int(rng.uniform(5, 30)))
+        cv2.circle(canvas, (int(rng.uniform(0, width)), int(rng.uniform(0, height))), radius, color, -1, cv2.LINE_AA)
+    return cv2.GaussianBlur(canvas, (0, 0), 1.5)
+
+
+TEXTURES: dict[SceneKind, Callable[[np.random.Generator, int, int], np.ndarray]] = {
+    SceneKind.RICH: procedural_texture, SceneKind.POOR: poor_texture}
+
+
 def _plane_pose(center: np.ndarray, normal: np.ndarray, up: np.ndarray) -> np.ndarray:
     """``T_w_p`` with z_p along ``normal`` and y_p as close as possible to ``-up``."""
     z = normal / np.linalg.norm(normal)
@@ -113,8 +156,9 @@ def default_scene(
     half_extent_m: tuple[float, float, float] = (3.5, 3.0, 2.0),
     texel_m: float = 0.006,
     num_panels: int = 6,
+    kind: SceneKind | str = SceneKind.RICH,
 ) -> Scene:
-    """A closed box room around ``center_w`` plus free-standing panels, all textured.
+    """A closed box room around ``center_w`` plus free-standing panels, all textured (``kind``: :class:`SceneKind`).
 
     Walls sit ``half_extent_m`` [m] from the centre along world x, y and z (z
     up: floor and ceiling), so a camera near the centre sees textured planes
@@ -123,6 +167,7 @@ def default_scene(
     variation, parallax and occlusion in most viewing directions).
     Each plane gets its own texture from ``seed``.
     """
+    texture = TEXTURES[SceneKind(kind)]
     rng = np.random.default_rng(seed)
     c = np.asarray(center_w, dtype=float)
     hx, hy, hz = half_extent_m
@@ -138,7 +183,7 @@ def default_scene(
     planes = []
     for center, normal, up, size in faces:
         T_w_p = _plane_pose(np.asarray(center, float), np.asarray(normal, float), up)
-        planes.append(_textured(rng, T_w_p, size, texel_m))
+        planes.append(_textured(rng, T_w_p, size, texel_m, texture))
     for k in range(num_panels):
         bearing = 2 * np.pi * (k + rng.uniform(0.2, 0.8)) / max(num_panels, 1)
         dist = rng.uniform(1.8, 2.6)
@@ -146,11 +191,12 @@ def default_scene(
         yaw = bearing + np.pi + rng.uniform(-0.6, 0.6)
         normal = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         size = (rng.uniform(0.8, 1.4), rng.uniform(0.8, 1.6))
-        planes.append(_textured(rng, _plane_pose(pos, normal, ez), size, texel_m))
+        planes.append(_textured(rng, _plane_pose(pos, normal, ez), size, texel_m, texture))
     return Scene(planes=tuple(planes))
 
 
-def _textured(rng: np.random.Generator, T_w_p: np.ndarray, size: tuple[float, float], texel_m: float) -> TexturedPlane:
+def _textured(rng: np.random.Generator, T_w_p: np.ndarray, size: tuple[float, float], texel_m: float,
+              texture: Callable[[np.random.Generator, int, int], np.ndarray]) -> TexturedPlane:
     w = max(8, int(round(size[0] / texel_m)))
     h = max(8, int(round(size[1] / texel_m)))
-    return TexturedPlane(T_w_p=T_w_p, size_m=(float(size[0]), float(size[1])), texture=procedural_texture(rng, h, w))
+    return TexturedPlane(T_w_p=T_w_p, size_m=(float(size[0]), float(size[1])), texture=texture(rng, h, w))

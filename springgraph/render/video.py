@@ -15,6 +15,13 @@ pixel coordinates, so the z-buffer costs three multiply-adds a pixel and
 plane. Poses at the frame times are interpolated from the trajectory (slerp
 on rotation, linear on position). Lens distortion (radial-tangential, if the
 intrinsics carry it) is applied to the pinhole render with one ``cv2.remap``.
+
+Exposure-time motion blur, rolling-shutter readout, sensor noise and the scene
+kind are :class:`~springgraph.render.settings.RenderSettings`
+(:mod:`springgraph.render.exposure`, :mod:`springgraph.render.sensor`); frame
+stamps are the mid-exposure of the middle row. :func:`render_video` writes them,
+with the frame count and the container's time origin, to ``render.json`` beside
+the video.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import math
 import os
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -32,13 +39,18 @@ import numpy as np
 from springgraph.atomic import atomic_output_dir
 from springgraph.errors import SpringgraphError
 from springgraph.formats import CameraIntrinsics, write_opencv_intrinsics
-from springgraph.lie import inv_T, make_T, so3_exp, so3_log
+from springgraph.jsonable import write_json
+from springgraph.lie import inv_T, make_T, so3_exp
 from springgraph.progress import Progress, progress_bar
+from springgraph.render.exposure import render_exposed
+from springgraph.render.poses import interpolate_poses
 from springgraph.render.scene import Scene, TexturedPlane, default_scene
+from springgraph.render.settings import RenderSettings
 from springgraph.trajectory import Trajectory
 
 VIDEO_NAME = "video.mp4"
 INTRINSICS_NAME = "intrinsics.yaml"
+RENDER_INFO_NAME = "render.json"
 # This OpenCV build (FFmpeg backend, no software H.264 encoder) writes MPEG-4
 # Part 2 ('mp4v') into .mp4; 'avc1' fails to open. Tried in this order.
 FOURCCS = ("mp4v", "avc1")
@@ -50,7 +62,9 @@ class RenderedVideo:
 
     ``T_w_c_frames`` holds the rendered camera poses at the frame times in the
     input trajectory's clock; the container's timestamps are
-    ``T_w_c_frames.t - container_t0_s`` (the first frame is at 0 s).
+    ``T_w_c_frames.t - container_t0_s`` (the first frame is at 0 s). A frame's
+    stamp and pose are those of the mid-exposure of its middle row. ``info``: what
+    ``render.json`` holds (:func:`render_info`).
     """
 
     video_path: Path
@@ -59,29 +73,10 @@ class RenderedVideo:
     container_t0_s: float
     fourcc: str
     render_seconds: float
+    info: dict = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- poses
-
-
-def interpolate_poses(traj: Trajectory, t: np.ndarray) -> np.ndarray:
-    """Poses (M, 4, 4) at times ``t`` (M,) [s]: slerp on rotation, linear on position.
-
-    Raises ``ValueError`` for times outside ``[traj.t[0], traj.t[-1]]``.
-    """
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    if len(traj) < 2:
-        raise ValueError("need at least two poses to interpolate")
-    eps = 1e-9
-    if np.any(t < traj.t[0] - eps) or np.any(t > traj.t[-1] + eps):
-        raise ValueError(f"times outside the trajectory range [{traj.t[0]}, {traj.t[-1]}] s")
-    i = np.clip(np.searchsorted(traj.t, t, side="right") - 1, 0, len(traj) - 2)
-    u = np.clip((t - traj.t[i]) / (traj.t[i + 1] - traj.t[i]), 0.0, 1.0)
-    R0, R1 = traj.rotations[i], traj.rotations[i + 1]
-    dphi = so3_log(np.swapaxes(R0, -1, -2) @ R1)
-    R = R0 @ so3_exp(u[:, None] * dphi)
-    p = (1 - u)[:, None] * traj.positions[i] + u[:, None] * traj.positions[i + 1]
-    return make_T(R, p)
 
 
 def frame_times(traj: Trajectory, fps: float) -> np.ndarray:
@@ -142,9 +137,36 @@ class FrameRenderer:
 
     def render(self, T_w_c: np.ndarray) -> np.ndarray:
         """One frame (H, W, 3) uint8 BGR for the camera-to-world pose ``T_w_c`` (4, 4)."""
-        w, h = self.size
-        out = self.background.copy()
-        invz_buf = np.zeros((h, w), np.float32)  # inverse depth [1/m]; 0 = nothing yet
+        return self.render_rows(T_w_c, 0, self.size[1])
+
+    def render_rows(self, T_w_c: np.ndarray, r0: int, r1: int) -> np.ndarray:
+        """Sensor rows ``r0 .. r1-1`` (r1 - r0, W, 3) uint8 BGR of the frame seen from ``T_w_c``.
+
+        Without distortion these are the pinhole rows; with it, the pinhole rows the
+        distortion map reads for them (plus one row either side) are rendered and remapped.
+        """
+        if self.dist_maps is None:
+            return self._render_pinhole(T_w_c, r0, r1)
+        map_x, map_y = self.dist_maps
+        h = self.size[1]
+        if (r0, r1) == (0, h):
+            lo, hi = 0, h
+        else:
+            band = map_y[r0:r1]
+            lo = int(np.clip(math.floor(float(band.min())) - 1, 0, h - 1))
+            hi = int(np.clip(math.ceil(float(band.max())) + 2, lo + 1, h))
+        pinhole = self._render_pinhole(T_w_c, lo, hi)
+        return cv2.remap(pinhole, map_x[r0:r1], map_y[r0:r1] - np.float32(lo), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+
+    def _render_pinhole(self, T_w_c: np.ndarray, v0: int, v1: int) -> np.ndarray:
+        """Pinhole-image rows ``v0 .. v1-1`` (v1 - v0, W, 3) uint8 BGR."""
+        w = self.size[0]
+        rows = v1 - v0
+        out = self.background[v0:v1].copy()
+        invz_buf = np.zeros((rows, w), np.float32)  # inverse depth [1/m]; 0 = nothing yet
+        v = self.v[v0:v1]
+        shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(v0)], [0.0, 0.0, 1.0]])
         T_c_w = inv_T(np.asarray(T_w_c, dtype=float))
         for plane, lvl in zip(self.scene.planes, self.levels):
             T_c_p = T_c_w @ plane.T_w_p
@@ -160,16 +182,17 @@ class FrameRenderer:
             sx, sy = plane.size_m[0] / tw, plane.size_m[1] / th
             A = np.array([[sx, 0, 0.5 * sx - 0.5 * plane.size_m[0]], [0, sy, 0.5 * sy - 0.5 * plane.size_m[1]], [0, 0, 1]])
             H_img_tex = self.K @ np.stack([R_c_p[:, 0], R_c_p[:, 1], t_c_p], axis=1) @ A
+            if v0:
+                H_img_tex = shift @ H_img_tex
             warped = cv2.warpPerspective(
-                tex, H_img_tex, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0)
+                tex, H_img_tex, (w, rows), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                borderValue=(0, 0, 0, 0)
             )
             a, b, c = (self.K_inv.T @ n_c) / d  # 1/z = a u + b v + c
-            invz = np.float32(a) * self.u + np.float32(b) * self.v + np.float32(c)
+            invz = np.float32(a) * self.u + np.float32(b) * v + np.float32(c)
             mask = (warped[..., 3] > 127) & (invz > invz_buf)
             np.copyto(out, warped[..., :3], where=mask[..., None])
             np.copyto(invz_buf, invz, where=mask)
-        if self.dist_maps is not None:
-            out = cv2.remap(out, *self.dist_maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return out
 
     def _maybe_visible(self, plane: TexturedPlane, T_c_w: np.ndarray) -> bool:
@@ -192,40 +215,48 @@ def render_frames(
     fps: float = 30.0,
     scene: Scene | None = None,
     seed: int = 0,
-    motion_blur_subframes: int = 0,
-    noise_sigma: float = 0.0,
-    exposure_fraction: float = 0.5,
+    settings: RenderSettings | None = None,
     progress: Progress | bool = False,
+    stats: dict | None = None,
 ) -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
     """Yield ``(t [s], T_w_c (4, 4), frame (H, W, 3) uint8 BGR)`` at ``frame_times(T_w_c, fps)``.
 
-    Same options as :func:`render_video`; frames are identical for equal
-    arguments (texture, placement and noise are all drawn from ``seed``).
+    ``t`` and ``T_w_c`` are the mid-exposure of the middle row. Same options as
+    :func:`render_video`; frames are identical for equal arguments (texture,
+    placement and noise are all drawn from ``seed``). ``stats``, if given, gets
+    ``subframes_max`` and ``subframes_mean`` (sub-frames per exposure).
     """
+    settings = settings or RenderSettings()
+    settings.check_for(fps)
     if scene is None:
-        scene = default_scene(seed, center_w=T_w_c.positions.mean(axis=0))
+        scene = default_scene(seed, center_w=T_w_c.positions.mean(axis=0), kind=settings.scene)
     renderer = FrameRenderer(scene, intrinsics)
     renderer.choose_levels(T_w_c.positions)
+    f_px = 0.5 * (intrinsics.fx + intrinsics.fy)
     t_frames = frame_times(T_w_c, fps)
     poses = interpolate_poses(T_w_c, t_frames)
     noise_rng = np.random.default_rng([seed, 1])
-    n_sub = max(1, int(motion_blur_subframes))
-    exposure = exposure_fraction / fps
+    counts = []
     for k in progress_bar(range(len(t_frames)), desc="render", unit="frame", progress=progress):
-        if n_sub == 1:
-            img = renderer.render(poses[k]).astype(np.float32) if noise_sigma > 0 else renderer.render(poses[k])
-        else:
-            t_sub = t_frames[k] + exposure * (np.arange(n_sub) / (n_sub - 1) - 0.5)
-            t_sub = np.clip(t_sub, T_w_c.t[0], T_w_c.t[-1])
-            acc = np.zeros(renderer.background.shape, np.float32)
-            for T in interpolate_poses(T_w_c, t_sub):
-                acc += renderer.render(T)
-            img = acc / n_sub
-        if noise_sigma > 0:
-            img = img + noise_rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
-        if img.dtype != np.uint8:
+        img, n_sub = render_exposed(renderer, T_w_c, float(t_frames[k]), settings, f_px)
+        counts.append(n_sub)
+        if settings.noise is not None:
+            img = settings.noise.apply(img, noise_rng)
+        elif img.dtype != np.uint8:
             img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        if stats is not None:
+            stats.update(subframes_max=int(max(counts)), subframes_mean=float(np.mean(counts)))
         yield float(t_frames[k]), poses[k], img
+
+
+def render_info(settings: RenderSettings, fps: float, intrinsics: CameraIntrinsics, n_frames: int,
+                container_t0_s: float, scene_kind: str, stats: dict) -> dict:
+    """What ``render.json`` holds: the settings (:meth:`RenderSettings.to_dict`, ``scene`` the kind or
+    ``custom``), ``fps`` [Hz], image size [px], frame count, ``container_t0_s`` (trajectory time of
+    container time 0) [s] and the sub-frame counts used."""
+    return {**settings.to_dict(), "scene": scene_kind, "fps": float(fps), "width": int(intrinsics.width or 0),
+            "height": int(intrinsics.height or 0), "frames": int(n_frames), "container_t0_s": float(container_t0_s),
+            **stats}
 
 
 def _open_writer(path: Path, fps: float, size: tuple[int, int]) -> tuple[cv2.VideoWriter, str]:
@@ -244,42 +275,42 @@ def render_video(
     fps: float = 30.0,
     scene: Scene | None = None,
     seed: int = 0,
-    motion_blur_subframes: int = 0,
-    noise_sigma: float = 0.0,
+    settings: RenderSettings | None = None,
     progress: Progress | bool = True,
-    exposure_fraction: float = 0.5,
     overwrite: bool = False,
 ) -> RenderedVideo:
-    """Render the camera trajectory to ``out_path/video.mp4`` and write ``out_path/intrinsics.yaml``.
+    """Render the camera trajectory to ``out_path/video.mp4``; write ``out_path/intrinsics.yaml`` and ``render.json``.
 
     ``T_w_c``: camera-to-world poses (OpenCV optical camera frame, world z up),
-    any rate; frames are rendered at ``fps`` from the first pose on, poses
-    interpolated. ``scene`` defaults to :func:`default_scene` ``(seed)``
-    centred on the mean camera position. ``motion_blur_subframes`` > 1
-    averages that many renders spread over ``exposure_fraction / fps`` s
-    around each frame time. ``noise_sigma``: std of additive Gaussian sensor
-    noise in 8-bit grey levels. Both files appear together or not at all; an existing
-    non-empty ``out_path`` is refused unless ``overwrite``, which replaces it whole.
+    any rate (the simulator's 360 Hz: blur and rolling shutter interpolate
+    between its samples); frames are stamped at ``fps`` from the first pose on.
+    ``scene`` defaults to :func:`default_scene` ``(seed, kind=settings.scene)``
+    centred on the mean camera position. ``settings``: exposure, readout, noise
+    (:class:`RenderSettings`; default sharp, global shutter, noise-free). The
+    files appear together or not at all; an existing non-empty ``out_path`` is
+    refused unless ``overwrite``, which replaces it whole.
     """
-    if fps <= 0:
-        raise ValueError(f"fps must be positive, got {fps}")
+    settings = settings or RenderSettings()
+    settings.check_for(fps)
     start = time.perf_counter()
     size = (int(intrinsics.width or 0), int(intrinsics.height or 0))
     if size[0] <= 0 or size[1] <= 0:
         raise ValueError("intrinsics need width and height to render")
     t_list, T_list = [], []
+    stats: dict = {}
     with atomic_output_dir(out_path, overwrite=overwrite) as staging:
         writer, fourcc = _open_writer(staging / VIDEO_NAME, fps, size)
         try:
-            for t, T, img in render_frames(
-                T_w_c, intrinsics, fps, scene, seed, motion_blur_subframes, noise_sigma, exposure_fraction, progress
-            ):
+            for t, T, img in render_frames(T_w_c, intrinsics, fps, scene, seed, settings, progress, stats):
                 writer.write(img)
                 t_list.append(t)
                 T_list.append(T)
         finally:
             writer.release()
         write_opencv_intrinsics(staging / INTRINSICS_NAME, intrinsics)
+        info = render_info(settings, fps, intrinsics, len(t_list), t_list[0],
+                           settings.scene.value if scene is None else "custom", stats)
+        write_json(staging / RENDER_INFO_NAME, info)
     out = Path(out_path)
     frames = Trajectory(np.array(t_list), np.array(T_list), name=f"{out / VIDEO_NAME} (truth at frames)")
     return RenderedVideo(
@@ -289,6 +320,7 @@ def render_video(
         container_t0_s=float(t_list[0]),
         fourcc=fourcc,
         render_seconds=time.perf_counter() - start,
+        info=info,
     )
 
 
