@@ -1,4 +1,9 @@
-"""``springgraph simulate``: write base.tum, camera.tum and truth.json (+ truth.npz) for a simulated rig."""
+"""``springgraph simulate``: write base.tum, camera.tum and truth.json (+ truth.npz) for a simulated rig.
+
+With ``--video`` also video.mp4, intrinsics.yaml and render.json; the render settings
+(``--blur-exposure``, ``--rolling-shutter``, ``--noise``, ``--scene``, ``--fps``) are checked
+before the simulation runs and recorded in render.json and in truth.json's ``video``.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +19,9 @@ from springgraph.formats import CameraIntrinsics, read_intrinsics
 from springgraph.jsonable import dumps_json
 from springgraph.outputs import check_output_dir
 from springgraph.progress import Progress
+from springgraph.ranges import Range, check_range
 from springgraph.recorded_base import TUM_RGBD_CITATION, Mount, load_recorded_base
-from springgraph.render import render_video
+from springgraph.render import RenderSettings, SceneKind, SensorNoise, render_video
 from springgraph.rig import load_rig
 from springgraph.simulator import EFFECTS, SimResult, simulate, write_simulation_files
 from springgraph.trajectory import Trajectory
@@ -42,7 +48,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--video", action="store_true",
                         help="also render OUT/video.mp4 and OUT/intrinsics.yaml from the camera truth")
     parser.add_argument("--intrinsics", default=None, help="camera intrinsics for --video (default 640x480, f=500)")
-    parser.add_argument("--fps", type=float, default=30.0, help="video frame rate for --video")
+    parser.add_argument("--fps", type=float, default=30.0, help="video frame rate for --video [Hz], e.g. 30, 60, 120 "
+                        "(allowed [1, 240])")
+    parser.add_argument("--blur-exposure", type=float, default=0.0, metavar="MS",
+                        help="with --video: exposure time [ms] for motion blur, integrated over the simulated "
+                             "trajectory (0 = sharp; at most one frame period)")
+    parser.add_argument("--rolling-shutter", type=float, default=0.0, metavar="MS",
+                        help="with --video: rolling-shutter readout time, first to last row [ms] (0 = global "
+                             "shutter; at most one frame period); stamps are mid-exposure of the middle row")
+    parser.add_argument("--noise", nargs=2, type=float, default=None, metavar=("FULL_WELL_E", "READ_E"),
+                        help="with --video: sensor noise, shot + read: FULL_WELL_E electrons at 255 DN (linear), "
+                             "read noise READ_E electrons rms, e.g. 6000 5 (seeded by --seed)")
+    parser.add_argument("--scene", default=SceneKind.RICH.value, choices=[k.value for k in SceneKind],
+                        help="with --video: texture-rich (default) or texture-poor scene")
     parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
                         help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     parser.add_argument("--base-trajectory", default=None, metavar="FILE",
@@ -80,6 +98,7 @@ def parse_effects(items: list[str]) -> dict:
 def run(args: argparse.Namespace) -> int:
     # the output path first, before any compute (docs/architecture.md, "All-or-nothing output")
     check_output_dir(args.out, args.overwrite, inputs=[args.rig, args.base_trajectory, args.intrinsics])
+    settings = render_settings(args)
     effects = parse_effects(args.effect)
     rig = load_rig(args.rig)
     base_motion = None
@@ -99,22 +118,48 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     with atomic_output_dir(out, overwrite=args.overwrite) as stage:  # simulation and video appear together
         if args.video:  # first: render_video wants an empty folder
-            _render(args, result, stage, prog)
+            info = _render(args, result, stage, prog, settings)
+            result.truth["video"] = info
         write_simulation_files(result, stage)
         paths = {k: str(out / f) for k, f in (("base", "base.tum"), ("camera", "camera.tum"),
                                               ("truth", "truth.json"), ("arrays", "truth.npz"))}
         if args.video:
             paths["video"] = str(out / "video.mp4")
             paths["intrinsics"] = str(out / "intrinsics.yaml")
+            paths["render"] = str(out / "render.json")
     s = result.truth["stats"]
     print(dumps_json({"files": paths, "stats": s, "integrator": result.truth["integrator"]}), end="")
     return 0
 
 
-def _render(args: argparse.Namespace, result: SimResult, video_dir: Path, progress: Progress) -> str:
-    """Render the noise-free camera trajectory into ``video_dir`` (video.mp4, intrinsics.yaml); returns the video path."""
+def render_settings(args: argparse.Namespace) -> RenderSettings:
+    """The render settings from the flags, range-checked against ``--fps`` (:class:`ConfigError` with the
+    allowed range); render flags without ``--video`` are refused."""
+    flags = {"--blur-exposure": args.blur_exposure != 0.0, "--rolling-shutter": args.rolling_shutter != 0.0,
+             "--noise": args.noise is not None, "--scene": args.scene != SceneKind.RICH.value}
+    given = [k for k, v in flags.items() if v]
+    if given and not args.video:
+        raise ConfigError(f"{', '.join(given)}: render settings, need --video")
+    noise = None if args.noise is None else SensorNoise(full_well_e=args.noise[0], read_noise_e=args.noise[1])
+    settings = RenderSettings(exposure_s=check_ms(args.blur_exposure, "blur exposure") / 1000.0,
+                              readout_s=check_ms(args.rolling_shutter, "rolling-shutter readout") / 1000.0,
+                              noise=noise, scene=SceneKind(args.scene))
+    if args.video:
+        settings.check_for(args.fps)
+    return settings
+
+
+def check_ms(value: float, what: str) -> float:
+    """A non-negative finite time [ms] (the upper bound, one frame period, is :meth:`RenderSettings.check_for`'s)."""
+    return check_range(value, Range(0.0, None, unit="ms"), what)
+
+
+def _render(args: argparse.Namespace, result: SimResult, video_dir: Path, progress: Progress,
+            settings: RenderSettings) -> dict:
+    """Render the noise-free camera trajectory (360 Hz truth) into ``video_dir`` (video.mp4, intrinsics.yaml,
+    render.json); returns render.json's content."""
     intr = read_intrinsics(args.intrinsics) if args.intrinsics else CameraIntrinsics(
         500.0, 500.0, 319.5, 239.5, np.zeros(4), 640, 480)
     cam = Trajectory(result.t, result.arrays["T_w_c"], name="camera (truth)")
-    rendered = render_video(cam, intr, video_dir, fps=args.fps, seed=args.seed, progress=progress)
-    return str(rendered.video_path)
+    rendered = render_video(cam, intr, video_dir, fps=args.fps, seed=args.seed, settings=settings, progress=progress)
+    return rendered.info

@@ -14,8 +14,9 @@ approximated by
   ``v * readout_s / (2 B)`` px of its true row position;
 - **exposure**: the midpoint rule on ``n`` equal sub-intervals
   (:func:`subframe_offsets`), ``n`` chosen per frame so that the image moves at
-  most about half a pixel between sub-frames (:func:`subframe_count`), capped at
-  ``max_subframes``.
+  most about one pixel between sub-frames (:func:`subframe_count`), capped at
+  ``max_subframes``; with rolling shutter each band gets its own count over
+  its own exposure window.
 
 Poses come from the trajectory at its own rate (slerp / linear between samples,
 :func:`springgraph.render.poses.interpolate_poses`); times outside it are clamped
@@ -41,7 +42,7 @@ __all__ = ["RowRenderer", "row_band_edges", "row_time_offsets", "subframe_offset
 #: depth [m] assumed for the translational image motion in :func:`subframe_count` (nearer than the scene's planes)
 NEAR_DEPTH_M = 1.0
 #: target image motion between two sub-frames [px]
-SUBFRAME_STEP_PX = 0.5
+SUBFRAME_STEP_PX = 1.0
 
 
 class RowRenderer(Protocol):
@@ -88,8 +89,8 @@ def subframe_count(traj: Trajectory, t_lo: float, t_hi: float, f_px: float, max_
 
 
 def render_exposed(renderer: RowRenderer, traj: Trajectory, t_stamp: float, settings: RenderSettings,
-                   f_px: float) -> tuple[np.ndarray, int]:
-    """Frame stamped ``t_stamp`` [s] (module docstring) and its sub-frame count.
+                   f_px: float) -> tuple[np.ndarray, float]:
+    """Frame stamped ``t_stamp`` [s] (module docstring) and its sub-frame count (mean over the row bands).
 
     Returns (H, W, 3) uint8 for a sharp global-shutter frame (one render), otherwise float32
     linear DN (not yet quantised, noise not yet added).
@@ -99,15 +100,15 @@ def render_exposed(renderer: RowRenderer, traj: Trajectory, t_stamp: float, sett
     edges = row_band_edges(h, settings.row_bands if readout > 0 else 1)
     mean_rows = 0.5 * (edges[:-1] + edges[1:] - 1)
     t_band = t_stamp + row_time_offsets(mean_rows, h, readout)
-    n_sub = 1 if E == 0 else subframe_count(traj, t_band[0] - E / 2, t_band[-1] + E / 2, f_px, settings.max_subframes)
-    offsets = subframe_offsets(n_sub, E)
-    if len(t_band) == 1 and n_sub == 1:
-        return renderer.render_rows(interpolate_poses(traj, clamp_times(traj, t_band))[0], 0, h), 1
+    counts = [1 if E == 0 else subframe_count(traj, t - E / 2, t + E / 2, f_px, settings.max_subframes)
+              for t in t_band]
+    if len(t_band) == 1 and counts[0] == 1:
+        return renderer.render_rows(interpolate_poses(traj, clamp_times(traj, t_band))[0], 0, h), 1.0
     out = np.empty((h, w, 3), np.float32)
-    for b, t_b in enumerate(t_band):
+    for b, (t_b, n_sub) in enumerate(zip(t_band, counts)):
         r0, r1 = int(edges[b]), int(edges[b + 1])
         acc = np.zeros((r1 - r0, w, 3), np.float32)
-        for T in interpolate_poses(traj, clamp_times(traj, t_b + offsets)):
+        for T in interpolate_poses(traj, clamp_times(traj, t_b + subframe_offsets(n_sub, E))):
             acc += renderer.render_rows(T, r0, r1)
         out[r0:r1] = acc / n_sub
-    return out, n_sub
+    return out, float(np.mean(counts))

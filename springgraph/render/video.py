@@ -224,7 +224,7 @@ def render_frames(
     ``t`` and ``T_w_c`` are the mid-exposure of the middle row. Same options as
     :func:`render_video`; frames are identical for equal arguments (texture,
     placement and noise are all drawn from ``seed``). ``stats``, if given, gets
-    ``subframes_max`` and ``subframes_mean`` (sub-frames per exposure).
+    ``subframes_max`` and ``subframes_mean`` (sub-frames per exposure, a frame's mean over its row bands).
     """
     settings = settings or RenderSettings()
     settings.check_for(fps)
@@ -245,7 +245,7 @@ def render_frames(
         elif img.dtype != np.uint8:
             img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
         if stats is not None:
-            stats.update(subframes_max=int(max(counts)), subframes_mean=float(np.mean(counts)))
+            stats.update(subframes_max=float(max(counts)), subframes_mean=float(np.mean(counts)))
         yield float(t_frames[k]), poses[k], img
 
 
