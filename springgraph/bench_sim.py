@@ -34,6 +34,7 @@ from springgraph.errors import ConfigError
 from springgraph.estimator import SpringProblem
 from springgraph.lie import make_T, so3_exp
 from springgraph.metrics import MetricsError, align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
+from springgraph.pose_jitter import swing_rms
 from springgraph.recorded_base import RecordedBaseMotion, pick_window_start, read_recording, recording_citation
 from springgraph.simulator import simulate
 from springgraph.trajectory import Trajectory, associate
@@ -201,9 +202,7 @@ def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, second
                    base_motion=base_motion)
     step = int(round(360.0 / vo_rate_hz))
     idx = np.arange(0, len(sim.camera), step)
-    e = np.asarray(sim.arrays["e"])
-    e = e - e.mean(0)
-    swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+    swing = swing_rms(sim.arrays["e"])
     rng = np.random.default_rng(1000 + seed)
     vo, truth = make_vo(sim.camera.subset(idx), swing, noise_pct, outlier_pct, rng)
     t0 = time.perf_counter()
@@ -227,9 +226,7 @@ def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
     """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s: totals and per-linearisation/iteration [s]."""
     sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
     idx = np.arange(0, len(sim.camera), 12)
-    e = np.asarray(sim.arrays["e"])
-    e = e - e.mean(0)
-    swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+    swing = swing_rms(sim.arrays["e"])
     vo, _ = make_vo(sim.camera.subset(idx), swing, 3.0, 0.0, np.random.default_rng(seed))
     t0 = time.perf_counter()
     prob = SpringProblem(vo, model, config)
