@@ -144,6 +144,31 @@ def test_rolling_shutter_shears_a_vertical_edge_by_rate_times_readout():
     assert cols_rs[-1] < cols_rs[0]  # the bottom row shows the later pose
 
 
+def test_row_bands_approach_the_per_row_definition():
+    # brute force: row r from a full render at its own time t_r = t_k + ((r + 0.5) / H - 0.5) readout
+    readout = 0.1
+    traj = synthetic_camera_path(seconds=1.0, seed=5, speed_mps=1.5, wobble_deg=6.0)
+    scene = default_scene(2, center_w=traj.positions.mean(axis=0), texel_m=0.03)
+    renderer = FrameRenderer(scene, _intr())
+    renderer.choose_levels(traj.positions)
+    t_k = 0.4  # a frame time at FPS
+    t_rows = t_k + ((np.arange(H) + 0.5) / H - 0.5) * readout
+    brute = np.stack([renderer.render(T)[r] for r, T in enumerate(interpolate_poses(traj, t_rows))]).astype(float)
+
+    def frame(**kw):
+        for t, _, img in render_frames(traj, _intr(), fps=FPS, scene=scene, settings=RenderSettings(**kw)):
+            if abs(t - t_k) < 1e-9:
+                return img.astype(float)
+
+    per_row = frame(readout_s=readout, row_bands=H)
+    banded = frame(readout_s=readout, row_bands=24)
+    gs = frame()
+    assert np.abs(per_row - brute).max() <= 1  # one band per row is the definition (up to warp rounding)
+    err_banded, err_gs = np.abs(banded - brute).mean(), np.abs(gs - brute).mean()
+    assert err_gs > 5.0  # the readout visibly changes the frame
+    assert err_banded < 0.2 * err_gs
+
+
 def test_zero_readout_is_global_shutter():
     traj = _moving_camera(velocity_mps=1.0, omega_y_rps=0.5)
     gs = _frame_at_stamp(traj, RenderSettings(), _edge_scene())
