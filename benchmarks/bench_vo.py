@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from springgraph.bench_sim import make_vo
+from springgraph.errors import VOError
 from springgraph.formats import CameraIntrinsics
 from springgraph.pose_jitter import pose_jitter, swing_rms
 from springgraph.render import RenderSettings, SceneKind, SensorNoise, render_video
@@ -100,7 +101,11 @@ def main() -> None:
             if method == "colmap" and name not in args.colmap_clips:
                 continue
             t0 = time.perf_counter()
-            res = run_vo(clip.video_path, clip.intrinsics_path, method=method, use_cache=False, progress=False)
+            try:
+                res = run_vo(clip.video_path, clip.intrinsics_path, method=method, use_cache=False, progress=False)
+            except VOError as exc:
+                print(f"| {name} | {method} | - | - | - | - | - | VO failed: {str(exc).split(': ', 1)[-1]} |", flush=True)
+                continue
             dt = time.perf_counter() - t0
             j = pose_jitter(truth, res.trajectory, swing, args.highpass_hz)
             note = (f"{res.num_frames / dt:.1f} frames/s, registered {100 * res.registered_fraction:.0f} %, "

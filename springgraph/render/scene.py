@@ -116,7 +116,7 @@ def poor_texture(rng: np.random.Generator, height: int, width: int) -> np.ndarra
     """Texture-poor surface (H, W, 3) uint8 BGR: a plain paint colour with smooth shading and sparse blobs.
 
     A random mid-tone base colour, plus two value-noise octaves (cells of 128
-    and 256 texels) of +-12 DN, plus one soft filled circle per 40000 texels
+    and 256 texels) of +-12 DN, plus one soft filled circle per 10000 texels
     (diameter 10-60 texels, contrast up to +-60 DN), blurred with sigma 1.5
     texels: corners only at the blobs.
     """
@@ -129,7 +129,7 @@ def poor_texture(rng: np.random.Generator, height: int, width: int) -> np.ndarra
         up = cv2.resize(grid, (gw * cell, gh * cell), interpolation=cv2.INTER_CUBIC)[:height, :width]
         img += 24.0 * (up.reshape(height, width, 1) - 0.5)
     canvas = np.clip(img, 0, 255).astype(np.uint8)
-    for _ in range(max(1, int(height * width / 40000))):
+    for _ in range(max(1, int(height * width / 10000))):
         shift = rng.uniform(-60, 60)
         color = tuple(int(np.clip(c + shift, 0, 255)) for c in base)
         radius = max(1, int(rng.uniform(5, 30)))
