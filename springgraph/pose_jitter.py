@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import signal
 
-from springgraph.errors import SpringgraphError
+from springgraph.errors import SpringgraphError, fmt_num
 from springgraph.lie import so3_log
 from springgraph.metrics import umeyama_alignment
 from springgraph.trajectory import Trajectory, associate
@@ -86,7 +86,8 @@ def pose_jitter(truth: Trajectory, est: Trajectory, swing: tuple[float, float], 
     phi = so3_log(np.swapaxes(ref.rotations, -1, -2) @ (R @ vo.rotations))
     fs = 1.0 / float(np.median(np.diff(ref.t)))
     if not 0 < highpass_hz < 0.5 * fs:
-        raise JitterError(f"pose jitter: high-pass {highpass_hz} Hz must be inside (0, {0.5 * fs:g}) Hz")
+        raise JitterError(f"pose jitter: high-pass {fmt_num(highpass_hz)} Hz must be inside (0, {0.5 * fs:g}) Hz "
+                          "(half the frame rate)")
     e_hp, phi_hp = highpass(e, fs, highpass_hz), highpass(phi, fs, highpass_hz)
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x * x, axis=1))))
     return PoseJitter(
