@@ -29,6 +29,7 @@ from springgraph.render import (
     default_scene,
     frame_times,
     interpolate_poses,
+    read_render_info,
     render_frames,
     render_video,
     synthetic_camera_path,
@@ -223,7 +224,7 @@ def test_render_video_records_its_settings_and_stamps(tmp_path):
     settings = RenderSettings(exposure_s=0.004, readout_s=0.01, noise=SensorNoise(6000, 5), scene=SceneKind.POOR)
     res = render_video(traj, _intr(64, 48, 50.0), tmp_path / "clip", fps=60, seed=1, settings=settings, progress=False)
     info = json.loads((tmp_path / "clip" / RENDER_INFO_NAME).read_text())
-    assert info == res.info
+    assert info == res.info == read_render_info(res.video_path)
     assert (info["fps"], info["frames"], info["width"], info["height"]) == (60.0, 31, 64, 48)
     assert (info["exposure_ms"], info["readout_ms"], info["scene"]) == (4.0, 10.0, "poor")
     assert info["noise"]["full_well_e"] == 6000 and info["noise"]["read_noise_e"] == 5
@@ -231,6 +232,9 @@ def test_render_video_records_its_settings_and_stamps(tmp_path):
     cap = cv2.VideoCapture(str(res.video_path))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 31
     cap.release()
+    with open(res.video_path, "ab") as fh:  # another video under the same name: the sidecar no longer applies
+        fh.write(b"\0")
+    assert read_render_info(res.video_path) is None
 
 
 # ------------------------------------------------------------------------- scenes

@@ -96,6 +96,7 @@ def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
         ground_truth_metrics_from_dir, solve_video, summary_lines, write_solve_outputs)
+    from springgraph.render import read_render_info  # lazy import: after the output check (module docstring)
     from springgraph.vo import check_vo_inputs  # lazy import: after the output check (module docstring)
 
     cfg = solve_config(args)
@@ -113,7 +114,8 @@ def run_video(args: argparse.Namespace) -> int:
                                   extra_json={"vo": {"method": args.vo,
                                                      "registered_fraction": solved.vo.registered_fraction,
                                                      "num_frames": solved.vo.num_frames,
-                                                     "segments": len(solved.vo.segments)}})
+                                                     "segments": len(solved.vo.segments)},
+                                              "render": read_render_info(args.video)})
     print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
     for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings]:
         print(line)

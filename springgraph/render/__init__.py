@@ -21,6 +21,7 @@ from springgraph.render.video import (
     FrameRenderer,
     RenderedVideo,
     frame_times,
+    read_render_info,
     render_frames,
     render_video,
     synthetic_camera_path,
@@ -28,5 +29,5 @@ from springgraph.render.video import (
 
 __all__ = ["Scene", "SceneKind", "TexturedPlane", "default_scene", "poor_texture", "procedural_texture",
            "SensorNoise", "RenderSettings", "FOURCCS", "INTRINSICS_NAME", "RENDER_INFO_NAME", "VIDEO_NAME",
-           "FrameRenderer", "RenderedVideo", "frame_times", "interpolate_poses", "render_frames", "render_video",
+           "FrameRenderer", "RenderedVideo", "frame_times", "interpolate_poses", "read_render_info", "render_frames", "render_video",
            "synthetic_camera_path"]

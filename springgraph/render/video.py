@@ -26,6 +26,7 @@ the video.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -259,6 +260,20 @@ def render_info(settings: RenderSettings, fps: float, intrinsics: CameraIntrinsi
             **stats}
 
 
+def read_render_info(video_path: str | os.PathLike) -> dict | None:
+    """``render.json`` beside ``video_path`` when it describes that file (same name and byte size), else None."""
+    video = Path(video_path)
+    sidecar = video.parent / RENDER_INFO_NAME
+    try:
+        info = json.loads(sidecar.read_text(encoding="utf-8"))
+        size = video.stat().st_size
+    except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict) or info.get("video_file") != video.name or info.get("video_bytes") != size:
+        return None
+    return info
+
+
 def _open_writer(path: Path, fps: float, size: tuple[int, int]) -> tuple[cv2.VideoWriter, str]:
     for fourcc in FOURCCS:
         writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*fourcc), float(fps), size)
@@ -281,6 +296,8 @@ def render_video(
 ) -> RenderedVideo:
     """Render the camera trajectory to ``out_path/video.mp4``; write ``out_path/intrinsics.yaml`` and ``render.json``.
 
+    ``render.json`` (:func:`render_info`, plus ``video_file`` and ``video_bytes``, which
+    :func:`read_render_info` checks) names the settings.
     ``T_w_c``: camera-to-world poses (OpenCV optical camera frame, world z up),
     any rate (the simulator's 360 Hz: blur and rolling shutter interpolate
     between its samples); frames are stamped at ``fps`` from the first pose on.
@@ -310,6 +327,7 @@ def render_video(
         write_opencv_intrinsics(staging / INTRINSICS_NAME, intrinsics)
         info = render_info(settings, fps, intrinsics, len(t_list), t_list[0],
                            settings.scene.value if scene is None else "custom", stats)
+        info.update(video_file=VIDEO_NAME, video_bytes=(staging / VIDEO_NAME).stat().st_size)
         write_json(staging / RENDER_INFO_NAME, info)
     out = Path(out_path)
     frames = Trajectory(np.array(t_list), np.array(T_list), name=f"{out / VIDEO_NAME} (truth at frames)")
