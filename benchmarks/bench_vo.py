@@ -27,7 +27,7 @@ import numpy as np
 from springgraph.bench_sim import make_vo
 from springgraph.errors import VOError
 from springgraph.formats import CameraIntrinsics
-from springgraph.pose_jitter import pose_jitter, swing_rms
+from springgraph.pose_jitter import PoseJitter, pose_jitter, swing_rms
 from springgraph.render import RenderSettings, SceneKind, SensorNoise, render_video
 from springgraph.rig import DEFAULT_RIG_PATH, load_rig
 from springgraph.simulator import simulate
@@ -46,7 +46,8 @@ def clip_settings(name: str, args: argparse.Namespace) -> RenderSettings:
     return RenderSettings(exposure_s=E, readout_s=ro, noise=noise, scene=SceneKind(args.scene))
 
 
-def row(label: str, method: str, j, extra: str = "") -> str:
+def row(label: str, method: str, j: PoseJitter, extra: str = "") -> str:
+    """One markdown row of the table."""
     return (f"| {label} | {method} | {j.trans_mm:.2f} | {j.rot_deg:.3f} | {j.trans_pct_swing:.1f} | "
             f"{j.rot_pct_swing:.1f} | {j.trans_mm_raw:.1f} / {j.rot_deg_raw:.2f} | {extra} |")
 

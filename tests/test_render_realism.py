@@ -177,12 +177,15 @@ def test_zero_readout_is_global_shutter():
     np.testing.assert_array_equal(gs, zero)
 
 
-def test_row_bands_tile_the_frame_at_a_still_camera():
+@pytest.mark.parametrize("dist", [(0.0, 0.0, 0.0, 0.0), (-0.25, 0.08, 0.001, -0.002)])
+def test_row_bands_tile_the_frame_at_a_still_camera(dist):
     traj = synthetic_camera_path(seconds=0.5, seed=4)
     still = Trajectory(traj.t, np.repeat(traj.T[:1], len(traj), axis=0))
     scene = default_scene(3, center_w=still.positions[0], texel_m=0.03)
-    gs = next(render_frames(still, _intr(), fps=10, scene=scene))[2]
-    rs = next(render_frames(still, _intr(), fps=10, scene=scene, settings=RenderSettings(readout_s=0.05, row_bands=7)))[2]
+    i = _intr()
+    intr = CameraIntrinsics(fx=i.fx, fy=i.fy, cx=i.cx, cy=i.cy, dist=np.array(dist), width=W, height=H)
+    gs = next(render_frames(still, intr, fps=10, scene=scene))[2]
+    rs = next(render_frames(still, intr, fps=10, scene=scene, settings=RenderSettings(readout_s=0.05, row_bands=7)))[2]
     # bands at one pose reassemble the global-shutter frame (up to the warp's fixed-point rounding: +-1 DN)
     diff = np.abs(gs.astype(int) - rs.astype(int))
     assert diff.max() <= 1 and np.mean(diff > 0) < 1e-3
