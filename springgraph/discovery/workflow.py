@@ -12,6 +12,8 @@
    reported as ambiguous (the best is kept provisionally in the working model so
    the search can go on, but it is neither named nor written to the rig file).
 5. Repeat until nothing passes (or ``max_steps``).
+6. Model-form check (:mod:`.modelform`): the held-out residual of the final model against its
+   measurement-noise model; ``unexplained`` when structure is left that no accepted effect explains.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, lo
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
+from springgraph.discovery.modelform import ModelFormConfig, ModelFormResult, check_model_form
 from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
 from springgraph.errors import ConfigError
@@ -47,6 +50,7 @@ class WorkflowConfig:
 
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     gates: GateConfig = field(default_factory=GateConfig)
+    model_form: ModelFormConfig = field(default_factory=ModelFormConfig)
     library: tuple[str, ...] = DEFAULT_LIBRARY
     max_steps: int = 4
     sys_cutoff_factor: float = 0.5
@@ -120,10 +124,18 @@ class DiscoveryResult:
     rig_out: Rig
     config: WorkflowConfig
     history: list[Fit] = field(default_factory=list)
+    model_form: ModelFormResult | None = None
+
+    @property
+    def unexplained(self) -> bool:
+        """True when the model-form check found structure left in the held-out residual (:mod:`.modelform`)."""
+        return bool(self.model_form is not None and self.model_form.unexplained)
 
     def to_dict(self) -> dict:
         return {
             "named": list(self.named),
+            "unexplained": self.unexplained,
+            "model_form": self.model_form.to_dict() if self.model_form is not None else None,
             "ambiguous": [list(g) for g in self.ambiguous],
             "steps": [s.to_dict() for s in self.steps],
             "gap": dict(self.gap),
@@ -267,7 +279,10 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
             st.final_params, st.final_ci = _params_ci(current.model, current, st.effect, z, sys_final)
     rig_out = current.model.to_rig(current.x, only=named)
     gap = {"before": gap_before, "after": f_rms(metric, cur_h)}
-    return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg, history)
+    with progress.stage("discover: model-form check"):
+        form = check_model_form(f0.model, f0.x, current.model, current.x, metric, test, rig.g_w, cfg.model_form)
+    return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg,
+                           history, form)
 
 
 def discover_dirs(
