@@ -4,8 +4,9 @@ For every effect of the library (at the realistic sizes of ``tests/test_discover
 and several seeds: simulate 2 training + 1 held-out recording (pattern C,
 handheld), analyse with a base model lacking the effect, and record whether
 exactly that effect was named, whether its CI covers the truth, and the
-held-out gap shrink ``1 - after / before``. Then the false-positive rate with
-nothing hidden. Prints one table (markdown).
+held-out gap shrink ``1 - after / before``, and how often the model-form check
+called the final residual ``unexplained`` (it should not: the rig is right). Then the
+false-positive rate with nothing hidden. Prints one table (markdown).
 
     python benchmarks/bench_discovery.py [--seeds 3] [--seconds 12] [--effects NAME ...]
 """
@@ -56,16 +57,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--effects", nargs="+", default=list(TRUTH))
     a = ap.parse_args(argv)
     print(f"mocap noise {NOISE[0] * 1e3:.3f} mm / {NOISE[1]} deg, {a.seconds:.0f} s recordings, 2 train + 1 test, pattern C")
-    print("| effect | size | named exactly | CI covers truth | gap shrink (mean, min) | estimate (mean) | s/run |")
-    print("|---|---|---|---|---|---|---|")
+    print("| effect | size | named exactly | CI covers truth | gap shrink (mean, min) | estimate (mean) | unexplained | s/run |")
+    print("|---|---|---|---|---|---|---|---|")
     for eff in a.effects:
-        ok = cov = 0
+        ok = cov = unexpl = 0
         shrink, est, dt = [], [], []
         for s in range(a.seeds):
             t0 = time.time()
             res = run_case({eff: TRUTH[eff]}, s, a.seconds)
             dt.append(time.time() - t0)
             ok += res.named == [eff]
+            unexpl += res.unexplained
             shrink.append(1.0 - res.gap["after"] / res.gap["before"])
             step = next((st for st in res.steps if st.effect == eff), None)
             if step is not None:
@@ -73,15 +75,16 @@ def main(argv: list[str] | None = None) -> int:
                 est.append(list(step.params.values())[-1])
         e = f"{np.mean(est):.4g}" if est else "-"
         print(f"| {eff} | {TRUTH[eff]} | {ok}/{a.seeds} | {cov}/{a.seeds} | {np.mean(shrink):.2f}, {np.min(shrink):.2f} | "
-              f"{e} | {np.mean(dt):.0f} |", flush=True)
-    fp = 0
+              f"{e} | {unexpl}/{a.seeds} | {np.mean(dt):.0f} |", flush=True)
+    fp = null_unexpl = 0
     names: list[str] = []
     for s in range(a.null_seeds):
         res = run_case({}, 50 + s, a.seconds)
         fp += bool(res.named or res.ambiguous)
+        null_unexpl += res.unexplained
         names += res.named + [n for g in res.ambiguous for n in g]
     print(f"\nnothing hidden: {fp}/{a.null_seeds} runs named something (false-positive rate {fp / a.null_seeds:.2f})"
-          + (f"; named: {', '.join(names)}" if names else ""))
+          + (f"; named: {', '.join(names)}" if names else "") + f"; unexplained {null_unexpl}/{a.null_seeds}")
     return 0
 
 

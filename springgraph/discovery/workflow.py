@@ -11,6 +11,9 @@
    not pass again on top of the best one is confounded with it: the group is
    reported as ambiguous (the best is kept provisionally in the working model so
    the search can go on, but it is neither named nor written to the rig file).
+   A candidate that is not confounded must also pass the stability gate
+   (:mod:`.stability`: accepted with overlapping CIs on disjoint training subsets,
+   every held-out recording improved); if it does not, the next passing candidate is tried.
 5. Repeat until nothing passes (or ``max_steps``).
 6. Model-form check (:mod:`.modelform`): the held-out residual of the final model against its
    measurement-noise model; ``unexplained`` when structure is left that no accepted effect explains.
@@ -30,6 +33,7 @@ from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, lo
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
+from springgraph.discovery.stability import StabilityConfig, StabilityResult, check_stability
 from springgraph.discovery.modelform import ModelFormConfig, ModelFormResult, check_model_form
 from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
@@ -51,6 +55,7 @@ class WorkflowConfig:
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     gates: GateConfig = field(default_factory=GateConfig)
     model_form: ModelFormConfig = field(default_factory=ModelFormConfig)
+    stability: StabilityConfig = field(default_factory=StabilityConfig)
     library: tuple[str, ...] = DEFAULT_LIBRARY
     max_steps: int = 4
     sys_cutoff_factor: float = 0.5
@@ -101,6 +106,7 @@ class Step:
     ambiguous_with: list[str] = field(default_factory=list)
     final_params: dict = field(default_factory=dict)
     final_ci: dict = field(default_factory=dict)
+    stability: dict | None = None
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -198,6 +204,11 @@ def _params_ci(model: GreyBoxModel, fit: Fit, effect: str, z: float, sys: np.nda
     return params, ci
 
 
+def _round_entry(entries: list[dict], effect: str) -> dict:
+    """The round's candidate entry of ``effect``."""
+    return next(e for e in entries if e["effect"] == effect)
+
+
 class _Scorer:
     def __init__(self, train, test, metric: Metric, cfg: WorkflowConfig, n_eff: float):
         self.train, self.test, self.metric, self.cfg, self.n_eff = train, test, metric, cfg, n_eff
@@ -251,19 +262,31 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
                   for e in progress.iterate(cands, f"discover: round {k + 1}, candidate effects", unit="effect")]
         rounds.append([c.to_dict() for c in scored])
         passing = sorted((c for c in scored if c.gate.passed), key=lambda c: -c.gate.rel_improvement)
-        if not passing:
+        chosen = None
+        for best in passing:  # the best passing candidate that is confounded (ambiguous) or stable
+            group = [best.effect]
+            for c in passing:
+                if c is best or significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
+                    continue
+                on_top = sc.candidate(best.fit, best.loss, c.effect)
+                if not on_top.gate.passed:
+                    group.append(c.effect)
+            stab = None
+            if len(group) == 1 and cfg.stability.enabled:
+                stab = check_stability(current, best.fit, best.effect, train, test, cur_loss, best.loss,
+                                       cfg.gates, cfg.stability)
+                _round_entry(rounds[-1], best.effect)["stability"] = stab.to_dict()
+                if not stab.passed:
+                    continue
+            chosen = (best, group, stab)
             break
-        best = passing[0]
-        group = [best.effect]
-        for c in passing[1:]:
-            if significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
-                continue
-            on_top = sc.candidate(best.fit, best.loss, c.effect)
-            if not on_top.gate.passed:
-                group.append(c.effect)
+        if chosen is None:
+            break
+        best, group, stab = chosen
         params, ci = _params_ci(best.fit.model, best.fit, best.effect, z, systematic_shift(best.fit, train, cfg))
         step = Step(best.effect, params, ci, f_rms(metric, cur_h), best.f_rms_after, best.gate.delta_bic,
-                    best.gate.bootstrap_lb, best.gate.rel_improvement, [g for g in group if g != best.effect])
+                    best.gate.bootstrap_lb, best.gate.rel_improvement, [g for g in group if g != best.effect],
+                    stability=stab.to_dict() if stab is not None else None)
         steps.append(step)
         if len(group) > 1:
             ambiguous.append(sorted(group))

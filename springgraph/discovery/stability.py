@@ -1,0 +1,128 @@
+"""Stability gate: an effect is named only when it holds on disjoint parts of the data, not only pooled.
+
+For the best candidate of a round (it has passed the pooled gates of :mod:`.gates`):
+
+1. Disjoint training subsets (:func:`training_subsets`): with two or more training
+   recordings, alternate recordings (``train[0::2]``, ``train[1::2]``); with one, the two
+   time halves of its fit samples.
+2. On each subset, the current model and the current model plus the candidate are
+   refit (LM from the pooled estimates) and scored on the held-out recordings with the
+   same gates as the pooled fit (:func:`gates.evaluate_gates`: bootstrap bound, relative
+   gain, BIC, CI excluding zero).
+3. The candidate's parameter confidence intervals (``x +- z sigma``, block-sandwich
+   sigma, the gates' two-sided ``z``) overlap between the subsets, parameter by parameter.
+4. The pooled fit improves *every* held-out recording (mean per-sample loss drop > 0
+   on each, not only pooled).
+
+``passed`` when all of 2-4 hold.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from springgraph.discovery import stats
+from springgraph.discovery.data import RecordingKinematics
+from springgraph.discovery.gates import GateConfig, evaluate_gates
+from springgraph.discovery.greybox import sample_loss
+from springgraph.discovery.identify import Fit, bic_of, fit_full
+
+
+@dataclass(frozen=True)
+class StabilityConfig:
+    """``enabled``: apply the gate; ``n_iter``: LM iterations of each subset refit."""
+
+    enabled: bool = True
+    n_iter: int = 3
+
+
+@dataclass(frozen=True)
+class SubsetFit:
+    """The candidate on one training subset: recordings (names, and the time half when split in time),
+    parameter values, CIs, and whether the subset's gates passed."""
+
+    recordings: tuple[str, ...]
+    values: tuple[float, ...]
+    ci: tuple[tuple[float, float], ...]
+    rel_improvement: float
+    passed: bool
+
+    def to_dict(self) -> dict:
+        return {"recordings": list(self.recordings), "values": list(self.values), "ci": [list(c) for c in self.ci],
+                "rel_improvement": self.rel_improvement, "passed": self.passed}
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    """Outcome: ``subsets``, ``ci_overlap``, ``heldout_gain`` (relative loss drop per held-out recording),
+    ``passed``."""
+
+    subsets: tuple[SubsetFit, ...]
+    ci_overlap: bool
+    heldout_gain: tuple[float, ...]
+    every_heldout_improves: bool
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.subsets) and all(s.passed for s in self.subsets) and self.ci_overlap and self.every_heldout_improves
+
+    def to_dict(self) -> dict:
+        return {"passed": self.passed, "ci_overlap": self.ci_overlap, "every_heldout_improves": self.every_heldout_improves,
+                "heldout_gain": list(self.heldout_gain), "subsets": [s.to_dict() for s in self.subsets]}
+
+
+def _time_half(rec: RecordingKinematics, half: int) -> RecordingKinematics:
+    """``rec`` with only the first (``half = 0``) or second half of its fit samples in the mask."""
+    idx = np.flatnonzero(rec.mask)
+    keep = idx[: len(idx) // 2] if half == 0 else idx[len(idx) // 2:]
+    mask = np.zeros_like(rec.mask)
+    mask[keep] = True
+    return replace(rec, mask=mask, name=f"{rec.name}[{'first' if half == 0 else 'second'} half]",
+                   _cam_cache=rec._cam_cache)
+
+
+def training_subsets(train: Sequence[RecordingKinematics]) -> list[list[RecordingKinematics]]:
+    """Two disjoint subsets of the training data (module docstring, 1)."""
+    train = list(train)
+    if len(train) >= 2:
+        return [train[0::2], train[1::2]]
+    return [[_time_half(train[0], 0)], [_time_half(train[0], 1)]]
+
+
+def intervals_overlap(cis: Sequence[Sequence[tuple[float, float]]]) -> bool:
+    """True when, for every parameter, the intervals of all subsets share a point (``max lo <= min hi``)."""
+    arr = np.asarray(cis, dtype=float)  # (S, P, 2)
+    return bool(np.all(arr[:, :, 0].max(axis=0) <= arr[:, :, 1].min(axis=0)))
+
+
+def per_recording_gain(loss_before: Sequence[np.ndarray], loss_after: Sequence[np.ndarray]) -> list[float]:
+    """Relative drop of the mean per-sample loss on each recording, ``1 - mean(after) / mean(before)``."""
+    return [float(1.0 - np.mean(a) / np.mean(b)) if np.mean(b) > 0 else 0.0 for b, a in zip(loss_before, loss_after)]
+
+
+def check_stability(current: Fit, candidate: Fit, effect: str, train: Sequence[RecordingKinematics],
+                    test: Sequence[RecordingKinematics], loss_before: Sequence[np.ndarray],
+                    loss_after: Sequence[np.ndarray], gates: GateConfig, cfg: StabilityConfig) -> StabilityResult:
+    """Gate 2-4 of the module docstring for ``candidate`` (= ``current`` + ``effect``, fitted on all of ``train``);
+    ``loss_before/after``: pooled fits' per-sample held-out losses per test recording."""
+    L = current.L
+    sl = candidate.model.effect_slice(effect)
+    fs = test[0].fs
+    subsets = []
+    for sub in training_subsets(train):
+        f_cur = fit_full(current.model, sub, L, current.x, n_iter=cfg.n_iter, block_s=gates.block_s)
+        f_new = fit_full(candidate.model, sub, L, candidate.x, n_iter=cfg.n_iter, block_s=gates.block_s)
+        n_eff = sum(stats.effective_n(r @ L) for r in f_cur.train)
+        lb = sample_loss(current.model.residuals(test, f_cur.x), L)
+        la = sample_loss(candidate.model.residuals(test, f_new.x), L)
+        g = evaluate_gates(lb, la, bic_of(f_cur, n_eff), bic_of(f_new, n_eff), f_new.x[sl], f_new.cov[sl, sl], fs, gates)
+        v, s = f_new.x[sl], f_new.sigma[sl]
+        subsets.append(SubsetFit(tuple(r.name for r in sub), tuple(map(float, v)),
+                                 tuple((float(a - gates.z * b), float(a + gates.z * b)) for a, b in zip(v, s)),
+                                 g.rel_improvement, g.passed))
+    gain = per_recording_gain(loss_before, loss_after)
+    return StabilityResult(tuple(subsets), intervals_overlap([s.ci for s in subsets]), tuple(gain),
+                           bool(all(x > 0 for x in gain)))
