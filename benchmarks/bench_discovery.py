@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
             res = run_case({eff: TRUTH[eff]}, s, a.seconds)
             dt.append(time.time() - t0)
             ok += res.named == [eff]
-            unexpl += res.unexplained
+            unexpl += bool(res.unexplained)
             shrink.append(1.0 - res.gap["after"] / res.gap["before"])
             step = next((st for st in res.steps if st.effect == eff), None)
             if step is not None:
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     for s in range(a.null_seeds):
         res = run_case({}, 50 + s, a.seconds)
         fp += bool(res.named or res.ambiguous)
-        null_unexpl += res.unexplained
+        null_unexpl += bool(res.unexplained)
         names += res.named + [n for g in res.ambiguous for n in g]
     print(f"\nnothing hidden: {fp}/{a.null_seeds} runs named something (false-positive rate {fp / a.null_seeds:.2f})"
           + (f"; named: {', '.join(names)}" if names else "") + f"; unexplained {null_unexpl}/{a.null_seeds}")

@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             res = run_case(cond, s, a.seconds, mismatch, cfg)
             dt.append(time.time() - t0)
             ok += res.named == expect and not res.ambiguous
-            unexpl += res.unexplained
+            unexpl += bool(res.unexplained)
             frac = res.model_form.gap_left_fraction if res.model_form is not None else None
             if frac is not None:
                 left.append(frac)

@@ -80,8 +80,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: {w}", file=sys.stdout)
     named = ", ".join(result.named) or "none"
     amb = "; ".join("/".join(g) for g in result.ambiguous) or "none"
+    unexplained = {True: "yes", False: "no", None: "unknown"}[result.unexplained]
     print(
-        f"named: {named}; ambiguous: {amb}; held-out specific-force RMS "
+        f"named: {named}; ambiguous: {amb}; unexplained structure left: {unexplained}; held-out specific-force RMS "
         f"{result.gap['before']:.4f} -> {result.gap['after']:.4f} m/s^2; wrote {args.out}",
         file=sys.stdout,
     )

@@ -61,13 +61,70 @@ def _fmt(v) -> str:
     return f"{v:.4g}"
 
 
+def _model_form_lines(d: dict) -> list[str]:
+    """The model-form verdict: unexplained or not, where the residual lives, the gap left."""
+    mf = d.get("model_form")
+    if not mf:
+        return ["", "## Model-form check", "", "Not available (see warnings)."]
+    verdict = ("**unexplained: true**: structure is left in the held-out residual that no accepted effect "
+               "explains" if mf["unexplained"] else "unexplained: false: the held-out residual is consistent with "
+               "measurement noise")
+    lines = ["", "## Model-form check", "", verdict + ".", "",
+             f"Residual / noise-model power (all bands, metric-weighted): {mf['residual_to_noise_power']:.3g} "
+             f"(p = {mf['p_value']:.2g}; unexplained when above {1 + mf['min_excess']:.2g} at p < {mf['alpha']:.2g}).",
+             f"Noise floor (specific force, from the mocap noise estimated in the recordings): "
+             f"{mf['noise_floor_f_rms']:.4f} m/s^2; structured specific-force RMS above it: "
+             f"{mf['structured_f_rms_before']:.4f} (base model) -> {mf['structured_f_rms_after']:.4f} m/s^2 (final)."]
+    if mf["gap_left_fraction"] is not None:
+        lines.append(f"Fraction of the structured gap left after the named effects: {mf['gap_left_fraction']:.2f}.")
+    if mf["unexplained"] and mf["where"]:
+        lines += ["", "Where the residual lives (band x channel, share of the excess power, residual / noise power):", "",
+                  "| band (Hz) | channel | share of excess | residual / noise | p |", "|---|---|---|---|---|"]
+        for c in mf["where"][:8]:
+            lines.append(f"| {c['band_hz'][0]:g}-{c['band_hz'][1]:g} | {c['channel']} | {100 * c['excess_share']:.0f}% | "
+                         f"{c['ratio']:.3g} | {c['p_value']:.2g} |")
+    fb = d.get("fallback")
+    if fb:
+        lines += ["", f"Nonparametric residual model ({fb['kind']}, {fb['n_terms']} terms, fitted on the training "
+                      f"recordings): closes {100 * fb['heldout_gap_closed']:.0f}% of the held-out structured gap "
+                      f"(specific-force RMS {fb['heldout_f_rms_before']:.4f} -> {fb['heldout_f_rms_after']:.4f} m/s^2). "
+                      "It detects what is left; it names nothing."]
+    return lines
+
+
+def _evidence_lines(d: dict) -> list[str]:
+    """Per named effect: held-out gain per recording, CI, stability on the training subsets."""
+    lines = ["", "## Evidence per accepted effect", ""]
+    if not d["steps"]:
+        return lines + ["No effect accepted."]
+    for s in d["steps"]:
+        st = s.get("stability")
+        lines.append(f"- **{s['effect']}**: held-out RMS {s['heldout_rms_before']:.4f} -> {s['heldout_rms_after']:.4f} "
+                     f"m/s^2, bootstrap bound {s['bootstrap_lb']:.3g}, delta BIC {s['delta_bic']:.1f}; CI (95%) "
+                     + "; ".join(f"{k} [{s['ci'][k][0]:.4g}, {s['ci'][k][1]:.4g}]" for k in s["params"]))
+        if st is None:
+            lines.append("  - stability: not checked (ambiguous group or gate disabled)")
+            continue
+        gains = ", ".join(f"{100 * g:.0f}%" for g in st["heldout_gain"])
+        lines.append(f"  - held-out gain per recording: {gains}; stability gate "
+                     f"{'passed' if st['passed'] else 'failed'} (CIs overlap: {st['ci_overlap']})")
+        for sub in st["subsets"]:
+            ci = "; ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in sub["ci"])
+            lines.append(f"  - subset {' + '.join(sub['recordings'])}: fitted {ci}, held-out gain "
+                         f"{100 * sub['rel_improvement']:.0f}%, gates {'passed' if sub['passed'] else 'failed'}")
+    return lines
+
+
 def report_markdown(d: dict) -> str:
-    """Human-readable summary: verdict, step table, candidate tables per round."""
+    """Human-readable summary: verdict, model-form check, evidence, step table, candidate tables per round."""
     lines = ["# Model-discrepancy report", ""]
     lines.append(f"Named effects: {', '.join(d['named']) or 'none'}")
     amb = "; ".join(" / ".join(g) for g in d["ambiguous"]) or "none"
     lines.append(f"Ambiguous (cannot be told apart by this data): {amb}")
+    lines.append(f"Unexplained structure left: {'yes' if d.get('unexplained') else 'no'}")
     lines.append(f"Held-out specific-force RMS: {d['gap']['before']:.4f} -> {d['gap']['after']:.4f} m/s^2")
+    lines += _model_form_lines(d)
+    lines += _evidence_lines(d)
     lines += ["", "## Steps", "",
               "| effect | parameter +- CI (95%) when added | final joint fit | held-out RMS before | after | delta BIC | bootstrap bound | note |",
               "|---|---|---|---|---|---|---|---|"]
@@ -80,13 +137,16 @@ def report_markdown(d: dict) -> str:
                      f"{s['delta_bic']:.1f} | {s['bootstrap_lb']:.3g} | {note} |")
     for i, rnd in enumerate(d["rounds"]):
         lines += ["", f"## Candidates, round {i + 1}", "",
-                  "| effect | value | sigma | held-out gain | bootstrap bound | delta BIC | CI excl. 0 | passed |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "| effect | value | sigma | held-out gain | bootstrap bound | delta BIC | CI excl. 0 | passed | stable |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for c in rnd:
+            stable = "" if "stability" not in c else str(c["stability"]["passed"])
             lines.append(f"| {c['effect']} | {_fmt(c['value'])} | {_fmt(c['sigma'])} | {100 * c['rel_improvement']:.2f}% | "
-                         f"{c['bootstrap_lb']:.3g} | {c['delta_bic']:.1f} | {c['ci_excludes_zero']} | {c['passed']} |")
+                         f"{c['bootstrap_lb']:.3g} | {c['delta_bic']:.1f} | {c['ci_excludes_zero']} | {c['passed']} | {stable} |")
     lines += ["", "Gates: held-out improvement with one-sided block-bootstrap lower bound > 0 and above the minimum "
-              "relative gain, BIC drop (effective sample count), parameter confidence region excluding zero. "
+              "relative gain, BIC drop (effective sample count), parameter confidence region excluding zero; then "
+              "stability: the same gates on disjoint training subsets with overlapping CIs (fitted units), and a gain "
+              "on every held-out recording. "
               "Residuals: band-limited equation error referred to the COM; the 2-D lateral spring-force output "
               "subspace (dominated by mocap noise through the stiff lateral spring) is left out.", ""]
     return "\n".join(lines)
@@ -206,12 +266,12 @@ def write_report(result: DiscoveryResult, out_dir: str | os.PathLike, plots: boo
             makers["residual_spectra.png"] = lambda: _fig_spectra(result)
             figures, warnings = render_pngs_or_warn(makers, dpi=100)
             d["plots"] = sorted(figures)
-        d["warnings"] = warnings
+        d["warnings"] = list(result.warnings) + warnings
         for name, data in figures.items():
             (stage / name).write_bytes(data)
         md = report_markdown(d)
-        if warnings:
-            md += "\n## Warnings\n\n" + "".join(f"- {w}\n" for w in warnings)
+        if d["warnings"]:
+            md += "\n## Warnings\n\n" + "".join(f"- {w}\n" for w in d["warnings"])
         (stage / "report.md").write_text(md, encoding="utf-8")
         write_json(stage / "report.json", d)
     return d

@@ -9,8 +9,11 @@ For the best candidate of a round (it has passed the pooled gates of :mod:`.gate
    refit (LM from the pooled estimates) and scored on the held-out recordings with the
    same gates as the pooled fit (:func:`gates.evaluate_gates`: bootstrap bound, relative
    gain, BIC, CI excluding zero).
-3. The candidate's parameter confidence intervals (``x +- z sigma``, block-sandwich
-   sigma, the gates' two-sided ``z``) overlap between the subsets, parameter by parameter.
+3. The candidate's parameter confidence intervals overlap between the subsets, parameter
+   by parameter: ``x +- z sqrt(sigma^2 + sigma_sys^2)`` with the subset's block-sandwich
+   ``sigma`` and the pooled fit's processing systematic ``sigma_sys`` (band edge and knot
+   spacing, :func:`workflow.systematic_shift`), the same construction as the reported CI
+   (the subsets share the processing, so its systematic is part of their disagreement).
 4. The pooled fit improves *every* held-out recording (mean per-sample loss drop > 0
    on each, not only pooled).
 
@@ -105,9 +108,12 @@ def per_recording_gain(loss_before: Sequence[np.ndarray], loss_after: Sequence[n
 
 def check_stability(current: Fit, candidate: Fit, effect: str, train: Sequence[RecordingKinematics],
                     test: Sequence[RecordingKinematics], loss_before: Sequence[np.ndarray],
-                    loss_after: Sequence[np.ndarray], gates: GateConfig, cfg: StabilityConfig) -> StabilityResult:
+                    loss_after: Sequence[np.ndarray], gates: GateConfig, cfg: StabilityConfig,
+                    z: float | None = None, sys_sigma: np.ndarray | None = None) -> StabilityResult:
     """Gate 2-4 of the module docstring for ``candidate`` (= ``current`` + ``effect``, fitted on all of ``train``);
-    ``loss_before/after``: pooled fits' per-sample held-out losses per test recording."""
+    ``loss_before/after``: pooled fits' per-sample held-out losses per test recording; ``z`` the CI quantile
+    (default the gates' normal ``z``); ``sys_sigma`` the effect's systematic sigma per parameter (fitted units)."""
+    z = gates.z if z is None else float(z)
     L = current.L
     sl = candidate.model.effect_slice(effect)
     fs = test[0].fs
@@ -120,8 +126,10 @@ def check_stability(current: Fit, candidate: Fit, effect: str, train: Sequence[R
         la = sample_loss(candidate.model.residuals(test, f_new.x), L)
         g = evaluate_gates(lb, la, bic_of(f_cur, n_eff), bic_of(f_new, n_eff), f_new.x[sl], f_new.cov[sl, sl], fs, gates)
         v, s = f_new.x[sl], f_new.sigma[sl]
+        if sys_sigma is not None:
+            s = np.sqrt(s**2 + np.asarray(sys_sigma, float) ** 2)
         subsets.append(SubsetFit(tuple(r.name for r in sub), tuple(map(float, v)),
-                                 tuple((float(a - gates.z * b), float(a + gates.z * b)) for a, b in zip(v, s)),
+                                 tuple((float(a - z * b), float(a + z * b)) for a, b in zip(v, s)),
                                  g.rel_improvement, g.passed))
     gain = per_recording_gain(loss_before, loss_after)
     return StabilityResult(tuple(subsets), intervals_overlap([s.ci for s in subsets]), tuple(gain),

@@ -17,6 +17,8 @@
 5. Repeat until nothing passes (or ``max_steps``).
 6. Model-form check (:mod:`.modelform`): the held-out residual of the final model against its
    measurement-noise model; ``unexplained`` when structure is left that no accepted effect explains.
+   Then (only when unexplained) a sparse residual regression on deformation features
+   (:mod:`.fallback`), fitted on train, says how much of the held-out gap is left to a learned term.
 """
 
 from __future__ import annotations
@@ -33,11 +35,12 @@ from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, lo
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
+from springgraph.discovery.fallback import FallbackConfig, FallbackResult, fit_fallback
 from springgraph.discovery.stability import StabilityConfig, StabilityResult, check_stability
 from springgraph.discovery.modelform import ModelFormConfig, ModelFormResult, check_model_form
 from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
-from springgraph.errors import ConfigError
+from springgraph.errors import ConfigError, SpringgraphError
 from springgraph.rig import Rig
 
 
@@ -56,6 +59,7 @@ class WorkflowConfig:
     gates: GateConfig = field(default_factory=GateConfig)
     model_form: ModelFormConfig = field(default_factory=ModelFormConfig)
     stability: StabilityConfig = field(default_factory=StabilityConfig)
+    fallback: FallbackConfig = field(default_factory=FallbackConfig)
     library: tuple[str, ...] = DEFAULT_LIBRARY
     max_steps: int = 4
     sys_cutoff_factor: float = 0.5
@@ -131,17 +135,21 @@ class DiscoveryResult:
     config: WorkflowConfig
     history: list[Fit] = field(default_factory=list)
     model_form: ModelFormResult | None = None
+    warnings: list[str] = field(default_factory=list)
+    fallback: FallbackResult | None = None
 
     @property
-    def unexplained(self) -> bool:
-        """True when the model-form check found structure left in the held-out residual (:mod:`.modelform`)."""
-        return bool(self.model_form is not None and self.model_form.unexplained)
+    def unexplained(self) -> bool | None:
+        """True when the model-form check found structure left in the held-out residual (:mod:`.modelform`);
+        None when the check could not run (see ``warnings``)."""
+        return None if self.model_form is None else bool(self.model_form.unexplained)
 
     def to_dict(self) -> dict:
         return {
             "named": list(self.named),
             "unexplained": self.unexplained,
             "model_form": self.model_form.to_dict() if self.model_form is not None else None,
+            "fallback": self.fallback.to_dict() if self.fallback is not None else None,
             "ambiguous": [list(g) for g in self.ambiguous],
             "steps": [s.to_dict() for s in self.steps],
             "gap": dict(self.gap),
@@ -272,18 +280,20 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
                 if not on_top.gate.passed:
                     group.append(c.effect)
             stab = None
+            sys_best = systematic_shift(best.fit, train, cfg)
             if len(group) == 1 and cfg.stability.enabled:
+                sl = best.fit.model.effect_slice(best.effect)
                 stab = check_stability(current, best.fit, best.effect, train, test, cur_loss, best.loss,
-                                       cfg.gates, cfg.stability)
+                                       cfg.gates, cfg.stability, z, sys_best[sl])
                 _round_entry(rounds[-1], best.effect)["stability"] = stab.to_dict()
                 if not stab.passed:
                     continue
-            chosen = (best, group, stab)
+            chosen = (best, group, stab, sys_best)
             break
         if chosen is None:
             break
-        best, group, stab = chosen
-        params, ci = _params_ci(best.fit.model, best.fit, best.effect, z, systematic_shift(best.fit, train, cfg))
+        best, group, stab, sys_best = chosen
+        params, ci = _params_ci(best.fit.model, best.fit, best.effect, z, sys_best)
         step = Step(best.effect, params, ci, f_rms(metric, cur_h), best.f_rms_after, best.gate.delta_bic,
                     best.gate.bootstrap_lb, best.gate.rel_improvement, [g for g in group if g != best.effect],
                     stability=stab.to_dict() if stab is not None else None)
@@ -302,10 +312,24 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
             st.final_params, st.final_ci = _params_ci(current.model, current, st.effect, z, sys_final)
     rig_out = current.model.to_rig(current.x, only=named)
     gap = {"before": gap_before, "after": f_rms(metric, cur_h)}
+    warnings: list[str] = []
+    form = None
     with progress.stage("discover: model-form check"):
-        form = check_model_form(f0.model, f0.x, current.model, current.x, metric, test, rig.g_w, cfg.model_form)
+        try:  # the analysis above stands whatever happens here
+            form = check_model_form(f0.model, f0.x, current.model, current.x, metric, test, rig.g_w, cfg.model_form)
+        except (SpringgraphError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            warnings.append(f"model-form check failed ({type(exc).__name__}: {exc}); unexplained is not known")
+    fallback = None
+    if form is not None and form.unexplained and cfg.fallback.enabled:
+        with progress.stage("discover: nonparametric residual model"):
+            try:
+                fallback = fit_fallback([metric.project(r) for r in current.train], [metric.project(r) for r in cur_h],
+                                        train, test, current.model.physics(current.x).time_offset,
+                                        form.noise_floor_f_rms**2, cfg.fallback)
+            except (SpringgraphError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+                warnings.append(f"nonparametric residual model failed ({type(exc).__name__}: {exc})")
     return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg,
-                           history, form)
+                           history, form, warnings, fallback)
 
 
 def discover_dirs(
