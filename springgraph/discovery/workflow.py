@@ -33,14 +33,14 @@ from scipy import stats as _st
 from springgraph.discovery import stats
 from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, load_kinematics, prepare_recording
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
+from springgraph.discovery.fallback import FallbackConfig, FallbackResult, fit_fallback
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
-from springgraph.discovery.fallback import FallbackConfig, FallbackResult, fit_fallback
-from springgraph.discovery.stability import StabilityConfig, StabilityResult, check_stability
-from springgraph.discovery.modelform import ModelFormConfig, ModelFormResult, check_model_form
-from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
+from springgraph.discovery.modelform import ModelFormConfig, ModelFormResult, check_model_form
+from springgraph.discovery.stability import StabilityConfig, check_stability
 from springgraph.errors import ConfigError, SpringgraphError
+from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.rig import Rig
 
 
@@ -271,10 +271,11 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
         rounds.append([c.to_dict() for c in scored])
         passing = sorted((c for c in scored if c.gate.passed), key=lambda c: -c.gate.rel_improvement)
         chosen = None
+        unstable: set[str] = set()
         for best in passing:  # the best passing candidate that is confounded (ambiguous) or stable
             group = [best.effect]
             for c in passing:
-                if c is best or significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
+                if c is best or c.effect in unstable or significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
                     continue
                 on_top = sc.candidate(best.fit, best.loss, c.effect)
                 if not on_top.gate.passed:
@@ -287,6 +288,7 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
                                        cfg.gates, cfg.stability, z, sys_best[sl])
                 _round_entry(rounds[-1], best.effect)["stability"] = stab.to_dict()
                 if not stab.passed:
+                    unstable.add(best.effect)
                     continue
             chosen = (best, group, stab, sys_best)
             break
