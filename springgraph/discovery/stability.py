@@ -7,8 +7,13 @@ For the best candidate of a round (it has passed the pooled gates of :mod:`.gate
    time halves of its fit samples.
 2. On each subset, the current model and the current model plus the candidate are
    refit (LM from the pooled estimates) and scored on the held-out recordings with the
-   same gates as the pooled fit (:func:`gates.evaluate_gates`: bootstrap bound, relative
-   gain, BIC, CI excluding zero).
+   gates of the pooled fit (:func:`gates.evaluate_gates`: bootstrap bound of the held-out
+   gain > 0, BIC drop, CI excluding zero), with the two size floors set to
+   ``subset_min_rel_improvement`` and ``subset_bic_margin`` (default 0 both: practical
+   size is the pooled fit's gate, on all the data; a subset has to show a significant
+   gain and a BIC drop of its own, in the same direction, not a large one: under a
+   model-form mismatch the unexplained residual dilutes every relative gain, and half
+   the data carries half the evidence while the BIC penalty stays ``k log n``).
 3. The candidate's parameter confidence intervals overlap between the subsets, parameter
    by parameter: ``x +- z sqrt(sigma^2 + sigma_sys^2)`` with the subset's block-sandwich
    ``sigma`` and the pooled fit's processing systematic ``sigma_sys`` (band edge and knot
@@ -36,10 +41,14 @@ from springgraph.discovery.identify import Fit, bic_of, fit_full
 
 @dataclass(frozen=True)
 class StabilityConfig:
-    """``enabled``: apply the gate; ``n_iter``: LM iterations of each subset refit."""
+    """``enabled``: apply the gate; ``n_iter``: LM iterations of each subset refit;
+    ``subset_min_rel_improvement`` [1], ``subset_bic_margin``: the size floors of a subset fit's gates
+    (module docstring, 2)."""
 
     enabled: bool = True
     n_iter: int = 3
+    subset_min_rel_improvement: float = 0.0
+    subset_bic_margin: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -52,10 +61,11 @@ class SubsetFit:
     ci: tuple[tuple[float, float], ...]
     rel_improvement: float
     passed: bool
+    gates: dict
 
     def to_dict(self) -> dict:
         return {"recordings": list(self.recordings), "values": list(self.values), "ci": [list(c) for c in self.ci],
-                "rel_improvement": self.rel_improvement, "passed": self.passed}
+                "rel_improvement": self.rel_improvement, "passed": self.passed, "gates": dict(self.gates)}
 
 
 @dataclass(frozen=True)
@@ -114,6 +124,7 @@ def check_stability(current: Fit, candidate: Fit, effect: str, train: Sequence[R
     ``loss_before/after``: pooled fits' per-sample held-out losses per test recording; ``z`` the CI quantile
     (default the gates' normal ``z``); ``sys_sigma`` the effect's systematic sigma per parameter (fitted units)."""
     z = gates.z if z is None else float(z)
+    sub_gates = replace(gates, min_rel_improvement=cfg.subset_min_rel_improvement, bic_margin=cfg.subset_bic_margin)
     L = current.L
     sl = candidate.model.effect_slice(effect)
     fs = test[0].fs
@@ -124,13 +135,16 @@ def check_stability(current: Fit, candidate: Fit, effect: str, train: Sequence[R
         n_eff = sum(stats.effective_n(r @ L) for r in f_cur.train)
         lb = sample_loss(current.model.residuals(test, f_cur.x), L)
         la = sample_loss(candidate.model.residuals(test, f_new.x), L)
-        g = evaluate_gates(lb, la, bic_of(f_cur, n_eff), bic_of(f_new, n_eff), f_new.x[sl], f_new.cov[sl, sl], fs, gates)
+        g = evaluate_gates(lb, la, bic_of(f_cur, n_eff), bic_of(f_new, n_eff), f_new.x[sl], f_new.cov[sl, sl], fs, sub_gates)
         v, s = f_new.x[sl], f_new.sigma[sl]
         if sys_sigma is not None:
             s = np.sqrt(s**2 + np.asarray(sys_sigma, float) ** 2)
         subsets.append(SubsetFit(tuple(r.name for r in sub), tuple(map(float, v)),
                                  tuple((float(a - z * b), float(a + z * b)) for a, b in zip(v, s)),
-                                 g.rel_improvement, g.passed))
+                                 g.rel_improvement, g.passed,
+                                 {"bootstrap_lb": g.bootstrap_lb, "delta_bic": g.delta_bic,
+                                  "passed_heldout": g.passed_heldout, "passed_bic": g.passed_bic,
+                                  "ci_excludes_zero": g.ci_excludes_zero}))
     gain = per_recording_gain(loss_before, loss_after)
     return StabilityResult(tuple(subsets), intervals_overlap([s.ci for s in subsets]), tuple(gain),
                            bool(all(x > 0 for x in gain)))
