@@ -190,6 +190,16 @@ def test_right_rig_is_not_unexplained():
     assert res.model_form.ratio < 1.5
 
 
+def test_training_subsets_are_disjoint():
+    """Two recordings split by recording; one recording split into its two time halves (disjoint, covering)."""
+    recs = _recordings((0.0, 0.0, 0.0))
+    a, b = stability.training_subsets(recs[:2])
+    assert [r.name for r in a] == ["m31"] and [r.name for r in b] == ["m32"]
+    h0, h1 = (s[0] for s in stability.training_subsets(recs[:1]))
+    assert not np.any(h0.mask & h1.mask) and np.array_equal(h0.mask | h1.mask, recs[0].mask)
+    assert abs(int(h0.mask.sum()) - int(h1.mask.sum())) <= 1
+
+
 def test_model_form_failure_keeps_the_analysis(monkeypatch, tmp_path):
     """A model-form check that raises leaves the named effects and gap in place, with a warning."""
     from springgraph.discovery import workflow
