@@ -20,8 +20,10 @@ scaled chi2_2, conservative for correlated channels) decides:
 power is not called structured (the noise model itself is an estimate, and spline
 misfit of fast jerks adds a little). Cells (band, channel) with
 ``ratio > 1 + min_excess`` and ``p < alpha / n_cells`` (Bonferroni) are where the
-residual lives. Under the null the test's false-alarm rate is at most ``alpha``
-(exactly ``alpha`` at ``min_excess = 0``, up to the F approximation).
+residual lives. Under the null the false-alarm rate is at most ``alpha``, up to the F
+approximation, even at ``min_excess = 0``; the pooled-bin choice makes it conservative
+(about 0.01 at ``alpha = 0.05`` on coloured, cross-correlated noise,
+tests/test_discovery_mismatch.py).
 
 Gap left: ``excess = max(P_res - P_noise, 0)`` of the specific-force channels
 (lateral spring-force subspace projected out, like the gap); the fraction of the
