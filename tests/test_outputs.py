@@ -398,7 +398,7 @@ def test_discover_failed_plot_keeps_analysis(tmp_path, monkeypatch, capsys):
 
     rig = SimpleNamespace(to_dict=lambda: {"name": "test rig"})
     result = SimpleNamespace(named=["damping"], ambiguous=[], gap={"before": 0.5, "after": 0.1}, steps=[],
-                             rig_out=rig, test=[SimpleNamespace(name="rec3")])
+                             rig_out=rig, test=[SimpleNamespace(name="rec3")], unexplained=False, warnings=[])
     monkeypatch.setattr("springgraph.discovery.workflow.discover_dirs", lambda *a, **k: result)
     monkeypatch.setattr(report, "report_dict", lambda r: {"named": r.named, "gap": r.gap})
     monkeypatch.setattr(report, "report_markdown", lambda d: "# report\n")
