@@ -14,7 +14,9 @@ default rig:
 - ``mismatch:<effect>``: mismatched rig plus a hidden library effect (expected: that effect named
   alone, ``unexplained`` true).
 
-Prints one markdown table: per condition the counts over seeds and the mean gap-left fraction.
+Prints one markdown table: per condition the counts over seeds, the mean gap-left fraction and
+the mean fraction of the held-out structured gap the nonparametric residual model closes (runs
+where it ran, i.e. ``unexplained`` true).
 
     python benchmarks/bench_discovery_mismatch.py [--seeds 6] [--conditions own mismatch mismatch:com_offset ...]
 """
@@ -71,13 +73,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"mocap noise {NOISE[0] * 1e3:.3f} mm / {NOISE[1]} deg, {a.seconds:.0f} s recordings, 2 train + 1 test, "
           f"pattern C; mismatch {mismatch.to_dict()}; stability gate {'off' if a.no_stability else 'on'}; "
           f"seeds {a.first_seed}..{a.first_seed + a.seeds - 1}")
-    print("| condition | expected named | named as expected | unexplained true | gap left (mean) | named (all runs) | s/run |")
-    print("|---|---|---|---|---|---|---|")
+    print("| condition | expected named | named as expected | unexplained true | gap left (mean) | fallback closes (mean, min) "
+          "| named (all runs) | s/run |")
+    print("|---|---|---|---|---|---|---|---|")
     for cond in a.conditions:
         kind, _, effect = cond.partition(":")
         expect = [effect] if effect else []
         ok = unexpl = 0
-        left, dt, names = [], [], []
+        left, closed, dt, names = [], [], [], []
         for s in range(a.first_seed, a.first_seed + a.seeds):
             t0 = time.time()
             res = run_case(cond, s, a.seconds, mismatch, cfg)
@@ -87,9 +90,12 @@ def main(argv: list[str] | None = None) -> int:
             frac = res.model_form.gap_left_fraction if res.model_form is not None else None
             if frac is not None:
                 left.append(frac)
+            if res.fallback is not None:
+                closed.append(res.fallback.heldout_gap_closed)
             names.append("+".join(res.named + ["~" + "/".join(g) for g in res.ambiguous]) or "-")
         lf = f"{np.mean(left):.2f}" if left else "-"
-        print(f"| {cond} | {', '.join(expect) or 'nothing'} | {ok}/{a.seeds} | {unexpl}/{a.seeds} | {lf} | "
+        fc = f"{np.mean(closed):.2f}, {np.min(closed):.2f} ({len(closed)} runs)" if closed else "-"
+        print(f"| {cond} | {', '.join(expect) or 'nothing'} | {ok}/{a.seeds} | {unexpl}/{a.seeds} | {lf} | {fc} | "
               f"{' '.join(names)} | {np.mean(dt):.0f} |", flush=True)
     return 0
 
