@@ -11,7 +11,14 @@
    not pass again on top of the best one is confounded with it: the group is
    reported as ambiguous (the best is kept provisionally in the working model so
    the search can go on, but it is neither named nor written to the rig file).
+   A candidate that is not confounded must also pass the stability gate
+   (:mod:`.stability`: accepted with overlapping CIs on disjoint training subsets,
+   every held-out recording improved); if it does not, the next passing candidate is tried.
 5. Repeat until nothing passes (or ``max_steps``).
+6. Model-form check (:mod:`.modelform`): the held-out residual of the final model against its
+   measurement-noise model; ``unexplained`` when structure is left that no accepted effect explains.
+   Then (only when unexplained) a sparse residual regression on deformation features
+   (:mod:`.fallback`), fitted on train, says how much of the held-out gap is left to a learned term.
 """
 
 from __future__ import annotations
@@ -26,11 +33,14 @@ from scipy import stats as _st
 from springgraph.discovery import stats
 from springgraph.discovery.data import KinematicsConfig, RecordingKinematics, load_kinematics, prepare_recording
 from springgraph.discovery.effects import DEFAULT_LIBRARY, spec
+from springgraph.discovery.fallback import FallbackConfig, FallbackResult, fit_fallback
 from springgraph.discovery.gates import GateConfig, GateResult, evaluate_gates, significantly_better
 from springgraph.discovery.greybox import GreyBoxModel, Metric, make_metric, sample_loss, stack
-from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.discovery.identify import Fit, bic_of, fit_extended, fit_full
-from springgraph.errors import ConfigError
+from springgraph.discovery.modelform import ModelFormConfig, ModelFormResult, check_model_form
+from springgraph.discovery.stability import StabilityConfig, check_stability
+from springgraph.errors import ConfigError, SpringgraphError
+from springgraph.progress import Progress, as_progress, progress_bar
 from springgraph.rig import Rig
 
 
@@ -47,6 +57,9 @@ class WorkflowConfig:
 
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     gates: GateConfig = field(default_factory=GateConfig)
+    model_form: ModelFormConfig = field(default_factory=ModelFormConfig)
+    stability: StabilityConfig = field(default_factory=StabilityConfig)
+    fallback: FallbackConfig = field(default_factory=FallbackConfig)
     library: tuple[str, ...] = DEFAULT_LIBRARY
     max_steps: int = 4
     sys_cutoff_factor: float = 0.5
@@ -97,6 +110,7 @@ class Step:
     ambiguous_with: list[str] = field(default_factory=list)
     final_params: dict = field(default_factory=dict)
     final_ci: dict = field(default_factory=dict)
+    stability: dict | None = None
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -120,10 +134,22 @@ class DiscoveryResult:
     rig_out: Rig
     config: WorkflowConfig
     history: list[Fit] = field(default_factory=list)
+    model_form: ModelFormResult | None = None
+    warnings: list[str] = field(default_factory=list)
+    fallback: FallbackResult | None = None
+
+    @property
+    def unexplained(self) -> bool | None:
+        """True when the model-form check found structure left in the held-out residual (:mod:`.modelform`);
+        None when the check could not run (see ``warnings``)."""
+        return None if self.model_form is None else bool(self.model_form.unexplained)
 
     def to_dict(self) -> dict:
         return {
             "named": list(self.named),
+            "unexplained": self.unexplained,
+            "model_form": self.model_form.to_dict() if self.model_form is not None else None,
+            "fallback": self.fallback.to_dict() if self.fallback is not None else None,
             "ambiguous": [list(g) for g in self.ambiguous],
             "steps": [s.to_dict() for s in self.steps],
             "gap": dict(self.gap),
@@ -186,6 +212,11 @@ def _params_ci(model: GreyBoxModel, fit: Fit, effect: str, z: float, sys: np.nda
     return params, ci
 
 
+def _round_entry(entries: list[dict], effect: str) -> dict:
+    """The round's candidate entry of ``effect``."""
+    return next(e for e in entries if e["effect"] == effect)
+
+
 class _Scorer:
     def __init__(self, train, test, metric: Metric, cfg: WorkflowConfig, n_eff: float):
         self.train, self.test, self.metric, self.cfg, self.n_eff = train, test, metric, cfg, n_eff
@@ -239,19 +270,35 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
                   for e in progress.iterate(cands, f"discover: round {k + 1}, candidate effects", unit="effect")]
         rounds.append([c.to_dict() for c in scored])
         passing = sorted((c for c in scored if c.gate.passed), key=lambda c: -c.gate.rel_improvement)
-        if not passing:
+        chosen = None
+        unstable: set[str] = set()
+        for best in passing:  # the best passing candidate that is confounded (ambiguous) or stable
+            group = [best.effect]
+            for c in passing:
+                if c is best or c.effect in unstable or significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
+                    continue
+                on_top = sc.candidate(best.fit, best.loss, c.effect)
+                if not on_top.gate.passed:
+                    group.append(c.effect)
+            stab = None
+            sys_best = systematic_shift(best.fit, train, cfg)
+            if len(group) == 1 and cfg.stability.enabled:
+                sl = best.fit.model.effect_slice(best.effect)
+                stab = check_stability(current, best.fit, best.effect, train, test, cur_loss, best.loss,
+                                       cfg.gates, cfg.stability, z, sys_best[sl])
+                _round_entry(rounds[-1], best.effect)["stability"] = stab.to_dict()
+                if not stab.passed:
+                    unstable.add(best.effect)
+                    continue
+            chosen = (best, group, stab, sys_best)
             break
-        best = passing[0]
-        group = [best.effect]
-        for c in passing[1:]:
-            if significantly_better(best.loss, c.loss, sc.fs, cfg.gates):
-                continue
-            on_top = sc.candidate(best.fit, best.loss, c.effect)
-            if not on_top.gate.passed:
-                group.append(c.effect)
-        params, ci = _params_ci(best.fit.model, best.fit, best.effect, z, systematic_shift(best.fit, train, cfg))
+        if chosen is None:
+            break
+        best, group, stab, sys_best = chosen
+        params, ci = _params_ci(best.fit.model, best.fit, best.effect, z, sys_best)
         step = Step(best.effect, params, ci, f_rms(metric, cur_h), best.f_rms_after, best.gate.delta_bic,
-                    best.gate.bootstrap_lb, best.gate.rel_improvement, [g for g in group if g != best.effect])
+                    best.gate.bootstrap_lb, best.gate.rel_improvement, [g for g in group if g != best.effect],
+                    stability=stab.to_dict() if stab is not None else None)
         steps.append(step)
         if len(group) > 1:
             ambiguous.append(sorted(group))
@@ -267,7 +314,24 @@ def discover(train: Sequence[RecordingKinematics], test: Sequence[RecordingKinem
             st.final_params, st.final_ci = _params_ci(current.model, current, st.effect, z, sys_final)
     rig_out = current.model.to_rig(current.x, only=named)
     gap = {"before": gap_before, "after": f_rms(metric, cur_h)}
-    return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg, history)
+    warnings: list[str] = []
+    form = None
+    with progress.stage("discover: model-form check"):
+        try:  # the analysis above stands whatever happens here
+            form = check_model_form(f0.model, f0.x, current.model, current.x, metric, test, rig.g_w, cfg.model_form)
+        except (SpringgraphError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            warnings.append(f"model-form check failed ({type(exc).__name__}: {exc}); unexplained is not known")
+    fallback = None
+    if form is not None and form.unexplained and cfg.fallback.enabled:
+        with progress.stage("discover: nonparametric residual model"):
+            try:
+                fallback = fit_fallback([metric.project(r) for r in current.train], [metric.project(r) for r in cur_h],
+                                        train, test, current.model.physics(current.x).time_offset,
+                                        form.noise_floor_f_rms**2, cfg.fallback)
+            except (SpringgraphError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+                warnings.append(f"nonparametric residual model failed ({type(exc).__name__}: {exc})")
+    return DiscoveryResult(named, ambiguous, steps, gap, rounds, f0, current, metric, train, test, rig, rig_out, cfg,
+                           history, form, warnings, fallback)
 
 
 def discover_dirs(
