@@ -48,7 +48,7 @@ def trajectory_figure(
     for ax, plane in zip(axes, planes):
         a, b = _AXES[plane[0]], _AXES[plane[1]]
         for label, traj in trajectories.items():
-            p = traj.positions
+            p = _broken_at_gaps(traj)
             ax.plot(p[:, a], p[:, b], label=label, linewidth=1.2)
             if len(p):
                 ax.plot(p[:1, a], p[:1, b], "o", color=ax.lines[-1].get_color(), markersize=3)
@@ -61,6 +61,17 @@ def trajectory_figure(
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _broken_at_gaps(traj: Trajectory, intervals: float = 5.0) -> np.ndarray:
+    """Positions (N', 3) [m] with a NaN row at every step between stamps longer than ``intervals`` median frame
+    intervals, so a line is not drawn across a gap (VO segments, each with its own solution)."""
+    p = traj.positions
+    if len(p) < 3:
+        return p
+    dt = np.diff(traj.t)
+    cut = np.nonzero(dt > intervals * float(np.median(dt)))[0] + 1
+    return np.insert(p.astype(float), cut, np.nan, axis=0) if len(cut) else p
 
 
 def _share_axes(ax, shares: Mapping) -> None:

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from springgraph.estimator.config import SolveResult
-from springgraph.estimator.pooling import (pool_estimates, pool_results, segment_estimate, sphere_exp, sphere_log,
-                                           tangent_basis)
+from springgraph.estimator.pooling import (pool_estimates, pool_results, pooled_shares, segment_estimate, sphere_exp,
+                                           sphere_log, tangent_basis)
+from springgraph.plots import _broken_at_gaps
 from springgraph.lie import so3_exp
 from springgraph.trajectory import Trajectory
 
@@ -135,3 +136,36 @@ def test_segment_estimate_splits_the_reported_sigma_into_marginal_and_systematic
     assert np.sqrt(C[0, 0]) == pytest.approx(0.01) and np.sqrt(np.linalg.eigvalsh(C[1:, 1:])) == pytest.approx(
         [np.radians(0.5)] * 2)
     assert D == pytest.approx([0.03, 0.03, 0.03], rel=1e-6)
+
+
+def _with_shares(r: SolveResult, info_s: float, info_g: float, shares: list[float]) -> SolveResult:
+    """``r`` with information shares: windows of 1 s from its first stamp, the given scale and gravity shares."""
+    t0 = float(r.camera.t[0])
+    r.info["information_shares"] = dict(
+        window_s=1.0, t_start=[t0 + k for k in range(len(shares))], t_end=[t0 + k + 1 for k in range(len(shares))],
+        scale_share=list(shares), gravity_share=list(shares), prior_scale_share=1 - sum(shares),
+        prior_gravity_share=1 - sum(shares), marginal_information=np.diag([info_s, info_g, info_g]).tolist())
+    return r
+
+
+def test_pooled_information_shares_weigh_each_segment_by_its_information():
+    a = _with_shares(_result(0.150, (1.0, 0.0), 0.02, 1.0, 0.0), 300.0, 10.0, [0.7, 0.3])
+    b = _with_shares(_result(0.151, (1.1, 0.0), 0.02, 1.0, 10.0), 100.0, 30.0, [1.0])
+    s = pooled_shares([a, b])
+    assert s["t_start"] == [0.0, 1.0, 10.0]
+    assert s["scale_share"] == pytest.approx([0.75 * 0.7, 0.75 * 0.3, 0.25])  # scale information 300 : 100
+    assert s["gravity_share"] == pytest.approx([0.25 * 0.7, 0.25 * 0.3, 0.75])  # tilt information 20 : 60
+    assert sum(s["scale_share"]) + s["prior_scale_share"] == pytest.approx(1.0)
+    pooled, _ = pool_results([a, b], ["1", "2"], 1e-3, 0.05, 2.0)
+    assert pooled.info["information_shares"]["t_start"] == [0.0, 1.0, 10.0]
+    del b.info["information_shares"]
+    assert pooled_shares([a, b]) is None
+
+
+def test_trajectory_plot_lines_break_at_gaps():
+    t = np.r_[np.arange(10) / 30.0, 20.0 + np.arange(10) / 30.0]
+    T = np.repeat(np.eye(4)[None], 20, axis=0)
+    T[:, 0, 3] = np.arange(20)
+    p = _broken_at_gaps(Trajectory(t, T))
+    assert p.shape == (21, 3) and np.isnan(p[10]).all() and p[11, 0] == 10.0
+    assert _broken_at_gaps(Trajectory(t[:10], T[:10])).shape == (10, 3)

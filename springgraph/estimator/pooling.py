@@ -39,7 +39,8 @@ from springgraph.lie import so3_exp
 from springgraph.observability import UNRELIABLE_PREFIX, observability_warnings
 from springgraph.trajectory import Trajectory
 
-__all__ = ["tangent_basis", "sphere_log", "sphere_exp", "segment_estimate", "pool_estimates", "pool_results"]
+__all__ = ["tangent_basis", "sphere_log", "sphere_exp", "segment_estimate", "pool_estimates", "pool_results",
+           "pooled_shares"]
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -126,6 +127,31 @@ def pool_estimates(xs: list[np.ndarray], Cs: list[np.ndarray], Ds: list[np.ndarr
     return dict(x=x, cov=0.5 * (cov + cov.T), **blocks)
 
 
+def pooled_shares(results: list[SolveResult]) -> dict | None:
+    """The information shares (``info['information_shares']``, estimator/information.py) of pooled segments:
+    every segment's windows, each share times the segment's fraction of the pooled information (scale:
+    its marginal information of log-scale; gravity: the trace of its tilt block). None when a segment has none."""
+    shares = [r.info.get("information_shares") for r in results]
+    if not shares or any(not s or "marginal_information" not in s for s in shares):
+        return None
+    M = [np.asarray(s["marginal_information"], float) for s in shares]
+    w_s = np.array([m[0, 0] for m in M])
+    w_g = np.array([np.trace(m[1:, 1:]) for m in M])
+    if not (np.all(np.isfinite(w_s)) and np.all(np.isfinite(w_g)) and w_s.sum() > 0 and w_g.sum() > 0):
+        return None
+    w_s, w_g = w_s / w_s.sum(), w_g / w_g.sum()
+    out = dict(window_s=shares[0]["window_s"],
+               t_start=[t for s in shares for t in s["t_start"]], t_end=[t for s in shares for t in s["t_end"]],
+               scale_share=[a * w for s, w in zip(shares, w_s) for a in s["scale_share"]],
+               gravity_share=[a * w for s, w in zip(shares, w_g) for a in s["gravity_share"]],
+               prior_scale_share=float(sum(s["prior_scale_share"] * w for s, w in zip(shares, w_s))),
+               prior_gravity_share=float(sum(s["prior_gravity_share"] * w for s, w in zip(shares, w_g))),
+               segment_weights=dict(scale=w_s.tolist(), gravity=w_g.tolist()),
+               definition="pooled VO segments: each segment's window shares times its fraction of the pooled "
+                          "information (docs/estimator.md, 'VO gaps')")
+    return out
+
+
 def _pooled_state(results: list[SolveResult]) -> tuple[float, np.ndarray, np.ndarray, dict]:
     """Pooled scale, ``g_vo`` (3,), the (3, 3) covariance of ``[log s, tangent at g_vo]`` and the pooling numbers."""
     g_ref = np.asarray(results[0].gravity_vo, float)
@@ -196,6 +222,11 @@ def pool_results(results: list[SolveResult], names: list[str], alpha: float, sca
 
     numbers.update(segments=names, pooled=list(use), reference=names[i_ref])
     info = dict(ref.info, pooling=numbers, segment_info=[r.info for r in results])
+    shares = pooled_shares(pooled_rs) if len(pooled_rs) > 1 else ref.info.get("information_shares")
+    if shares is not None:
+        info["information_shares"] = shares
+    else:
+        info.pop("information_shares", None)  # the reference segment's alone would misstate the pooled answer
     out = replace(ref, base=traj("base"), camera=traj("camera"), scale=float(scale), scale_sigma=float(scale_sigma),
                   R_w_vo=R_w_vo, gravity_vo=g_vo, gravity_sigma_deg=float(grav_sigma),
                   cost=float(sum(r.cost for r in results)), iterations=int(sum(r.iterations for r in results)),
