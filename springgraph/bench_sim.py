@@ -33,6 +33,7 @@ import numpy as np
 from springgraph.errors import ConfigError
 from springgraph.estimator import SolveConfig, SpringProblem
 from springgraph.lie import make_T, so3_exp
+from springgraph.memory import PeakRSS
 from springgraph.metrics import MetricsError, align_trajectory, ape, gravity_error_deg, scale_error, umeyama_alignment
 from springgraph.motion import make_base_motion
 from springgraph.planning import RecordingPlan, plan_bound
@@ -255,19 +256,24 @@ def case_bound(rig, effects: dict | None, motion, seconds: float, vo_rate_hz: fl
 
 
 def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
-    """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s: totals and per-linearisation/iteration [s]."""
+    """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s: totals, per stage and per linearisation /
+    iteration [s], and the peak resident memory of the solve [MiB] (:class:`springgraph.memory.PeakRSS`:
+    the process peak and its rise above the start)."""
     sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
     idx = np.arange(0, len(sim.camera), 12)
     swing = swing_rms(sim.arrays["e"])
     vo, _ = make_vo(sim.camera.subset(idx), swing, 3.0, 0.0, np.random.default_rng(seed))
-    t0 = time.perf_counter()
-    prob = SpringProblem(vo, model, config)
-    t_build = time.perf_counter() - t0
-    res = prob.solve()
-    total = time.perf_counter() - t0
+    with PeakRSS() as memory:
+        t0 = time.perf_counter()
+        prob = SpringProblem(vo, model, config)
+        t_build = time.perf_counter() - t0
+        res = prob.solve()
+        total = time.perf_counter() - t0
     tm = res.timings
     return dict(seconds=seconds, n_vo=len(vo), n_base_knots=res.info["n_base_knots"], n_factors=res.info["n_factors"],
                 total_s=total, build_s=t_build, camera_fit_s=tm.get("camera_fit", 0.0),
                 init_s=tm.get("initialisation", 0.0), lm_s=tm.get("lm_seconds", 0.0),
                 iterations=res.iterations, linearize_s=tm.get("linearize_mean"), iteration_s=tm.get("iteration_mean"),
-                marginals_s=tm.get("marginals", 0.0))
+                marginals_s=tm.get("marginals", 0.0), knot_systematic_s=tm.get("knot_systematic", 0.0),
+                consistency_s=tm.get("consistency", 0.0), peak_rss_mb=memory.peak_mb,
+                peak_rss_rise_mb=memory.delta_mb)
