@@ -26,7 +26,7 @@ from springgraph.physics.rhs import base_stage_tuples, equilibrium_state, make_r
 from springgraph.planning import RecordingPlan, plan_bound
 from springgraph.planning.bound import bound_from_fisher, marginal_covariance, swing_rms
 from springgraph.planning.plan import linearise_plan, plan_base_motion, plan_physics
-from springgraph.planning.rhs_batch import make_rhs_batch
+from springgraph.physics.rhs import make_rhs_batch
 from springgraph.planning.sensitivity import (N_INIT, N_STATIC, BaseGrid, PerturbedBase, bspline_weights,
                                               fisher_information, init_map, pose_sensitivities)
 from springgraph.rig import load_rig

@@ -6,6 +6,8 @@ velocity [rad/s]. :func:`make_rhs` evaluates the dynamics of
 :mod:`springgraph.physics.dynamics` on it for one base stage tuple
 (:func:`base_stage_tuples`). It is plain Python float arithmetic: a 3-vector
 numpy call costs more than the maths, and RK4 calls it four times a step.
+:func:`make_rhs_batch` is the same body on arrays (many states and base stages
+at once), for the planning library's batched sensitivities.
 """
 
 from __future__ import annotations
@@ -20,11 +22,59 @@ from springgraph.motion import BaseState
 from springgraph.physics.modes import equilibrium_pose
 from springgraph.physics.params import COULOMB_RATE_SCALE, Physics
 
-__all__ = ["make_rhs", "NearPiError", "base_stage_tuples", "base_stage_array", "equilibrium_state", "state_from_pose"]
+__all__ = ["make_rhs", "make_rhs_batch", "NearPiError", "base_stage_tuples", "base_stage_array", "equilibrium_state", "state_from_pose"]
 
 
 def make_rhs(phys: Physics) -> Callable:
     """Right-hand side on 13 floats (q_xyzw, p_w, v_w, omega_k) for one base stage tuple."""
+    return _make_rhs(phys, batched=False)
+
+
+def make_rhs_batch(phys: Physics) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The same right-hand side on arrays: ``rhs(x, B) -> dx/dt`` with ``x`` (13, N) states, ``B`` (18, N) base
+    stages (the rows of :func:`base_stage_array`, transposed), result (13, N): one call evaluates thousands of
+    (state, base) pairs (the batched finite differences of :mod:`springgraph.planning.tangent`). The small-angle
+    branch of the SO(3) log is chosen per entry; :class:`NearPiError` when any deflection reaches 180 deg."""
+    return _make_rhs(phys, batched=True)
+
+
+def _log_coeffs(c: float) -> tuple[float, float, float, float, float]:
+    """``(f, D, c2, c3, c4)`` of the SO(3) log at ``cos(theta) = c``: ``phi = f w`` (``w`` the skew part of R),
+    ``J_r^-1 = I + 1/2 [phi] + D [phi]^2``, and the coefficients of Barfoot's Q; series below 1e-4 rad."""
+    if c > 1.0:
+        c = 1.0
+    th = math.acos(c) if c > -1.0 else math.pi
+    if th > math.pi - 1e-3:
+        raise NearPiError()
+    t2 = th * th
+    if th < 1e-4:
+        return (1.0 + t2 / 6.0, 1.0 / 12.0 + t2 / 720.0, 1.0 / 6.0 - t2 / 120.0, 1.0 / 24.0 - t2 / 720.0,
+                1.0 / 120.0 - t2 / 2520.0)
+    sn, cs = math.sin(th), math.cos(th)
+    return (th / sn, (1.0 - th * sn / (2.0 * (1.0 - cs))) / t2, (th - sn) / (t2 * th),
+            (t2 + 2.0 * cs - 2.0) / (2.0 * t2 * t2), (2.0 * th - 3.0 * sn + th * cs) / (2.0 * t2 * t2 * th))
+
+
+def _log_coeffs_batch(c: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`_log_coeffs` per entry of ``c`` (N,), the series where ``theta < 1e-4``."""
+    th = np.arccos(np.clip(c, -1.0, 1.0))
+    if np.any(th > math.pi - 1e-3):
+        raise NearPiError()
+    t2 = th * th
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)  # the closed forms at a harmless angle where the series is taken
+    t2s = ths * ths
+    sn, cs = np.sin(ths), np.cos(ths)
+    return (np.where(small, 1.0 + t2 / 6.0, ths / sn),
+            np.where(small, 1.0 / 12.0 + t2 / 720.0, (1.0 - ths * sn / (2.0 * (1.0 - cs))) / t2s),
+            np.where(small, 1.0 / 6.0 - t2 / 120.0, (ths - sn) / (t2s * ths)),
+            np.where(small, 1.0 / 24.0 - t2 / 720.0, (t2s + 2.0 * cs - 2.0) / (2.0 * t2s * t2s)),
+            np.where(small, 1.0 / 120.0 - t2 / 2520.0, (2.0 * ths - 3.0 * sn + ths * cs) / (2.0 * t2s * t2s * ths)))
+
+
+def _make_rhs(phys: Physics, batched: bool) -> Callable:
+    """The right-hand side on floats (``batched`` False: plain Python arithmetic, the simulator's hot path) or on
+    arrays of samples (True: numpy, the same operations in the same order)."""
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = phys.T_k_tip[:3, :3].tolist()  # R_k_tip
     tx, ty, tz = phys.T_k_tip[:3, 3].tolist()
     K = phys.K6.tolist()
@@ -37,7 +87,8 @@ def make_rhs(phys: Physics) -> Callable:
     gx, gy, gz = phys.g_w.tolist()
     (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = phys.J.tolist()
     (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = np.linalg.inv(phys.J).tolist()
-    sqrt, acos, sin, cos, tanh = math.sqrt, math.acos, math.sin, math.cos, math.tanh
+    sqrt, tanh = (np.sqrt, np.tanh) if batched else (math.sqrt, math.tanh)
+    log_coeffs = _log_coeffs_batch if batched else _log_coeffs
     eps = COULOMB_RATE_SCALE
 
     def cr(a0, a1, a2, b0, b1, b2):
@@ -80,27 +131,8 @@ def make_rhs(phys: Physics) -> Callable:
         p1 = b10 * dx + b11 * dy + b12 * dz + m10 * tx + m11 * ty + m12 * tz
         p2 = b20 * dx + b21 * dy + b22 * dz + m20 * tx + m21 * ty + m22 * tz
         # SO(3) log
-        c = 0.5 * (R00 + R11 + R22 - 1.0)
-        if c > 1.0:
-            c = 1.0
-        th = acos(c) if c > -1.0 else math.pi
-        if th > math.pi - 1e-3:
-            raise NearPiError()
+        f, D, c2, c3, c4 = log_coeffs(0.5 * (R00 + R11 + R22 - 1.0))
         w0, w1, w2 = 0.5 * (R21 - R12), 0.5 * (R02 - R20), 0.5 * (R10 - R01)
-        t2 = th * th
-        if th < 1e-4:
-            f = 1.0 + t2 / 6.0
-            D = 1.0 / 12.0 + t2 / 720.0
-            c2 = 1.0 / 6.0 - t2 / 120.0
-            c3 = 1.0 / 24.0 - t2 / 720.0
-            c4 = 1.0 / 120.0 - t2 / 2520.0
-        else:
-            sn, cs = sin(th), cos(th)
-            f = th / sn
-            D = (1.0 - th * sn / (2.0 * (1.0 - cs))) / t2
-            c2 = (th - sn) / (t2 * th)
-            c3 = (t2 + 2.0 * cs - 2.0) / (2.0 * t2 * t2)
-            c4 = (2.0 * th - 3.0 * sn + th * cs) / (2.0 * t2 * t2 * th)
         f0, f1, f2 = f * w0, f * w1, f * w2
         # rho = J_l^-1(phi) p = p - 1/2 phi x p + D phi x (phi x p)
         h0, h1, h2 = cr(f0, f1, f2, p0, p1, p2)
@@ -173,7 +205,7 @@ def make_rhs(phys: Physics) -> Callable:
         Jw0 = j00 * wx + j01 * wy + j02 * wz; Jw1 = j10 * wx + j11 * wy + j12 * wz; Jw2 = j20 * wx + j21 * wy + j22 * wz
         c0_, c1_, c2_ = cr(wx, wy, wz, Jw0, Jw1, Jw2)
         u0, u1, u2 = tk0 - c0_, tk1 - c1_, tk2 - c2_
-        return (
+        out = (
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy + qz * wx - qx * wz),
             0.5 * (qw * wz + qx * wy - qy * wx),
@@ -182,6 +214,7 @@ def make_rhs(phys: Physics) -> Callable:
             Fx * inv_m + gx, Fy * inv_m + gy, Fz * inv_m + gz,
             i00 * u0 + i01 * u1 + i02 * u2, i10 * u0 + i11 * u1 + i12 * u2, i20 * u0 + i21 * u1 + i22 * u2,
         )
+        return np.stack(out) if batched else out
 
     return rhs
 

@@ -1,7 +1,7 @@
 """Experiment design: the Cramer-Rao bound of a recording plan's scale and gravity (docs/planning.md).
 
-Modules, in dependency order: :mod:`.rhs_batch` (the rig's right-hand side on many samples),
-:mod:`.tangent` (tangent-linear RK4 steps), :mod:`.plan` (:class:`RecordingPlan`, its base
+Modules, in dependency order (the rig's right-hand side on many samples is
+:func:`springgraph.physics.rhs.make_rhs_batch`): :mod:`.tangent` (tangent-linear RK4 steps), :mod:`.plan` (:class:`RecordingPlan`, its base
 motion and linearised recording), :mod:`.sensitivity` (VO pose sensitivities and their Fisher
 information), :mod:`.bound` (priors, Schur complement, :class:`PlanBound`, what-if table).
 """

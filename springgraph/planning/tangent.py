@@ -16,7 +16,7 @@ position [m] and their time derivatives [rad/s, m/s]) at each stage time::
 :func:`linearise` returns, for every step ``j``, ``Phi_j = dx+/dx`` (13, 13) and
 ``Gamma_j = dx+/d(d0, dh, d1)`` (13, 3, 12) at ``d = 0``: the chain rule through the four
 stages, with the stage Jacobians ``df/dx``, ``df/dd`` from central differences of the
-vectorised right-hand side (:mod:`springgraph.planning.rhs_batch`, all stages of all steps in
+vectorised right-hand side (:func:`springgraph.physics.rhs.make_rhs_batch`, all stages of all steps in
 one batch). The nominal states are :func:`simulate_camera`'s own (``substeps=1`` on the
 step grid), so ``Phi``, ``Gamma`` are the tangent-linear model of exactly that simulation.
 """
@@ -31,7 +31,7 @@ from springgraph.lie import so3_exp, so3_right_jacobian
 from springgraph.motion import BaseState
 from springgraph.physics.params import Physics
 from springgraph.physics.rhs import base_stage_array
-from springgraph.planning.rhs_batch import make_rhs_batch
+from springgraph.physics.rhs import make_rhs_batch
 
 __all__ = ["BASE_PERTURBATION_DIM", "StepJacobians", "perturb_base", "linearise", "STATE_STEP", "BASE_STEP"]
 
