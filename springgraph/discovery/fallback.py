@@ -22,7 +22,7 @@ it closes, ``1 - excess_after / excess_before`` (power).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -52,9 +52,8 @@ class FallbackResult:
     kind: str = "sparse regression on deformation features"
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "n_terms": self.n_terms, "heldout_f_rms_before": self.heldout_f_rms_before,
-                "heldout_f_rms_after": self.heldout_f_rms_after, "heldout_gap_closed": self.heldout_gap_closed,
-                "train_f_rms_after": self.train_f_rms_after}
+        """Plain-JSON dict (the field names)."""
+        return asdict(self)
 
 
 def deformation_features(rec: RecordingKinematics, tau: float = 0.0) -> np.ndarray:

@@ -42,6 +42,7 @@ from springgraph.discovery.data import RecordingKinematics
 from springgraph.discovery.diagnostics import CHANNELS
 from springgraph.discovery.greybox import GreyBoxModel, Metric
 from springgraph.discovery.noise import noise_residuals, recording_noise
+from springgraph.discovery.stats import periodogram
 
 
 @dataclass(frozen=True)
@@ -83,21 +84,6 @@ class ExcessTest:
     p_value: float
     dof: float
     cells: tuple[SpectralCell, ...]
-
-
-def periodogram(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided periodogram of ``x`` (N,) or (N, C), mean removed, rectangular window: ``(f Hz, power)``;
-    ``sum(power) = var(x)`` (same weights as :func:`stats.band_rms`)."""
-    x = np.asarray(x, dtype=float)
-    x = x - x.mean(axis=0)
-    n = len(x)
-    spec = np.fft.rfft(x, axis=0)
-    f = np.fft.rfftfreq(n, 1.0 / fs)
-    w = np.full(len(f), 2.0)
-    w[0] = 1.0
-    if n % 2 == 0:
-        w[-1] = 1.0
-    return f, (np.abs(spec) ** 2) * w.reshape((-1,) + (1,) * (x.ndim - 1)) / n**2
 
 
 def _band_sums(series: Sequence[np.ndarray], fs: float, bands: Sequence[tuple[float, float]],

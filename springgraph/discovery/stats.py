@@ -125,11 +125,9 @@ def spectrum(x: np.ndarray, fs: float, seg_s: float = 4.0) -> tuple[np.ndarray, 
     return f, p
 
 
-def band_rms(x: np.ndarray, fs: float, bands: Sequence[tuple[float, float]]) -> np.ndarray:
-    """RMS of ``x`` (N,) or (N, C) inside each frequency band [lo, hi) Hz, by FFT masking: (B,) or (B, C).
-
-    The band powers of adjacent bands add up to the total (Parseval), mean excluded.
-    """
+def periodogram(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided periodogram of ``x`` (N,) or (N, C), mean removed, rectangular window: ``(f Hz, power)``
+    with ``sum(power) = var(x)`` (Parseval): the bin powers :func:`band_rms` and the model-form check sum."""
     x = np.asarray(x, dtype=float)
     x = x - x.mean(axis=0)
     n = len(x)
@@ -139,7 +137,15 @@ def band_rms(x: np.ndarray, fs: float, bands: Sequence[tuple[float, float]]) -> 
     weight[0] = 1.0
     if n % 2 == 0:
         weight[-1] = 1.0
-    power = (np.abs(spec) ** 2) * weight.reshape((-1,) + (1,) * (x.ndim - 1)) / n**2
+    return f, (np.abs(spec) ** 2) * weight.reshape((-1,) + (1,) * (x.ndim - 1)) / n**2
+
+
+def band_rms(x: np.ndarray, fs: float, bands: Sequence[tuple[float, float]]) -> np.ndarray:
+    """RMS of ``x`` (N,) or (N, C) inside each frequency band [lo, hi) Hz, by FFT masking: (B,) or (B, C).
+
+    The band powers of adjacent bands add up to the total (Parseval), mean excluded.
+    """
+    f, power = periodogram(x, fs)
     out = []
     for lo, hi in bands:
         m = (f >= lo) & (f < hi)
