@@ -46,6 +46,7 @@ def main() -> int:
     from springgraph.metrics import gravity_error_deg
     from springgraph.models.exact import ExactSpringModel
     from springgraph.motion import make_base_motion
+    from springgraph.pose_jitter import swing_rms
     from springgraph.rig import load_rig
     from springgraph.simulator import simulate
 
@@ -59,9 +60,7 @@ def main() -> int:
         motion = make_base_motion("C", args.seconds, 1, handheld=hh)
         sim = simulate(rig, "C", seconds=args.seconds, seed=1, rate_hz=360.0, handheld=hh, base_motion=motion)
         cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
-        e = np.asarray(sim.arrays["e"])
-        e = e - e.mean(0)
-        swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+        swing = swing_rms(sim.arrays["e"])
         ls_err, g_err, s_rel_sig, g_sig, crb, knots = [], [], [], [], None, float('nan')
         stat_s, stat_g, covered_s, covered_g, reliable = [], [], [], [], []
         t0 = time.perf_counter()

@@ -23,6 +23,7 @@ from springgraph.estimator import SolveConfig, solve
 from springgraph.jsonable import dumps_json
 from springgraph.metrics import gravity_error_deg, scale_error
 from springgraph.models.exact import ExactSpringModel
+from springgraph.pose_jitter import swing_rms
 from springgraph.progress import Progress
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
@@ -43,8 +44,7 @@ def main() -> None:
     cfg = SolveConfig()
     for seed in (int(s) for s in a.seeds.split(",")):
         sim = simulate(rig, "C", seconds=a.seconds, seed=seed, rate_hz=360.0, handheld=0.0)
-        e = np.asarray(sim.arrays["e"]) - np.mean(sim.arrays["e"], 0)
-        swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+        swing = swing_rms(sim.arrays["e"])
         vo, truth = make_vo(sim.camera.subset(np.arange(0, len(sim.camera), 12)), swing, a.noise, 0.0,
                             np.random.default_rng(1000 + seed))
         keep = np.nonzero((vo.t < vo.t[0] + g0) | (vo.t >= vo.t[0] + g1))[0]

@@ -17,6 +17,7 @@ from springgraph.estimator import Formulation, SolveConfig, SpringProblem, fit_c
 from springgraph.formats import write_tum
 from springgraph.lie import make_T
 from springgraph.models.exact import ExactSpringModel
+from springgraph.pose_jitter import swing_rms
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
 from springgraph.spline_fit import fit_pose_spline
@@ -146,9 +147,7 @@ def test_camera_smoothing_keeps_scale_under_vo_noise(rig):
     """
     sim = simulate(rig, "C", seconds=10.0, seed=3, handheld=0.0, effects={"damping": 0.0})
     cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
-    e = np.asarray(sim.arrays["e"])
-    e = e - e.mean(0)
-    swing = (float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1)))))
+    swing = swing_rms(sim.arrays["e"])
     vo, truth = make_vo(cam, swing, 3.0, 0.0, np.random.default_rng(1003))
     prob = SpringProblem(vo, ExactSpringModel(rig), SolveConfig())
     assert prob.camera_smoothing > 0  # GCV saw the noise

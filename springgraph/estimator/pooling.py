@@ -184,7 +184,7 @@ def pool_results(results: list[SolveResult], names: list[str], alpha: float, sca
     pooled_rs = [r for r, u in zip(results, use) if u]
     i_ref = max((i for i, u in enumerate(use) if u), key=lambda i: len(results[i].camera))  # longest pooled
     ref = results[i_ref]
-    if len(pooled_rs) > 1 and any(use) and all(finite[i] for i, u in enumerate(use) if u):
+    if len(pooled_rs) > 1 and all(f for f, u in zip(finite, use) if u):
         scale, g_vo, cov, numbers = _pooled_state(pooled_rs)
         scale_sigma = scale * float(np.sqrt(cov[0, 0]))
         grav_sigma = float(np.degrees(np.sqrt(max(float(np.max(np.linalg.eigvalsh(cov[1:, 1:]))), 0.0))))

@@ -31,6 +31,7 @@ import scipy.linalg
 
 from springgraph.planning.plan import Linearised, RecordingPlan, default_knot_spacing, linearise_plan
 from springgraph.planning.sensitivity import INTEREST, N_INIT, N_STATIC, BaseGrid, FisherData, fisher_information
+from springgraph.pose_jitter import swing_rms as swing_rms_of
 
 __all__ = ["GAUGE_RIDGE", "PlanBound", "jerk_prior_information", "marginal_covariance", "plan_bound",
            "bound_from_fisher", "swing_rms", "knot_spacing_of"]
@@ -112,9 +113,7 @@ def marginal_covariance(info: np.ndarray, n_interest: int = len(INTEREST)) -> np
 def swing_rms(lin: Linearised, n_frames: int, n_s: int) -> tuple[float, float]:
     """RMS |e - mean e| of the spring deflection over the frames: (rotation [rad], translation [m])."""
     n_pre = len(lin.camera.t) - len(lin.jac.states)
-    e = lin.camera.e[n_pre: n_pre + (n_frames - 1) * n_s + 1: n_s]
-    e = e - e.mean(0)
-    return float(np.sqrt(np.mean((e[:, :3] ** 2).sum(1)))), float(np.sqrt(np.mean((e[:, 3:] ** 2).sum(1))))
+    return swing_rms_of(lin.camera.e[n_pre: n_pre + (n_frames - 1) * n_s + 1: n_s])
 
 
 def bound_from_fisher(plan: RecordingPlan, fd: FisherData, knot_dt: float, swing: tuple[float, float],
