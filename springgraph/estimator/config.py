@@ -113,6 +113,7 @@ class SolveConfig:
     gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30
     consistency_check: bool = True  # post-solve checks (estimator/consistency.py): reliable false with reasons
+    information_shares: bool = True  # each 2 s window's share of the scale and gravity information (estimator/information.py)
     consistency_alpha: float = 1e-3  # false-alarm rate of the gravity-mode likelihood-ratio test
     consistency_knot_z: float | None = None  # knot-spacing shift [statistical sigmas] above which unreliable; None: off
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem

@@ -69,6 +69,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     """
     cfg = problem.config
     alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
+                      information_shares=False,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)

@@ -121,6 +121,8 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
                 break
     problem.timings["solve"] = time.perf_counter() - t0
     result = build_result(problem, values, reports, time.perf_counter() - t_all)
+    if cfg.information_shares:  # where scale and gravity came from (estimator/information.py)
+        result.info["information_shares"] = problem.info["information_shares"] = information_shares(problem, values)
     if cfg.gravity_profile:
         add_gravity_profile(problem, result)
     if cfg.knot_systematic:
@@ -182,7 +184,6 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
                         log_scale_sigma=sig["log_scale_sigma"] * infl,
                         gravity_cov_vo=sig["gravity_cov_vo"] * infl**2,
                         scale_gravity_cov_vo=sig["scale_gravity_cov_vo"] * infl**2)
-    problem.info["information_shares"] = information_shares(problem, values)  # where scale and gravity came from
     return SolveResult(
         base=Trajectory(t_vo, T_w_b, "base"), camera=Trajectory(t_vo, T_w_c, "camera"),
         scale=scale, scale_sigma=float(scale_sigma), R_w_vo=R_w_vo, gravity_vo=g_vo,
