@@ -62,6 +62,32 @@ def read_variable(values: gtsam.Values, key: int, kind: VarKind) -> np.ndarray:
     return np.atleast_1d(values.atVector(key))
 
 
+def _read_token(values: gtsam.Values, key: int, kind: VarKind) -> tuple[np.ndarray, object]:
+    """``key``'s value as an array (:func:`read_variable`) and a token to compare later values with
+    (:func:`_unchanged`): the gtsam object itself for Pose3 / Rot3, the vector's bytes for vectors."""
+    if kind is VarKind.POSE3:
+        X = values.atPose3(key)
+        return X.matrix(), X
+    if kind is VarKind.ROT3:
+        X = values.atRot3(key)
+        return X.matrix(), X
+    v = np.atleast_1d(values.atVector(key))
+    return v, v.tobytes()
+
+
+def _unchanged(values: gtsam.Values, key: int, kind: VarKind, token: object) -> bool:
+    """True when ``key`` holds exactly the value ``token`` was read from (no tolerance; NaN never equal).
+
+    GTSAM's own ``equals`` with tolerance 0 compares in C++, about 4x cheaper than reading the
+    matrix into numpy and comparing there, which matters: it runs for every key of every factor.
+    """
+    if kind is VarKind.POSE3:
+        return values.atPose3(key).equals(token, 0.0)
+    if kind is VarKind.ROT3:
+        return values.atRot3(key).equals(token, 0.0)
+    return np.atleast_1d(values.atVector(key)).tobytes() == token
+
+
 def retract_torch(X: Tensor, delta: Tensor, kind: VarKind) -> Tensor:
     """GTSAM retraction in torch (see module docstring), batched."""
     if kind is VarKind.POSE3:
@@ -137,7 +163,7 @@ class TorchFactorBatch:
         ends = np.concatenate([starts[1:], [self.N]]).astype(int)
         self.factor_ranges = [(int(a), int(b)) for a, b in zip(starts, ends)]
         # cache
-        self._snapshot: dict[int, np.ndarray] | None = None
+        self._snapshot: dict[int, object] | None = None
         self._r: np.ndarray | None = None
         self._J: np.ndarray | None = None
         self.n_evaluations = 0
@@ -145,13 +171,14 @@ class TorchFactorBatch:
         self.eval_seconds = 0.0
 
     # ------------------------------------------------------------------ evaluation
-    def _read_all(self, values: gtsam.Values) -> tuple[dict[int, np.ndarray], list[Tensor]]:
-        snap: dict[int, np.ndarray] = {}
+    def _read_all(self, values: gtsam.Values) -> tuple[dict[int, object], list[Tensor]]:
+        snap: dict[int, object] = {}
         stacked: dict[VarKind, Tensor] = {}
         for kind, klist in self.unique_keys.items():
-            arrs = [read_variable(values, k, kind) for k in klist]
-            for k, a in zip(klist, arrs):
-                snap[k] = a
+            arrs = []
+            for k in klist:
+                a, snap[k] = _read_token(values, k, kind)
+                arrs.append(a)
             stacked[kind] = torch.as_tensor(np.stack(arrs), dtype=torch.float64)
         X0 = [stacked[kind][torch.as_tensor(self._slot_index[j])] for j, kind in enumerate(self.kinds)]
         return snap, X0
@@ -190,7 +217,7 @@ class TorchFactorBatch:
             return False
         for k, kind in zip(fkeys, fkinds):
             ref = self._snapshot.get(k)
-            if ref is None or not np.array_equal(read_variable(values, k, kind), ref):
+            if ref is None or not _unchanged(values, k, kind, ref):
                 return False
         return True
 

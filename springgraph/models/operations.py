@@ -69,9 +69,11 @@ def _jac_and_value(model: SpringModel, D: torch.Tensor) -> tuple[torch.Tensor, t
 
 
 def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, iterations: int = 12,
-                 max_step: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+                 max_step: float = 0.2, step_tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
     """Solve ``N(D) = y_target`` (N, 6) per sample by damped Newton from ``D_init`` ((4,4) or (N,4,4)).
 
+    Stops after ``iterations`` steps, or earlier once every sample's step is below ``step_tol``
+    (tangent norm [rad; m]: Newton has converged to rounding, usually after 5-6 steps).
     Returns ``D`` (N, 4, 4) and the final residual norm (N,) in the model's units
     (each row normalised: linear by |g|, angular by 10 rad/s^2).
     """
@@ -89,6 +91,8 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
         n = step.norm(dim=-1, keepdim=True)
         step = step * torch.clamp(max_step / (n + 1e-300), max=1.0)
         D = D @ LT.se3_exp(step)
+        if float(n.max()) < step_tol:
+            break
     with torch.no_grad():
         r = ((elastic_forward(model, D) - y_t) * w).norm(dim=-1)
     return D.numpy(), r.numpy()
