@@ -14,7 +14,10 @@ GTSAM's retractions (gtsam 4.3, checked in ``tests/test_factors.py``)::
     Rot3:   R(delta) = R Exp(delta)                         (Rot3.retract)
     Vector: x(delta) = x + delta
 
-so ``J = d r(X(delta)) / d delta |_0`` is what ``factor.linearize`` must hold.
+so ``J = d r(X(delta)) / d delta |_0`` is what ``factor.linearize`` must hold. Only this first
+derivative at zero is needed, so the graph is differentiated through the first-order form
+``X (I + delta^)`` (:func:`retract_first_order`), which has the same value and the same first
+derivative at 0 with a fraction of the torch ops (reverse mode runs once per residual row).
 
 Cache: the first factor of a linearisation (or ``graph.error``) that finds the
 cache not matching *its own* input values recomputes the whole batch at the
@@ -35,7 +38,7 @@ import torch
 
 from springgraph import lie_torch as LT
 
-__all__ = ["VarKind", "TorchFactorBatch", "read_variable", "retract_torch", "tangent_dim"]
+__all__ = ["VarKind", "TorchFactorBatch", "read_variable", "retract_torch", "retract_first_order", "tangent_dim"]
 
 Tensor = torch.Tensor
 
@@ -94,6 +97,16 @@ def retract_torch(X: Tensor, delta: Tensor, kind: VarKind) -> Tensor:
         return X @ LT.se3_exp(delta)
     if kind is VarKind.ROT3:
         return X @ LT.so3_exp(delta)
+    return X + delta
+
+
+def retract_first_order(X: Tensor, delta: Tensor, kind: VarKind) -> Tensor:
+    """:func:`retract_torch` to first order in ``delta`` (``X (I + delta^)``): the same value and the same
+    first derivatives at ``delta = 0``, far fewer torch ops. Only for Jacobians at zero tangent."""
+    if kind is VarKind.POSE3:
+        return LT.se3_exp_first_order(X, delta)
+    if kind is VarKind.ROT3:
+        return LT.so3_exp_first_order(X, delta)
     return X + delta
 
 
@@ -189,7 +202,8 @@ class TorchFactorBatch:
         snap, X0 = self._read_all(values)
         if jacobians:
             delta = torch.zeros(self.N, int(self.offsets[-1]), dtype=torch.float64, requires_grad=True)
-            X = [retract_torch(X0[j], delta[:, self.offsets[j]: self.offsets[j + 1]], kind)
+            # first-order retraction: exactly the retraction's value and Jacobian at delta = 0, cheaper
+            X = [retract_first_order(X0[j], delta[:, self.offsets[j]: self.offsets[j + 1]], kind)
                  for j, kind in enumerate(self.kinds)]
             r = self.fn(X, self.data)
             eye = torch.eye(self.m, dtype=r.dtype)[:, None, :].expand(self.m, self.N, self.m)

@@ -147,6 +147,25 @@ def se3_exp(xi: Tensor) -> Tensor:
     return make_T(R, p)
 
 
+def se3_hat(xi: Tensor) -> Tensor:
+    """Twist ``[omega, v]`` (..., 6) -> its (..., 4, 4) matrix ``[[omega]x, v; 0, 0]`` (the Lie algebra element)."""
+    top = torch.cat([hat(xi[..., :3]), xi[..., 3:, None]], -1)
+    return torch.cat([top, torch.zeros(xi.shape[:-1] + (1, 4), dtype=xi.dtype, device=xi.device)], -2)
+
+
+def se3_exp_first_order(T: Tensor, xi: Tensor) -> Tensor:
+    """``T (I + xi^)``: equals ``T Exp(xi)`` to first order in ``xi``, so its value and first derivatives
+    at ``xi = 0`` are exactly those of the retraction (value ``T`` bitwise). For Jacobians at zero
+    tangent: it costs a few ops where :func:`se3_exp` costs dozens, which matters when the graph is
+    differentiated through in reverse mode once per residual row."""
+    return T + T @ se3_hat(xi)
+
+
+def so3_exp_first_order(R: Tensor, phi: Tensor) -> Tensor:
+    """``R (I + [phi]x)``, the SO(3) twin of :func:`se3_exp_first_order`."""
+    return R + R @ hat(phi)
+
+
 def se3_log(T: Tensor) -> Tensor:
     """(..., 4, 4) -> twist ``[omega, v]`` (..., 6); equals ``Pose3.Logmap``."""
     omega = so3_log(T[..., :3, :3])

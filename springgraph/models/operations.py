@@ -59,7 +59,7 @@ def model_jacobian(model: SpringModel, D: torch.Tensor) -> np.ndarray:
 def _jac_and_value(model: SpringModel, D: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     D = D.to(torch.float64)
     delta = torch.zeros(D.shape[0], 6, dtype=torch.float64, requires_grad=True)
-    y = elastic_forward(model, D @ LT.se3_exp(delta))
+    y = elastic_forward(model, LT.se3_exp_first_order(D, delta))  # value and Jacobian of D Exp(delta) at 0
     eye = torch.eye(6, dtype=torch.float64)[:, None, :].expand(6, D.shape[0], 6)
     try:
         (g,) = torch.autograd.grad(y, delta, grad_outputs=eye, is_grads_batched=True)
