@@ -41,6 +41,7 @@ from springgraph.pose_jitter import swing_rms
 from springgraph.recorded_base import RecordedBaseMotion, pick_window_start, read_recording, recording_citation
 from springgraph.simulator import simulate
 from springgraph.trajectory import Trajectory, associate
+from springgraph.truth_overlay import TRUTH_T_MAX_DIFF_S
 
 __all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "BaseKind", "parse_bases", "make_vo",
            "ground_truth_metrics", "run_case", "case_bound"]
@@ -183,7 +184,7 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
     The true scale and gravity of the VO frame come from a Sim(3) Umeyama
     alignment of the VO positions (``inliers`` only) onto the true camera.
     """
-    i_gt, i_vo = associate(gt_camera, vo, 0.003)
+    i_gt, i_vo = associate(gt_camera, vo, TRUTH_T_MAX_DIFF_S)
     if inliers is not None:
         keep = inliers[i_vo]
         i_gt, i_vo = i_gt[keep], i_vo[keep]
@@ -193,7 +194,7 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
     out = dict(scale_gt=s_gt, err_s=scale_error(s_gt, result.scale),
                err_G_deg=gravity_error_deg(g_vo, result.gravity_vo))
     for name, est, gt in (("base", result.base, gt_base), ("camera", result.camera, gt_camera)):
-        ig, ie = associate(gt, est, 0.003)
+        ig, ie = associate(gt, est, TRUTH_T_MAX_DIFF_S)  # as the plots' truth overlay (truth_overlay.py)
         ref, e = gt.subset(ig), est.subset(ie)
         try:
             aligned, _ = align_trajectory(ref, e, "4dof")

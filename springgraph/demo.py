@@ -22,10 +22,12 @@ from springgraph.atomic import atomic_output_dir
 from springgraph.demo_settings import DemoSettings
 from springgraph.errors import SpringgraphError
 from springgraph.formats import CameraIntrinsics
-from springgraph.outputs import check_output_dir
-from springgraph.pipeline import ground_truth_metrics_from_dir, solve_video, write_solve_outputs
+from springgraph.outputs import check_output_dir, check_rerun_output
+from springgraph.pipeline import (ground_truth_metrics_from_dir, read_ground_truth, solve_video, summary_lines,
+                                  write_solve_outputs)
 from springgraph.progress import Progress, as_progress
 from springgraph.render import render_video
+from springgraph.rerun_log import build_recording, recording_or_warn, write_recording_or_warn
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate, write_simulation
 from springgraph.training import default_model_path, load_model
@@ -45,19 +47,21 @@ class DemoReport:
 
 def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path: str | Path | None = None,
              model_path: str | Path | None = None, progress: Progress | bool = True,
-             overwrite: bool = False) -> DemoReport:
+             overwrite: bool = False, rerun_path: str | Path | None = None) -> DemoReport:
     """Simulate -> render -> VO -> solve -> metrics against the simulator's truth.
 
     ``rig_path``: rig YAML (default: the shipped ``rig.yaml``); ``model_path``:
     spring model file (default: the shipped DFN); ``progress``: every stage's progress
     (:mod:`springgraph.progress`; True: bars on a terminal, one line per stage otherwise).
     ``out_dir`` is checked before anything loads and written all or nothing (see the
-    module docstring).
+    module docstring). ``rerun_path``: also a Rerun recording there (:mod:`springgraph.rerun_log`;
+    needs rerun-sdk), written after ``out_dir``; a recording that fails is a warning, the rest is kept.
     """
     progress = as_progress(progress)
     s = settings or DemoSettings()
     out = Path(out_dir)
     check_output_dir(out, overwrite, inputs=[rig_path, model_path])
+    check_rerun_output(rerun_path, overwrite, out, inputs=[rig_path, model_path])
     timings: dict[str, float] = {}
     rig = load_rig(rig_path or None)
     with progress.stage("load spring model"):
@@ -87,8 +91,14 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
 
             metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, stage / "sim",
                                                     t_offset=-rendered.container_t0_s)
+            truth = read_ground_truth(stage / "sim", t_offset=-rendered.container_t0_s)
+            rrd, rrd_warnings = None, []
+            if rerun_path is not None:
+                rrd, rrd_warnings = recording_or_warn(rerun_path, lambda: build_recording(
+                    solved.result, vo=solved.vo.trajectory, truth=truth, metrics=metrics,
+                    video=rendered.video_path, intrinsics=intr, summary="\n".join(summary_lines(solved.result, metrics))))
             written = write_solve_outputs(stage / "solve", solved.result, metrics=metrics,
-                                          vo_trajectory=solved.vo.trajectory,
+                                          vo_trajectory=solved.vo.trajectory, truth=truth, warnings=rrd_warnings,
                                           extra_json={"vo": {"method": s.vo_method,
                                                              "registered_fraction": solved.vo.registered_fraction,
                                                              "num_frames": solved.vo.num_frames,
@@ -99,5 +109,8 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
     # paths where the files are now (the staging folder became ``out``)
     paths = {k: str(out / Path(v).relative_to(stage)) for k, v in written.paths.items()}
     paths.update(sim=str(out / "sim"), video=str(out / "video" / rendered.video_path.name))
+    rrd_warnings += write_recording_or_warn(rerun_path, rrd) if rerun_path is not None else []
+    if rrd is not None and not rrd_warnings:
+        paths["rerun"] = str(rerun_path)
     return DemoReport(metrics=metrics, result=solved.result.to_dict(), paths=paths, timings=timings,
-                      warnings=written.warnings)
+                      warnings=written.warnings + rrd_warnings)

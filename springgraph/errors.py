@@ -56,3 +56,7 @@ class OutputPathError(SpringgraphError):
 
 class EstimationError(SpringgraphError):
     """The estimator could not produce a result."""
+
+
+class MissingExtraError(SpringgraphError):
+    """An option needs an optional dependency that is not installed; the message names the pip extra."""

@@ -8,16 +8,18 @@ read-only file system), an existing non-empty folder or existing file unless
 ``overwrite`` (``--overwrite``), and an output that would hold or replace one of
 the command's inputs. Missing parent folders are fine: the writers create them
 (:mod:`springgraph.atomic`). The checks write nothing that stays behind.
+:func:`check_rerun_output` checks ``--rerun FILE.rrd`` (and that rerun-sdk is installed).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
-from springgraph.errors import OutputPathError
+from springgraph.errors import MissingExtraError, OutputPathError
 
 OVERWRITE_HINT = "pass --overwrite (library: overwrite=True) to replace it whole"
 
@@ -113,4 +115,23 @@ def check_output_file(path: str | os.PathLike, overwrite: bool = False,
         raise OutputPathError(f"output file {shown} exists; choose another name or "
                               "pass --overwrite (library: overwrite=True) to replace it")
     _check_parent(out, shown, "output file")
+    return out
+
+
+def check_rerun_output(path: str | os.PathLike | None, overwrite: bool, out_dir: str | os.PathLike,
+                       inputs: Iterable[str | os.PathLike | None] = ()) -> Path | None:
+    """Check ``--rerun FILE.rrd`` before any compute; returns it absolute (None for no recording).
+
+    Refused: rerun-sdk not installed (:class:`MissingExtraError`, naming the ``viz`` extra; found without
+    importing it), what :func:`check_output_file` refuses, and the output folder ``out_dir`` itself
+    (:class:`OutputPathError`). A path inside ``out_dir`` is fine: the recording is written after it.
+    """
+    if path is None:
+        return None
+    if importlib.util.find_spec("rerun") is None:
+        raise MissingExtraError("--rerun needs rerun-sdk, which is not installed: install springgraph[viz] "
+                                "(pip install 'springgraph[viz]')")
+    out = check_output_file(path, overwrite, inputs=inputs)
+    if out == Path(out_dir).expanduser().resolve():
+        raise OutputPathError(f"--rerun {path} is the output folder (--out); give a file path such as {path}.rrd")
     return out

@@ -8,6 +8,7 @@ solve produces into one folder, all or nothing.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from springgraph.models import SpringModel
 from springgraph.plots import render_pngs_or_warn, trajectory_figure
 from springgraph.progress import Progress, as_progress
 from springgraph.trajectory import Trajectory
+from springgraph.truth_overlay import truth_overlay
 from springgraph.vo import VOResult, run_vo
 from springgraph.vo.video import Resize
 
@@ -83,7 +85,28 @@ def residual_figure(result: SolveResult) -> Figure:
     ax[2].set_xlabel("t [s]")
     for a in ax[:2]:
         a.legend(fontsize=7, ncol=3)
+    ax[2].legend(ax[2].lines + ax2.lines, [ln.get_label() for ln in ax[2].lines + ax2.lines], fontsize=7, ncol=2)
     return fig
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """True base ``T_gt_b`` and camera ``T_gt_c`` [m] of a simulator/mocap folder, stamps on the VO's clock [s]."""
+
+    base: Trajectory
+    camera: Trajectory
+
+
+def read_ground_truth(gt_dir: str | os.PathLike, t_offset: float = 0.0) -> GroundTruth:
+    """``base.tum`` and ``camera.tum`` of ``gt_dir``; ``t_offset`` [s] is added to their stamps (e.g. minus a
+    video's first frame time)."""
+    gt = Path(gt_dir)
+
+    def shifted(p: Path) -> Trajectory:
+        tr = read_trajectory(p)
+        return Trajectory(tr.t + t_offset, tr.T, tr.name)
+
+    return GroundTruth(shifted(gt / "base.tum"), shifted(gt / "camera.tum"))
 
 
 def ground_truth_metrics_from_dir(result: SolveResult, vo: Trajectory, gt_dir: str | os.PathLike,
@@ -92,13 +115,19 @@ def ground_truth_metrics_from_dir(result: SolveResult, vo: Trajectory, gt_dir: s
 
     ``t_offset`` [s] is added to the truth's stamps (e.g. minus a video's first frame time).
     """
-    gt = Path(gt_dir)
+    truth = read_ground_truth(gt_dir, t_offset)
+    return ground_truth_metrics(result, vo, truth.base, truth.camera)
 
-    def shifted(p: Path) -> Trajectory:
-        tr = read_trajectory(p)
-        return Trajectory(tr.t + t_offset, tr.T, tr.name)
 
-    return ground_truth_metrics(result, vo, shifted(gt / "base.tum"), shifted(gt / "camera.tum"))
+def trajectory_title(result: SolveResult, metrics: dict | None = None) -> str:
+    """The trajectory plot's title: scale [m/VO unit] and gravity sigma [deg] of the estimate, against the truth
+    (``metrics`` of :func:`ground_truth_metrics_from_dir`) when it is known."""
+    scale = f"scale {result.scale:.4g} +- {format_sigma(result.scale_sigma)} m/VO unit"
+    gravity = f"gravity sigma {format_sigma(result.gravity_sigma_deg)} deg"
+    if metrics is None or "scale_gt" not in metrics or "err_G_deg" not in metrics:
+        return f"estimate: {scale}, {gravity}"
+    return (f"estimate: {scale} (truth {metrics['scale_gt']:.4g}), {gravity} "
+            f"(error vs truth {metrics['err_G_deg']:.2g} deg)")
 
 
 @dataclass
@@ -112,11 +141,14 @@ class SolveOutputs:
 
 def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics: dict | None = None, plots: bool = True,
                         vo_trajectory: Trajectory | None = None, extra_json: dict | None = None,
-                        overwrite: bool = False) -> SolveOutputs:
+                        overwrite: bool = False, truth: GroundTruth | None = None,
+                        warnings: Sequence[str] = ()) -> SolveOutputs:
     """Write ``base.tum``, ``camera.tum``, ``result.json``, ``residuals.npz``, optional ``metrics.json``
     and ``vo.tum``, then the plots, into ``out_dir`` (all or nothing; a non-empty ``out_dir`` is refused
     unless ``overwrite``, which replaces it whole). A plot that fails is left out and reported in
-    the returned ``warnings`` and in ``result.json``; the results are written all the same."""
+    the returned ``warnings`` and in ``result.json``; the results are written all the same. ``truth``:
+    drawn dashed in ``trajectories.png`` (:mod:`springgraph.truth_overlay`); ``warnings``: of other outputs
+    that failed (the Rerun recording), added to ``result.json``'s."""
     summary = result.to_dict()
     if extra_json:
         summary.update(extra_json)
@@ -137,14 +169,17 @@ def write_solve_outputs(out_dir: str | os.PathLike, result: SolveResult, metrics
         pngs, plot_warnings = {}, []
         if plots:  # after the results: a failed plot is reported, never discards them
             pngs, plot_warnings = render_pngs_or_warn({
-                "trajectories.png": lambda: trajectory_figure({"base": result.base, "camera": result.camera},
-                                                              ("xz", "xy"), shares=result.info.get("information_shares")),
+                "trajectories.png": lambda: trajectory_figure(
+                    {"base": result.base, "camera": result.camera}, ("xz", "xy"), trajectory_title(result, metrics),
+                    shares=result.info.get("information_shares"),
+                    truth=None if truth is None else truth_overlay(result.base, result.camera, truth.base,
+                                                                   truth.camera)),
                 "residuals.png": lambda: residual_figure(result),
             })
         for name, data in pngs.items():
             (stage / name).write_bytes(data)
             names[name] = name
-        summary["warnings"] = list(summary.get("warnings", [])) + plot_warnings
+        summary["warnings"] = list(summary.get("warnings", [])) + list(warnings) + plot_warnings
         write_json(stage / "result.json", summary)
         names["result"] = "result.json"
     out = Path(out_dir)

@@ -31,11 +31,13 @@ def _check_planes(planes: Sequence[str]) -> None:
 
 def trajectory_figure(
     trajectories: Mapping[str, Trajectory], planes: Sequence[str] = ("xz", "xy"), title: str | None = None,
-    shares: Mapping | None = None,
+    shares: Mapping | None = None, truth: Mapping[str, Trajectory] | None = None,
 ) -> Figure:
     """One subplot per plane, every trajectory's positions ``p_w`` (m) drawn in each, equal axes; with
     ``shares`` (:func:`springgraph.estimator.information.information_shares`) a panel under them: each
-    time window's share of the scale and gravity information (bars, %)."""
+    time window's share of the scale and gravity information (bars, %). ``truth``: true trajectories in the
+    same world (:func:`springgraph.truth_overlay.truth_overlay`), each dashed in the colour of the trajectory
+    of the same key and labelled ``"<key> (truth)"``."""
     _check_planes(planes)
     if shares is None:
         fig = Figure(figsize=(5.0 * len(planes), 4.6), layout="constrained")
@@ -48,10 +50,14 @@ def trajectory_figure(
     for ax, plane in zip(axes, planes):
         a, b = _AXES[plane[0]], _AXES[plane[1]]
         for label, traj in trajectories.items():
-            p = _broken_at_gaps(traj)
+            p = broken_at_gaps(traj)
             ax.plot(p[:, a], p[:, b], label=label, linewidth=1.2)
+            color = ax.lines[-1].get_color()
             if len(p):
-                ax.plot(p[:1, a], p[:1, b], "o", color=ax.lines[-1].get_color(), markersize=3)
+                ax.plot(p[:1, a], p[:1, b], "o", color=color, markersize=3)
+            if truth is not None and label in truth:
+                q = broken_at_gaps(truth[label])
+                ax.plot(q[:, a], q[:, b], "--", color=color, linewidth=0.9, alpha=0.8, label=f"{label} (truth)")
         ax.set_xlabel(f"{plane[0]} (m)")
         ax.set_ylabel(f"{plane[1]} (m)")
         ax.set_title(f"{plane[0].upper()}-{plane[1].upper()}")
@@ -63,7 +69,7 @@ def trajectory_figure(
     return fig
 
 
-def _broken_at_gaps(traj: Trajectory, intervals: float = 5.0) -> np.ndarray:
+def broken_at_gaps(traj: Trajectory, intervals: float = 5.0) -> np.ndarray:
     """Positions (N', 3) [m] with a NaN row at every step between stamps longer than ``intervals`` median frame
     intervals, so a line is not drawn across a gap (VO segments, each with its own solution)."""
     p = traj.positions

@@ -8,7 +8,7 @@ import pytest
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.pooling import (pool_estimates, pool_results, pooled_shares, segment_estimate, sphere_exp,
                                            sphere_log, tangent_basis)
-from springgraph.plots import _broken_at_gaps
+from springgraph.plots import broken_at_gaps
 from springgraph.lie import so3_exp
 from springgraph.trajectory import Trajectory
 
@@ -166,6 +166,6 @@ def test_trajectory_plot_lines_break_at_gaps():
     t = np.r_[np.arange(10) / 30.0, 20.0 + np.arange(10) / 30.0]
     T = np.repeat(np.eye(4)[None], 20, axis=0)
     T[:, 0, 3] = np.arange(20)
-    p = _broken_at_gaps(Trajectory(t, T))
+    p = broken_at_gaps(Trajectory(t, T))
     assert p.shape == (21, 3) and np.isnan(p[10]).all() and p[11, 0] == 10.0
-    assert _broken_at_gaps(Trajectory(t[:10], T[:10])).shape == (10, 3)
+    assert broken_at_gaps(Trajectory(t[:10], T[:10])).shape == (10, 3)

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 
 from springgraph.cli.exit_codes import EXIT_OK, EXIT_UNRELIABLE
-from springgraph.cli.options import add_overwrite_argument
+from springgraph.cli.options import add_overwrite_argument, add_rerun_argument
 from springgraph.demo_settings import DemoSettings
-from springgraph.outputs import check_output_dir
+from springgraph.outputs import check_output_dir, check_rerun_output
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,17 +27,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     parser.add_argument("--strict", action="store_true",
                         help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false")
+    add_rerun_argument(parser)
     add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out, args.overwrite, inputs=[args.rig, args.model])  # before any load or compute
+    check_rerun_output(args.rerun, args.overwrite, args.out, inputs=[args.rig, args.model])
     from springgraph.demo import run_demo  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import format_sigma  # lazy import: after the output check (module docstring)
 
     settings = DemoSettings(pattern=args.pattern, seconds=args.seconds, seed=args.seed, vo_method=args.vo)
     report = run_demo(args.out, settings, rig_path=args.rig, model_path=args.model, progress=not args.quiet,
-                      overwrite=args.overwrite)
+                      overwrite=args.overwrite, rerun_path=args.rerun)
     m, r = report.metrics, report.result
     print("springgraph demo: default rig, pattern {p}, {s:g} s, seed {seed}, VO {vo}".format(
         p=settings.pattern, s=settings.seconds, seed=settings.seed, vo=settings.vo_method))
@@ -53,4 +55,6 @@ def run(args: argparse.Namespace) -> int:
     print("  time        " + ", ".join(f"{k} {v:.1f} s" for k, v in report.timings.items()))
     print(f"  outputs     {report.paths['result']}, plots {report.paths.get('trajectories.png', '-')}, "
           f"{report.paths.get('residuals.png', '-')}")
+    if "rerun" in report.paths:
+        print(f"  rerun       {report.paths['rerun']} (open it with: rerun {report.paths['rerun']})")
     return EXIT_UNRELIABLE if args.strict and not r.get("reliable", True) else EXIT_OK

@@ -10,16 +10,19 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from springgraph.cli.options import add_overwrite_argument
-from springgraph.outputs import check_output_dir
+from springgraph.cli.options import add_overwrite_argument, add_rerun_argument
+from springgraph.outputs import check_output_dir, check_rerun_output
 from springgraph.progress import Progress
 
 from springgraph.cli.exit_codes import EXIT_OK, EXIT_UNRELIABLE
 from springgraph.ranges import Range, check_range
 
 if TYPE_CHECKING:  # type hints only: the model stack (torch, GTSAM) is imported after the output check
-    from springgraph.estimator import SolveConfig
+    from springgraph.estimator import SolveConfig, SolveResult
+    from springgraph.formats import CameraIntrinsics
     from springgraph.models import SpringModel
+    from springgraph.pipeline import GroundTruth
+    from springgraph.trajectory import Trajectory
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true",
                         help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false "
                              "(the outputs are still written)")
+    add_rerun_argument(parser)
     add_overwrite_argument(parser)
 
 
@@ -92,6 +96,38 @@ def exit_status(reliable: bool, strict: bool) -> int:
     return EXIT_UNRELIABLE if strict and not reliable else EXIT_OK
 
 
+def read_truth(args: argparse.Namespace) -> GroundTruth | None:
+    """``--gt``'s base and camera (for the plots' and the recording's overlay); None without ``--gt``."""
+    from springgraph.pipeline import read_ground_truth  # lazy import: after the output check (module docstring)
+
+    return read_ground_truth(args.gt) if args.gt else None
+
+
+def make_recording(args: argparse.Namespace, result: SolveResult, vo: Trajectory, truth: GroundTruth | None,
+                   metrics: dict | None, intrinsics: CameraIntrinsics | None = None) -> tuple[bytes | None, list[str]]:
+    """The ``--rerun`` recording's bytes (None without ``--rerun`` or when it failed) and its warnings."""
+    if not args.rerun:
+        return None, []
+    from springgraph.pipeline import summary_lines  # lazy import: after the output check (module docstring)
+    from springgraph.rerun_log import build_recording, recording_or_warn  # lazy import: only with --rerun
+
+    return recording_or_warn(args.rerun, lambda: build_recording(
+        result, vo=vo, truth=truth, metrics=metrics, video=args.video, intrinsics=intrinsics,
+        summary="\n".join(summary_lines(result, metrics))))
+
+
+def finish_recording(args: argparse.Namespace, data: bytes | None) -> list[str]:
+    """Write the recording after the results (a failure is a warning); prints where it went."""
+    if data is None:
+        return []
+    from springgraph.rerun_log import write_recording_or_warn  # lazy import: only with --rerun
+
+    warnings = write_recording_or_warn(args.rerun, data)
+    if not warnings:
+        print(f"Rerun recording: {args.rerun} ({len(data) / 1e6:.1f} MB); open it with: rerun {args.rerun}")
+    return warnings
+
+
 def run_video(args: argparse.Namespace) -> int:
     """``solve --video``: VO, then the estimator; writes what ``--trajectory`` writes plus ``vo.tum``."""
     from springgraph.pipeline import (  # lazy import: after the output check (module docstring)
@@ -101,7 +137,7 @@ def run_video(args: argparse.Namespace) -> int:
 
     cfg = solve_config(args)
     check_range(args.stride, Range(1, 1e6), "--stride")
-    check_vo_inputs(args.video, args.intrinsics)  # an unreadable video fails here, before the model loads
+    _, intrinsics = check_vo_inputs(args.video, args.intrinsics)  # an unreadable video fails here, before the model loads
     progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
@@ -109,23 +145,29 @@ def run_video(args: argparse.Namespace) -> int:
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
+    truth = read_truth(args)
+    rrd, rrd_warnings = make_recording(args, solved.result, solved.vo.trajectory, truth, metrics, intrinsics)
     written = write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
-                                  vo_trajectory=solved.vo.trajectory, overwrite=args.overwrite,
+                                  vo_trajectory=solved.vo.trajectory, overwrite=args.overwrite, truth=truth,
+                                  warnings=rrd_warnings,
                                   extra_json={"vo": {"method": args.vo,
                                                      "registered_fraction": solved.vo.registered_fraction,
                                                      "num_frames": solved.vo.num_frames,
                                                      "segments": len(solved.vo.segments)},
                                               "render": read_render_info(args.video)})
     print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
-    for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings]:
+    rrd_warnings += finish_recording(args, rrd)
+    for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings + rrd_warnings]:
         print(line)
     return exit_status(solved.result.reliable, args.strict)
 
 
 def run(args: argparse.Namespace) -> int:
     # the output folder first, before the model loads and any compute (docs/architecture.md, "All-or-nothing output")
-    check_output_dir(args.out, args.overwrite, inputs=[args.trajectory, args.video, args.intrinsics, args.model,
-                                                       args.exact_rig, args.config, args.gt, args.vo_cache])
+    inputs = [args.trajectory, args.video, args.intrinsics, args.model, args.exact_rig, args.config, args.gt,
+              args.vo_cache]
+    check_output_dir(args.out, args.overwrite, inputs=inputs)
+    check_rerun_output(args.rerun, args.overwrite, args.out, inputs=inputs)
     if args.video:
         return run_video(args)
     from springgraph.estimator import solve  # lazy import: after the output check (module docstring)
@@ -141,7 +183,11 @@ def run(args: argparse.Namespace) -> int:
     progress = Progress.off() if args.quiet else Progress()
     result = solve(vo, model, cfg, progress=progress)  # VO gaps: every segment solved, pooled
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
-    written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite)
-    for line in summary_lines(result, metrics) + [f"warning: {w}" for w in written.warnings]:
+    truth = read_truth(args)
+    rrd, rrd_warnings = make_recording(args, result, vo, truth, metrics)
+    written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite,
+                                  truth=truth, warnings=rrd_warnings)
+    rrd_warnings += finish_recording(args, rrd)
+    for line in summary_lines(result, metrics) + [f"warning: {w}" for w in written.warnings + rrd_warnings]:
         print(line)
     return exit_status(result.reliable, args.strict)
