@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from springgraph.atomic import atomic_output_file
-from springgraph.errors import MissingExtraError
+from springgraph.errors import MissingExtraError, SpringgraphError
 from springgraph.lie import inv_T, make_T
 from springgraph.plots import broken_at_gaps
 from springgraph.trajectory import Trajectory, associate
@@ -201,6 +201,8 @@ def build_recording(result: SolveResult, vo: Trajectory | None = None, truth: Gr
     rec.flush()
     data = memory.drain_as_bytes()
     rec.disconnect()
+    if not data:
+        raise SpringgraphError("rerun-sdk returned an empty recording (is logging turned off, e.g. RERUN=off?)")
     return data
 
 
