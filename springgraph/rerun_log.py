@@ -22,7 +22,7 @@ gravity-aligned, z up, metres. Entities:
 - ``spring_deflection_mm/<estimate|truth>``, ``spring_deflection_deg/<estimate|truth>``: translation
   norm and rotation angle of the deflection ``D = T_w_b^-1 T_w_c``.
 - ``scale_m_per_vo_unit/<estimate|plus_1_sigma|minus_1_sigma|truth>`` and ``segment_<k>`` for each VO
-  segment solved on its own; ``gravity_deg/<sigma|error_vs_truth>``; ``gravity_vo/<x|y|z>`` (unit
+  segment solved on its own; ``gravity_deg/<sigma|error_vs_truth|segment_<k>_sigma>``; ``gravity_vo/<x|y|z>`` (unit
   direction of gravity in the VO frame). A batch solve has one value: constant lines over its span.
 - ``summary``: the solve's summary as text.
 """
@@ -147,8 +147,11 @@ def _scale_and_gravity(rec: Any, rr: Any, result: SolveResult, t: np.ndarray, me
     if np.isfinite(result.gravity_sigma_deg):
         _scalars(rec, rr, "gravity_deg/sigma", t, float(result.gravity_sigma_deg))
     for k, seg in enumerate(result.segments or [], start=1):
-        if "scale" in seg and seg.get("used", True):
-            _scalars(rec, rr, f"scale_m_per_vo_unit/segment_{k}", np.array([seg["start"], seg["end"]]), seg["scale"])
+        if "scale" in seg and seg.get("used", True):  # solved on its own: its span, its estimate
+            span = np.array([seg["start"], seg["end"]], float)
+            _scalars(rec, rr, f"scale_m_per_vo_unit/segment_{k}", span, float(seg["scale"]))
+            if np.isfinite(seg.get("gravity_sigma_deg", np.nan)):
+                _scalars(rec, rr, f"gravity_deg/segment_{k}_sigma", span, float(seg["gravity_sigma_deg"]))
     if metrics and "scale_gt" in metrics:
         _scalars(rec, rr, "scale_m_per_vo_unit/truth", t, float(metrics["scale_gt"]))
     if metrics and "err_G_deg" in metrics:

@@ -74,6 +74,8 @@ def test_recording_holds_the_solve(tmp_path):
     from springgraph.rerun_log import build_recording, write_recording
 
     vo, result = _solved()
+    result.segments = [dict(start=0.0, end=0.9, used=True, scale=2.4, gravity_sigma_deg=1.1),
+                       dict(start=1.2, end=1.3, used=False, status="dropped: shorter than min_vo_segment")]
     truth = GroundTruth(result.base.transformed(T_GT_W), result.camera.transformed(T_GT_W))
     path = write_recording(tmp_path / "sub" / "run.rrd",
                            build_recording(result, vo=vo, truth=truth, metrics={"scale_gt": 2.4, "err_G_deg": 1.5},
@@ -89,6 +91,11 @@ def test_recording_holds_the_solve(tmp_path):
     np.testing.assert_allclose(_series(rec, "/gravity_deg/sigma")[1], 0.8)
     np.testing.assert_allclose(_series(rec, "/gravity_deg/error_vs_truth")[1], 1.5)
     np.testing.assert_allclose([_series(rec, f"/gravity_vo/{a}")[1][0] for a in "xyz"], [0.0, 0.6, -0.8])
+    t_seg, s_seg = _series(rec, "/scale_m_per_vo_unit/segment_1")  # a segment's own estimate over its span
+    np.testing.assert_allclose(t_seg, [0.0, 0.9])
+    np.testing.assert_array_equal(s_seg, [2.4, 2.4])
+    np.testing.assert_array_equal(_series(rec, "/gravity_deg/segment_1_sigma")[1], [1.1, 1.1])
+    assert "/scale_m_per_vo_unit/segment_2" not in rec  # dropped: no estimate of its own
     # the spring: 2 cm along the base's z at every stamp, no rotation; the truth the same (frame-free)
     np.testing.assert_allclose(_series(rec, "/spring_deflection_mm/estimate")[1], 20.0, atol=1e-9)
     np.testing.assert_allclose(_series(rec, "/spring_deflection_deg/estimate")[1], 0.0, atol=1e-6)
