@@ -173,6 +173,7 @@ def test_solve_writes_the_recording(tmp_path, vo_and_gt, monkeypatch, capsys):
 
 
 def test_rerun_existing_file_refused_before_compute(tmp_path, vo_and_gt, monkeypatch, capsys):
+    pytest.importorskip("rerun")  # without it the refusal names the missing extra (the next test)
     class NeverCalled(_FakeProblem):
         def solve(self):
             raise AssertionError("the solve ran before the --rerun path was checked")
