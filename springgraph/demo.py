@@ -94,9 +94,10 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
             truth = read_ground_truth(stage / "sim", t_offset=-rendered.container_t0_s)
             rrd, rrd_warnings = None, []
             if rerun_path is not None:
+                summary = "\n".join(summary_lines(solved.result, metrics))
                 rrd, rrd_warnings = recording_or_warn(rerun_path, lambda: build_recording(
                     solved.result, vo=solved.vo.trajectory, truth=truth, metrics=metrics,
-                    video=rendered.video_path, intrinsics=intr, summary="\n".join(summary_lines(solved.result, metrics))))
+                    video=rendered.video_path, intrinsics=intr, summary=summary))
             written = write_solve_outputs(stage / "solve", solved.result, metrics=metrics,
                                           vo_trajectory=solved.vo.trajectory, truth=truth, warnings=rrd_warnings,
                                           extra_json={"vo": {"method": s.vo_method,
@@ -109,7 +110,7 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
     # paths where the files are now (the staging folder became ``out``)
     paths = {k: str(out / Path(v).relative_to(stage)) for k, v in written.paths.items()}
     paths.update(sim=str(out / "sim"), video=str(out / "video" / rendered.video_path.name))
-    rrd_warnings += write_recording_or_warn(rerun_path, rrd) if rerun_path is not None else []
+    rrd_warnings += write_recording_or_warn(rerun_path, rrd)  # nothing without a recording
     if rrd is not None and not rrd_warnings:
         paths["rerun"] = str(rerun_path)
     return DemoReport(metrics=metrics, result=solved.result.to_dict(), paths=paths, timings=timings,

@@ -170,7 +170,8 @@ def build_recording(result: SolveResult, vo: Trajectory | None = None, truth: Gr
     The recording id is derived from the result, so the same solve gives the same id.
     """
     rr = _rerun()
-    key = f"springgraph:{result.scale!r}:{np.asarray(result.gravity_vo).tolist()}:{result.base.t[0]!r}:{len(result.base)}"
+    g = np.asarray(result.gravity_vo, float).tolist()
+    key = f"springgraph:{result.scale!r}:{g}:{result.base.t[0]!r}:{len(result.base)}"
     rec = rr.RecordingStream("springgraph", recording_id=uuid.uuid5(uuid.NAMESPACE_URL, key))
     memory = rec.memory_recording()
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)

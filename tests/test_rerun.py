@@ -48,7 +48,8 @@ def _column(batches: list, name: str) -> list:
 
 def _series(rec: dict[str, list], entity: str) -> tuple[np.ndarray, np.ndarray]:
     """``(t [s], value)`` of a one-value Scalars entity, sorted by time."""
-    ns = [b.column("time").to_numpy(zero_copy_only=False).astype("timedelta64[ns]").astype(np.int64) for b in rec[entity]]
+    ns = [b.column("time").to_numpy(zero_copy_only=False).astype("timedelta64[ns]").astype(np.int64)
+          for b in rec[entity]]
     t = np.concatenate(ns) / 1e9
     v = np.array([row[0] for row in _column(rec[entity], "Scalars:scalars")])
     order = np.argsort(t)
@@ -196,7 +197,8 @@ def test_rerun_existing_file_refused_before_compute(tmp_path, vo_and_gt, monkeyp
 
 def test_rerun_without_rerun_sdk_refused_before_compute(tmp_path, vo_and_gt, monkeypatch, capsys):
     real = outputs.importlib.util.find_spec
-    monkeypatch.setattr(outputs.importlib.util, "find_spec", lambda name, *a: None if name == "rerun" else real(name, *a))
+    monkeypatch.setattr(outputs.importlib.util, "find_spec",
+                        lambda name, *a: None if name == "rerun" else real(name, *a))
     vo_file, _ = vo_and_gt
     before = _listing(tmp_path)
     assert main(_solve_args(vo_file, tmp_path / "out", "--rerun", str(tmp_path / "run.rrd"))) == 2

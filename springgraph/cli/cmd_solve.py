@@ -137,7 +137,8 @@ def run_video(args: argparse.Namespace) -> int:
 
     cfg = solve_config(args)
     check_range(args.stride, Range(1, 1e6), "--stride")
-    _, intrinsics = check_vo_inputs(args.video, args.intrinsics)  # an unreadable video fails here, before the model loads
+    # an unreadable video fails here, before the model loads; the intrinsics place the recording's frames
+    _, intrinsics = check_vo_inputs(args.video, args.intrinsics)
     progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
