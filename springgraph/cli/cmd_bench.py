@@ -12,10 +12,12 @@ import torch
 
 from springgraph.atomic import atomic_output_dir
 from springgraph.cli.options import add_overwrite_argument
+from springgraph.bench_length import length_figure, length_summary, parse_lengths
 from springgraph.bench_sim import NOISE_LEVELS, OUTLIER_LEVELS, SEED_TABLE, parse_bases, run_case, timing_case
 from springgraph.estimator import SolveConfig
 from springgraph.jsonable import write_json
 from springgraph.outputs import check_output_dir
+from springgraph.plots import render_pngs_or_warn
 from springgraph.progress import progress_bar
 from springgraph.rig import load_rig
 from springgraph.models.exact import ExactSpringModel
@@ -27,7 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s = sub.add_parser("sim", help="simulation protocol: noise {0,3,5,10}%%, outliers {1,3,5}%% at 3%% noise")
     s.add_argument("--rig", default=None, help="rig YAML (default: the shipped rig.yaml)")
     s.add_argument("--seeds", type=int, default=6)
-    s.add_argument("--seconds", type=float, default=30.0)
+    s.add_argument("--seconds", default="30", metavar="T[,T,...]",
+                   help="sequence length [s] (default %(default)s); several (e.g. 10,30,60,120): the protocol per "
+                        "length, plus length.md and length.png (error and sigma against length, log-log)")
     s.add_argument("--quick", action="store_true", help="2 seeds, 10 s, rows 0%% and 3%% noise and 5%% outliers")
     s.add_argument("--noise", metavar="P,P,...", help="only these noise rows (%%, no outliers), e.g. 0,3,10")
     s.add_argument("--config", help="solve.yaml")
@@ -115,13 +119,18 @@ def _table(rows, seeds, seconds, setting: str = "", bases: list[str] | None = No
     return "\n".join(lines) + "\n"
 
 
+def _base_motions(kinds: list, seeds: int, seconds: float) -> dict:
+    """Each (base, seed)'s recorded window of ``seconds`` (None for simulated bases); a recording without
+    such a window is a ConfigError, raised here, before any compute."""
+    return {(b.label, seed): b.motion(seconds, seed) for b in kinds for seed in range(1, seeds + 1)}
+
+
 def _run_sim_bases(args: argparse.Namespace, rig, model, model_name: str, cfg, seeds: int, seconds: float,
-                   cases: list) -> int:
-    """``bench sim --base ...``: the protocol once per base kind; the table names each row's base."""
-    kinds = parse_bases(args.base)
+                   cases: list, kinds: list, motions: dict) -> tuple[list, list, list[str], str]:
+    """``bench sim --base ...``: the protocol once per base kind; rows, details, base labels and the table
+    (which names each row's base)."""
     effects = {"damping": 0.0} if args.undamped else None
     rows, details, labels, windows = [], [], [], []
-    motions = {(b.label, seed): b.motion(seconds, seed) for b in kinds for seed in range(1, seeds + 1)}
     for (b, seed), m in motions.items():
         if m is not None:
             windows.append(f"{b} seed {seed}: [{m.info['window_s'][0]:g}, {m.info['window_s'][1]:g}] s")
@@ -140,14 +149,56 @@ def _run_sim_bases(args: argparse.Namespace, rig, model, model_name: str, cfg, s
         table += "\nRecorded windows (s after the file's first stamp; first-pose mount): " + "; ".join(windows) + ".\n"
         cites = sorted({k.source["citation"] for k in kinds if k.source.get("citation")})
         table += "".join(f"Recording source: {c}.\n" for c in cites)
-    _write_bench(args.out, table, rows, details, labels, overwrite=args.overwrite)
+    return rows, details, labels, table
+
+
+def _run_sim_simulated(args: argparse.Namespace, rig, model, model_name: str, cfg, seeds: int, seconds: float,
+                       cases: list) -> tuple[list, list, str]:
+    """``bench sim`` without ``--base``: pattern C at ``--handheld``; rows, details and the table."""
+    rows, details = [], []
+    for (p, o) in progress_bar(cases, desc=f"bench sim {seconds:g} s", unit="case"):
+        for seed in range(1, seeds + 1):
+            row, det = run_case(rig, model, p, o, seed, seconds, cfg, handheld=args.handheld,
+                                effects={"damping": 0.0} if args.undamped else None)
+            rows.append(row)
+            details.append(dict(row=row.to_dict(), **det))
+    setting = (f"handheld {args.handheld:g}, {'undamped' if args.undamped else 'damped'} rig {rig.name}, "
+               f"spring model {model_name}")
+    return rows, details, _table(rows, seeds, seconds, setting)
+
+
+def _run_sim(args: argparse.Namespace, rig, model, model_name: str, cfg, seeds: int, lengths: list[float],
+             cases: list) -> int:
+    """The protocol at each length; one length: table.md, rows.csv, rows.json; several: also length.md and
+    length.png (springgraph.bench_length)."""
+    kinds = parse_bases(args.base) if args.base is not None else None
+    motions = {T: _base_motions(kinds, seeds, T) for T in lengths} if kinds is not None else {}
+    rows, details, labels, tables = [], [], [], []
+    for T in lengths:
+        if kinds is not None:
+            r, d, lab, table = _run_sim_bases(args, rig, model, model_name, cfg, seeds, T, cases, kinds, motions[T])
+        else:
+            r, d, table = _run_sim_simulated(args, rig, model, model_name, cfg, seeds, T, cases)
+            lab = [f"pattern C, handheld {args.handheld:g}"] * len(r)
+        rows += r
+        details += [dict(seconds=T, **x) for x in d] if len(lengths) > 1 else d
+        labels += lab
+        tables.append(table)
+    extra: dict[str, str | bytes] = {}
+    if len(lengths) > 1:
+        summary = length_summary(rows, labels)
+        pngs, failed = render_pngs_or_warn({"length.png": lambda: length_figure(rows, labels)})
+        extra = {"length.md": summary, **pngs}
+        tables.append(summary + "".join(f"\n{w}\n" for w in failed))
+    _write_bench(args.out, "\n".join(tables), rows, details, labels if kinds is not None else None,
+                 overwrite=args.overwrite, extra=extra)
     return 0
 
 
 def _write_bench(out: str, table: str, rows: list, details: list, labels: list[str] | None = None,
-                 overwrite: bool = False) -> None:
-    """``table.md``, ``rows.csv`` (with a ``base`` column when ``labels`` are given) and ``rows.json`` in
-    ``out``, all or nothing; the table is printed."""
+                 overwrite: bool = False, extra: dict[str, str | bytes] | None = None) -> None:
+    """``table.md``, ``rows.csv`` (with a ``base`` column when ``labels`` are given), ``rows.json`` and the
+    ``extra`` files (name -> text or bytes) in ``out``, all or nothing; the table is printed."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=(["base"] if labels is not None else []) + list(rows[0].to_dict()))
     w.writeheader()
@@ -157,6 +208,11 @@ def _write_bench(out: str, table: str, rows: list, details: list, labels: list[s
         (stage / "table.md").write_text(table, encoding="utf-8")
         (stage / "rows.csv").write_text(buf.getvalue(), encoding="utf-8")
         write_json(stage / "rows.json", details, indent=1, default=float)
+        for name, content in (extra or {}).items():
+            if isinstance(content, bytes):
+                (stage / name).write_bytes(content)
+            else:
+                (stage / name).write_text(content, encoding="utf-8")
     print(table)
 
 
@@ -189,10 +245,10 @@ def run(args: argparse.Namespace) -> int:
         print(table)
         return 0
     if args.bench == "sim":
-        seeds, seconds = args.seeds, args.seconds
+        seeds, lengths = args.seeds, parse_lengths(args.seconds)
         cases = [(p, 0.0) for p in NOISE_LEVELS] + [(3.0, o) for o in OUTLIER_LEVELS]
         if args.quick:
-            seeds, seconds = min(seeds, 2), min(seconds, 10.0)
+            seeds, lengths = min(seeds, 2), [min(lengths[0], 10.0)]
             cases = [(0.0, 0.0), (3.0, 0.0), (3.0, 5.0)]
         if args.noise:
             try:
@@ -203,17 +259,5 @@ def run(args: argparse.Namespace) -> int:
             if any(not (0.0 <= p < 1000.0) for p, _ in cases):
                 print(f"springgraph bench: --noise levels must be in [0, 1000) %, got {args.noise!r}", file=sys.stderr)
                 return 2
-        if args.base is not None:
-            return _run_sim_bases(args, rig, model, model_name, cfg, seeds, seconds, cases)
-        rows, details = [], []
-        for (p, o) in progress_bar(cases, desc="bench sim", unit="case"):
-            for seed in range(1, seeds + 1):
-                row, det = run_case(rig, model, p, o, seed, seconds, cfg, handheld=args.handheld,
-                                    effects={"damping": 0.0} if args.undamped else None)
-                rows.append(row)
-                details.append(dict(row=row.to_dict(), **det))
-        setting = (f"handheld {args.handheld:g}, {'undamped' if args.undamped else 'damped'} rig {rig.name}, "
-                   f"spring model {model_name}")
-        _write_bench(args.out, _table(rows, seeds, seconds, setting), rows, details, overwrite=args.overwrite)
-        return 0
+        return _run_sim(args, rig, model, model_name, cfg, seeds, lengths, cases)
     return 2
