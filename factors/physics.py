@@ -87,12 +87,15 @@ def physics_terms(
     R_vo_c: torch.Tensor, p_vo_c: torch.Tensor, alpha_c: torch.Tensor, a_vo: torch.Tensor,
     log_s: torch.Tensor, R_w_vo: torch.Tensor,
     rates: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+    drift: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """The seed residual (N, 6) from base pose, camera-spline quantities, log-scale and ``R_w_vo``.
 
     Units: rows 0-2 m/s^2, rows 3-5 rad/s^2, world frame (module docstring).
     ``rates = (omega_b, v_w_b, omega_c, v_vo)`` (body rad/s, world m/s, body rad/s,
-    VO units/s) for damping-aware models.
+    VO units/s) for damping-aware models. ``drift = (dlog_s/dt (N, 1) [1/s], v_vo (N, 3) [VO units/s])``
+    for a time-varying scale (docs/estimator.md, E18): the camera's world acceleration is then
+    ``d(s R_w_vo v_vo)/dt = s R_w_vo (a_vo + dlog_s/dt v_vo)``.
     """
     s = torch.exp(log_s)  # (N, 1)
     R_w_c = R_w_vo @ R_vo_c
@@ -107,6 +110,8 @@ def physics_terms(
     y = model_forward(model, D, xi_D)
     g = torch.tensor(G_W, dtype=torch.float64)
     a_model = (R_w_c @ y[:, :3, None])[..., 0] + g
+    if drift is not None:
+        a_vo = a_vo + drift[0] * drift[1]
     a_vo_w = s * (R_w_vo @ a_vo[..., None])[..., 0]
     r_ang = (R_w_c @ (y[:, 3:] - alpha_c)[..., None])[..., 0]
     return torch.cat([a_model - a_vo_w, r_ang], -1)
@@ -121,40 +126,62 @@ def physics_batch_two_stage(
     order: int = 4,
     group: str = "run",
     whiten: np.ndarray | None = None,
+    scale_knots: tuple[np.ndarray, float, float] | None = None,
 ) -> TorchFactorBatch:
     """Physics residuals at times ``t`` (N,) [s] with the camera spline fixed (two-stage).
 
     ``whiten`` (N, 6, 6): optional fixed per-sample matrices ``W_i`` applied to the
     residual (``W_i r_i``; see :func:`deflection_whitening`), then use unit noise.
 
+    ``scale_knots = (keys (M,), t0, dt)``: a time-varying log-scale, piecewise linear over the
+    knots ``t0 + j dt`` (E18); ``scale_key`` is then unused and the slots are ``B(i..i+k-1),
+    S(j), G(0), S(j+1)``: ``log s(t) = (1 - w) S(j) + w S(j+1)``, ``w = (t - t0) / dt - j``.
+
     ``camera_sample``: a :class:`springgraph.spline.PoseSplineSample` of the VO-fitted
     camera spline at ``t`` (``T_w_x`` read as ``T_vo_c``, ``alpha_x`` body, ``a_w`` in
     VO units/s^2). ``base_keys``: (K_b,) keys ``B(k)``. Slots: ``B(i..i+k-1), S(0), G(0)``. ``anchors`` (K_b, 4, 4): VO-frame anchor poses of the controls.
     """
     K = len(base_keys)
-    i, u = segment_index(np.asarray(t, float), base_t0, base_dt, K, order)
+    t = np.asarray(t, float)
+    n = len(t)
+    i, u = segment_index(t, base_t0, base_dt, K, order)
+    if scale_knots is None:
+        s_keys = np.full((n, 1), scale_key)
+    else:
+        sk, s_t0, s_dt = np.asarray(scale_knots[0]), float(scale_knots[1]), float(scale_knots[2])
+        x = (t - s_t0) / s_dt
+        j = np.clip(np.floor(x).astype(int), 0, len(sk) - 2)
+        s_w = x - j
+        s_keys = sk[j][:, None]
     keys = np.concatenate([np.asarray(base_keys)[i[:, None] + np.arange(order)],
-                           np.full((len(t), 1), scale_key), np.full((len(t), 1), rot_key)], 1)
+                           s_keys, np.full((n, 1), rot_key)], 1)
     T = camera_sample.T_w_x
     data = dict(u=u, R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3], alpha_c=camera_sample.alpha_x,
                 a_vo=camera_sample.a_w, anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
     rate = uses_rate(model)
-    if rate:
+    if rate or scale_knots is not None:
         data.update(omega_c=camera_sample.omega_x, v_vo=camera_sample.v_w)
+    if scale_knots is not None:
+        keys = np.concatenate([keys, sk[j + 1][:, None]], 1)
+        data["s_w"] = s_w[:, None]
     if whiten is not None:
         data["W"] = np.asarray(whiten, float).reshape(len(t), 6, 6)
 
     def fn(X, d):
-        R_c, p_c = _controls(X[:order], d["anc"], X[order], X[order + 1])
+        log_s, drift = X[order], None
+        if "s_w" in d:  # E18: piecewise-linear log-scale between S(j) and S(j+1)
+            log_s = (1.0 - d["s_w"]) * X[order] + d["s_w"] * X[order + 2]
+            drift = ((X[order + 2] - X[order]) / s_dt, d["v_vo"])
+        R_c, p_c = _controls(X[:order], d["anc"], log_s, X[order + 1])
         R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, d["u"], base_dt, order)
         rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
         r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
-                          X[order], X[order + 1], rates)
+                          log_s, X[order + 1], rates, drift)
         if "W" in d:
             r = (d["W"] @ r[..., None])[..., 0]
         return r
 
-    kinds = [VarKind.POSE3] * order + [VarKind.VECTOR, VarKind.ROT3]
+    kinds = [VarKind.POSE3] * order + [VarKind.VECTOR, VarKind.ROT3] + ([VarKind.VECTOR] if scale_knots is not None else [])
     return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
 
 

@@ -147,15 +147,22 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 
 def make_vo(camera: Trajectory, swing_rms: tuple[float, float], noise_pct: float, outlier_pct: float,
-            rng: np.random.Generator) -> tuple[Trajectory, dict]:
+            rng: np.random.Generator, scale_drift_per_10s: float = 0.0) -> tuple[Trajectory, dict]:
     """VO from camera truth ``T_w_c`` (module docstring); returns VO and the truth of the Sim(3).
 
     ``swing_rms = (RMS|e_rot| rad, RMS|e_trans| m)``. Truth: ``scale`` [m per VO unit],
-    ``R_vo_w``, ``gravity_vo`` (unit), ``outliers`` (indices).
+    ``R_vo_w``, ``gravity_vo`` (unit), ``outliers`` (indices). ``scale_drift_per_10s``: monocular
+    scale drift, the metric scale growing by that fraction every 10 s (``s(t) = scale (1 + d)^((t - t0) / 10 s)``):
+    the VO's position increments are the true ones divided by ``s(t)``; the truth then also holds
+    ``scale_t`` (n,), ``s(t)`` at the VO stamps, and ``scale`` is ``s(t0)``.
     """
     n = len(camera)
     R = camera.rotations.copy()
     p = camera.positions.copy()
+    f = (1.0 + scale_drift_per_10s) ** ((camera.t - camera.t[0]) / 10.0)  # s(t) / s(t0)
+    if scale_drift_per_10s:
+        steps = np.diff(p, axis=0) / (0.5 * (f[1:] + f[:-1]))[:, None]  # increments at the interval's scale
+        p = p[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, 0)])
     s_r = noise_pct / 100 * swing_rms[0] / np.sqrt(3)
     s_t = noise_pct / 100 * swing_rms[1] / np.sqrt(3)
     if noise_pct > 0:
@@ -174,6 +181,8 @@ def make_vo(camera: Trajectory, swing_rms: tuple[float, float], noise_pct: float
     T = make_T(R_vo_w @ R, (p @ R_vo_w.T + t_vo) / scale)
     truth = dict(scale=scale, R_vo_w=R_vo_w, gravity_vo=R_vo_w @ np.array([0.0, 0.0, -1.0]), outliers=out_idx,
                  sigma_rot=s_r, sigma_trans=s_t)
+    if scale_drift_per_10s:
+        truth["scale_t"] = scale * f
     return Trajectory(camera.t, T, "vo"), truth
 
 

@@ -142,6 +142,36 @@ def test_physics_two_stage_jacobians(setup, inputs):
 
 
 @pytest.mark.parametrize("inputs", sorted(MODELS))
+def test_physics_two_stage_drift_jacobians(setup, inputs):
+    """The physics factor with a piecewise-linear log-scale (scale_model: drift, E18): slots B(i..), S(j), G(0),
+    S(j+1); its Jacobians (the scale rate term included) against GTSAM's retraction, and at equal knots the
+    residual equals the constant-scale factor's."""
+    rng, values, Kb, Kc = setup
+    model = MODELS[inputs]()
+    Tc = np.stack([values.atPose3(C(j)).matrix() for j in range(Kc)])
+    cam = SplitPoseSpline(0.0, 0.1, Tc[:, :3, :3], Tc[:, :3, 3])
+    t = np.linspace(0.0, 0.3 * 0.999, 7)
+    sample = cam.evaluate(t)
+    base_keys = np.array([B(k) for k in range(Kb)])
+    anchors = np.stack([random_pose(rng, 0.3) for _ in range(Kb)])
+    s_keys = np.array([S(j) for j in range(3)])
+    for j in (1, 2):
+        values.insert(S(j), np.array([np.log(0.7) + 0.05 * j]))
+    batch = physics_batch_two_stage(model, t, 0.0, 0.1, base_keys, anchors, sample, S(0), G(0),
+                                    scale_knots=(s_keys, 0.0, 0.15), group="sample")
+    assert batch.kinds[-1] is VarKind.VECTOR and [int(k) for k in batch.keys[-1, -3:]] == [S(1), G(0), S(2)]
+    noise = lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.tile([0.3, 0.3, 0.3, 2.0, 2.0, 2.0], n))  # noqa: E731
+    for f in batch.factors(noise):
+        check_jacobians(f, values)
+    flat = gtsam.Values(values)
+    for j in (1, 2):
+        flat.update(S(j), np.array([np.log(0.7)]))
+    const = physics_batch_two_stage(model, t, 0.0, 0.1, base_keys, anchors, sample, S(0), G(0), group="sample")
+    np.testing.assert_allclose(batch.evaluate(flat, jacobians=False)[0], const.evaluate(flat, jacobians=False)[0],
+                               rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("inputs", sorted(MODELS))
 def test_physics_joint_jacobians(setup, inputs):
     rng, values, Kb, Kc = setup
     t = np.linspace(0.0, 0.3 * 0.999, 9)

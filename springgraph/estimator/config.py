@@ -16,7 +16,8 @@ from springgraph.observability import GRAVITY_SIGMA_WARN_DEG, SCALE_REL_SIGMA_WA
 from springgraph.ranges import Range, check_range
 from springgraph.trajectory import Trajectory
 
-__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SegmentPolicy", "SolveConfig", "SolveResult"]
+__all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SegmentPolicy", "ScaleModel", "SolveConfig",
+           "SolveResult"]
 
 
 class Formulation(StrEnum):
@@ -54,6 +55,13 @@ class SegmentPolicy(StrEnum):
     LONGEST = "longest"  # only the longest segment solved, the others reported
 
 
+class ScaleModel(StrEnum):
+    """How the VO scale may vary over the recording (estimator/scale_drift.py)."""
+
+    CONSTANT = "constant"  # one scale S(0) for the whole segment
+    DRIFT = "drift"  # also a piecewise-linear log-scale under a random-walk prior (monocular scale drift)
+
+
 def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
     """``value`` (an Enum member or its string) as a member of ``cls``; :class:`ConfigError` otherwise."""
     try:
@@ -67,6 +75,7 @@ _POS = Range(0.0, None, lo_open=True)
 SOLVE_RANGES: dict[str, Range] = {
     "order": Range(3, 10), "camera_order": Range(3, 10),
     "base_knot_spacing": Range(0.0, 10.0, lo_open=True, unit="s"),
+    "scale_knot_spacing": Range(1.0, 1e4, unit="s"), "scale_drift_sigma": _POS,
     "base_knot_factor": Range(0.0, 10.0, lo_open=True), "base_knot_factor_noisy": Range(0.0, 10.0, lo_open=True),
     "knot_systematic_ratio": Range(1.0, 10.0, lo_open=True),
     "gravity_profile_iterations": Range(1, 1e5),
@@ -156,6 +165,9 @@ class SolveConfig:
     max_vo_gap: float | None = None  # s; a longer step between VO stamps splits the VO (None: max(0.25 s, 5 frame intervals))
     min_vo_segment: float = 2.0  # s; with gaps, shorter segments are dropped (estimator/segments.py)
     vo_segments: SegmentPolicy = SegmentPolicy.POOL  # with gaps: pool every segment, or solve the longest only
+    scale_model: ScaleModel = ScaleModel.CONSTANT  # drift: also the log-scale history (estimator/scale_drift.py)
+    scale_knot_spacing: float = 10.0  # s, knots of the piecewise-linear log-scale (scale_model: drift)
+    scale_drift_sigma: float = 0.01  # random-walk prior: 1 sigma of the log-scale change over 10 s (scale_model: drift)
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 
@@ -166,6 +178,9 @@ class SolveConfig:
         self.backend = _as_enum(Backend, self.backend, "backend")
         self.factor_grouping = _as_enum(FactorGrouping, self.factor_grouping, "factor_grouping")
         self.vo_segments = _as_enum(SegmentPolicy, self.vo_segments, "vo_segments")
+        self.scale_model = _as_enum(ScaleModel, self.scale_model, "scale_model")
+        if self.scale_model is ScaleModel.DRIFT and self.formulation is not Formulation.TWO_STAGE:
+            raise ConfigError("scale_model: drift needs formulation: two_stage")
         for name, v in (("jerk_psd_trans", self.jerk_psd_trans), ("jerk_psd_rot", self.jerk_psd_rot)):
             if isinstance(v, str) and v != "auto":
                 raise ConfigError(f"{name} must be a number, 'auto' or null, got {v!r}")

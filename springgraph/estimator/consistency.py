@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.stats import chi2, norm
 
-from springgraph.estimator.config import SolveResult
+from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.uncertainty import autocorr_time, set_sigmas, solution_jerk_psds
 from springgraph.metrics import gravity_error_deg
@@ -69,7 +69,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     """
     cfg = problem.config
     alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
-                      information_shares=False,
+                      information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)

@@ -12,6 +12,7 @@
    (:mod:`~springgraph.estimator.consistency`: ``reliable``). A degenerate solution (a sigma
    that could not be computed: singular marginals, e.g. a static camera) is
    ``reliable: false`` from the start (:func:`~springgraph.observability.degenerate_reasons`).
+5. With ``scale_model: drift``, the log-scale history (:mod:`~springgraph.estimator.scale_drift`).
 """
 
 from __future__ import annotations
@@ -24,10 +25,11 @@ import numpy as np
 
 from springgraph.errors import EstimationError
 from springgraph.estimator.camera_fit import vo_residuals
-from springgraph.estimator.config import PhysicsNoise, SolveResult
+from springgraph.estimator.config import PhysicsNoise, ScaleModel, SolveResult
 from springgraph.estimator.consistency import check_consistency
 from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
+from springgraph.estimator.scale_drift import solve_scale_drift
 from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
 from springgraph.factors import G, S
 from springgraph.lm import LMReport
@@ -129,6 +131,8 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
         add_knot_systematic(problem, result)
     if cfg.consistency_check:
         check_consistency(problem, result)
+    if cfg.scale_model is ScaleModel.DRIFT:  # the log-scale history, with the systematic terms above
+        result.info["scale_drift"] = problem.info["scale_drift"] = solve_scale_drift(problem, values, result)
     return result
 
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import gtsam
 import numpy as np
 
-from springgraph.estimator.config import SolveResult
+from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
 from springgraph.estimator.graph import build_graph
 from springgraph.factors import B, G
@@ -131,7 +131,7 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
     cfg = problem.config
     t0 = time.perf_counter()
     cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
-                        information_shares=False,
+                        information_shares=False, scale_model=ScaleModel.CONSTANT,
                         physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                         **solution_jerk_psds(problem))
     alt = problem.variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
@@ -224,7 +224,7 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
     alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, reweight=False, consistency_check=False,
-                      information_shares=False,
+                      information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)
