@@ -266,10 +266,10 @@ def case_bound(rig, effects: dict | None, motion, seconds: float, vo_rate_hz: fl
 
 
 def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
-    """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s: totals, per stage and per linearisation /
+    """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s (pattern C, hand-held base): totals, per stage and per linearisation /
     iteration [s], and the peak resident memory of the solve [MiB] (:class:`springgraph.memory.PeakRSS`:
     the process peak and its rise above the start)."""
-    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0)
+    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=1.0)  # simulate's default base
     idx = np.arange(0, len(sim.camera), 12)
     swing = swing_rms(sim.arrays["e"])
     vo, _ = make_vo(sim.camera.subset(idx), swing, 3.0, 0.0, np.random.default_rng(seed))
