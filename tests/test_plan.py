@@ -273,3 +273,21 @@ def test_bench_case_bound_is_the_plan_bound_of_the_case(rig):
     assert got.sigma_scale_rel == pytest.approx(want.sigma_scale_rel, rel=1e-9)
     assert got.sigma_gravity_deg == pytest.approx(want.sigma_gravity_deg, rel=1e-9)
     assert case_bound(rig, None, motion, 2.0, 15.0, {"sigma_rot": 0.0, "sigma_trans": 0.0}, res) is None
+
+
+def test_demo_advice_ranks_what_would_help():
+    """The demo's "what would help" lines: the clip's own plan through what_if, each change's sigma as a
+    multiple of today's (a longer clip lowers both); a plan that cannot be evaluated says why."""
+    from springgraph.demo_advice import weakly_observable, what_would_help
+    from springgraph.rig import load_rig
+
+    rig = load_rig(None)
+    lines = what_would_help(rig, "smooth", "C", 1, 6.0, 30.0, (1e-3, 1e-3), 1.0, 0.3)
+    assert lines[0].startswith("what would help (Cramer-Rao bound of this clip: scale")
+    longer = [ln for ln in lines if "2x longer (12 s)" in ln]
+    assert len(longer) == 1
+    f_s, f_g = (float(x.split("x")[-1]) for x in longer[0].split(":")[1].split(","))
+    assert 0 < f_s < 1 and 0 < f_g < 1
+    assert what_would_help(rig, "smooth", "rest", 1, 6.0, 30.0, (1e-3, 1e-3), 1.0, 0.3)[0].startswith(
+        "what would help: not evaluated (pattern 'rest'")
+    assert weakly_observable(["gravity weakly observable: sigma 4.3 deg > 2 deg"]) and not weakly_observable(["x"])
