@@ -38,12 +38,14 @@ def parse_lengths(text: str | float) -> list[float]:
     return out
 
 
-def _groups(rows: Sequence[BenchRow], labels: Sequence[str]) -> dict[tuple[str, float], dict[float, list[BenchRow]]]:
-    """``{(base, noise %): {length: rows}}`` in first-seen order (outlier rows apart by their own key)."""
+def _groups(rows: Sequence[BenchRow], labels: Sequence[str],
+            lengths: Sequence[float]) -> dict[tuple[str, float], dict[float, list[BenchRow]]]:
+    """``{(base, noise %): {length: rows}}`` in first-seen order (outlier rows apart by their own key);
+    ``lengths[i]`` is row ``i``'s recording length [s] (``BenchRow.seconds`` is its solve time)."""
     out: dict[tuple[str, float], dict[float, list[BenchRow]]] = {}
-    for r, b in zip(rows, labels):
+    for r, b, T in zip(rows, labels, lengths):
         key = (b if r.outlier_pct == 0 else f"{b}, {r.outlier_pct:g} % outliers", r.noise_pct)
-        out.setdefault(key, {}).setdefault(float(r.seconds), []).append(r)
+        out.setdefault(key, {}).setdefault(float(T), []).append(r)
     return out
 
 
@@ -55,13 +57,14 @@ def _stats(rr: list[BenchRow]) -> dict[str, float]:
                 reliable=float(np.mean([r.reliable for r in rr])), n=len(rr))
 
 
-def length_summary(rows: Sequence[BenchRow], labels: Sequence[str], reference_s: float = 30.0) -> str:
+def length_summary(rows: Sequence[BenchRow], labels: Sequence[str], lengths: Sequence[float],
+                   reference_s: float = 30.0) -> str:
     """Markdown: per base and noise row, each length's mean errors, median sigmas, 3-sigma coverage and
     reliable share, and the errors as a fraction of those at ``reference_s`` (or the shortest length)."""
     lines = ["| base | noise % | length [s] | seeds | err_s mean | err_G mean [deg] | median rel. sigma_s "
              "| median sigma_G [deg] | 3-sigma coverage | reliable | err_s / err_s(ref) | err_G / err_G(ref) |",
              "|---" * 12 + "|"]
-    for (base, noise), by_len in _groups(rows, labels).items():
+    for (base, noise), by_len in _groups(rows, labels, lengths).items():
         ref_len = reference_s if reference_s in by_len else min(by_len)
         ref = _stats(by_len[ref_len])
         for length in sorted(by_len):
@@ -74,12 +77,12 @@ def length_summary(rows: Sequence[BenchRow], labels: Sequence[str], reference_s:
     return "\n".join(lines) + f"\n\nRatios against the {reference_s:g} s row (the shortest length where there is none).\n"
 
 
-def length_figure(rows: Sequence[BenchRow], labels: Sequence[str]) -> Figure:
+def length_figure(rows: Sequence[BenchRow], labels: Sequence[str], lengths: Sequence[float]) -> Figure:
     """Log-log: mean error (solid) and median reported sigma (dashed) against length, scale [%] and
     gravity [deg], one colour per (base, noise); a slope -1/2 guide from the first point of each panel."""
     fig = Figure(figsize=(11, 4.5))
     ax_s, ax_g = fig.subplots(1, 2)
-    groups = _groups(rows, labels)
+    groups = _groups(rows, labels, lengths)
     colours = [f"C{i % 10}" for i in range(len(groups))]
     firsts = {"s": [], "g": []}
     for colour, ((base, noise), by_len) in zip(colours, groups.items()):
@@ -106,6 +109,7 @@ def length_figure(rows: Sequence[BenchRow], labels: Sequence[str]) -> Figure:
         ax.grid(True, which="both", alpha=0.3)
     ax_s.set_title("scale: mean error and median sigma")
     ax_g.set_title("gravity: mean error and median sigma")
+    ax_s.legend(fontsize=7, loc="best")
     ax_g.legend(fontsize=7, loc="best")
     fig.tight_layout()
     return fig

@@ -38,8 +38,8 @@ def test_reliable_columns_and_footer(tmp_path):
     assert (tmp_path / "out" / "table.md").read_text() == table
 
 
-def _len_row(seed: int, seconds: float, err_s: float, err_G: float) -> BenchRow:
-    return BenchRow(3.0, 0.0, seed, err_s, err_G, 0.003, 0.02, 2.0, err_s <= 0.06, err_G <= 6.0, seconds, True, 0, True)
+def _len_row(seed: int, err_s: float, err_G: float) -> BenchRow:
+    return BenchRow(3.0, 0.0, seed, err_s, err_G, 0.003, 0.02, 2.0, err_s <= 0.06, err_G <= 6.0, 99.0, True, 0, True)
 
 
 def test_bench_by_length_summary_and_figure():
@@ -47,17 +47,18 @@ def test_bench_by_length_summary_and_figure():
     the 30 s row; the log-log figure has one error and one sigma line per (base, noise) and labelled axes."""
     from springgraph.bench_length import length_figure, length_summary
 
-    rows, labels = [], []
+    rows, labels, lengths = [], [], []
     for T, e in ((10.0, 0.04), (30.0, 0.02), (120.0, 0.01)):
         for seed in (1, 2):
-            rows.append(_len_row(seed, T, e * seed, 2.0 * seed * 30.0 / T))
+            rows.append(_len_row(seed, e * seed, 2.0 * seed * 30.0 / T))  # solve time 99 s: not the length
             labels.append("handheld")
-    summary = length_summary(rows, labels)
+            lengths.append(T)
+    summary = length_summary(rows, labels, lengths)
     # 30 s: mean err_s 0.03, err_G 3.0 deg; 120 s: 0.015 and 0.75 deg -> ratios 0.50 and 0.25
     assert "| handheld | 3 | 30 | 2 | 0.0300 | 3.00 |" in summary
     assert summary.splitlines()[4].endswith("| 0.50 | 0.25 |")
     assert summary.splitlines()[2].endswith("| 2.00 | 3.00 |")
-    fig = length_figure(rows, labels)
+    fig = length_figure(rows, labels, lengths)
     ax_s, ax_g = fig.axes
     assert ax_s.get_xscale() == "log" and ax_s.get_yscale() == "log"
     assert ax_s.get_xlabel() == "recording length [s]" and "[%]" in ax_s.get_ylabel() and "[deg]" in ax_g.get_ylabel()

@@ -173,7 +173,7 @@ def _run_sim(args: argparse.Namespace, rig, model, model_name: str, cfg, seeds: 
     length.png (springgraph.bench_length)."""
     kinds = parse_bases(args.base) if args.base is not None else None
     motions = {T: _base_motions(kinds, seeds, T) for T in lengths} if kinds is not None else {}
-    rows, details, labels, tables = [], [], [], []
+    rows, details, labels, tables, row_lengths = [], [], [], [], []
     for T in lengths:
         if kinds is not None:
             r, d, lab, table = _run_sim_bases(args, rig, model, model_name, cfg, seeds, T, cases, kinds, motions[T])
@@ -181,13 +181,14 @@ def _run_sim(args: argparse.Namespace, rig, model, model_name: str, cfg, seeds: 
             r, d, table = _run_sim_simulated(args, rig, model, model_name, cfg, seeds, T, cases)
             lab = [f"pattern C, handheld {args.handheld:g}"] * len(r)
         rows += r
+        row_lengths += [T] * len(r)
         details += [dict(seconds=T, **x) for x in d] if len(lengths) > 1 else d
         labels += lab
         tables.append(table)
     extra: dict[str, str | bytes] = {}
     if len(lengths) > 1:
-        summary = length_summary(rows, labels)
-        pngs, failed = render_pngs_or_warn({"length.png": lambda: length_figure(rows, labels)})
+        summary = length_summary(rows, labels, row_lengths)
+        pngs, failed = render_pngs_or_warn({"length.png": lambda: length_figure(rows, labels, row_lengths)})
         extra = {"length.md": summary, **pngs}
         tables.append(summary + "".join(f"\n{w}\n" for w in failed))
     _write_bench(args.out, "\n".join(tables), rows, details, labels if kinds is not None else None,
