@@ -1,7 +1,7 @@
 """VO accuracy and throughput on rendered clips of the simulated rig: sharp, motion-blurred, rolling-shutter (benchmark).
 
     python benchmarks/bench_vo.py [--seconds 6] [--width 320 --height 240] [--fps 30] [--scene rich|poor]
-        [--methods klt colmap] [--colmap-clips sharp] [--clips sharp blur rs all]
+        [--methods klt klt_ba colmap] [--colmap-clips sharp] [--clips sharp blur rs all]
         [--exposure-ms 8] [--readout-ms 25] [--noise 6000 5] [--highpass-hz 1] [--seed 1] [--out DIR]
 
 Simulates the default rig (pattern C, smooth base, ``--seed``), renders one clip per realism
@@ -50,6 +50,15 @@ def row(label: str, method: str, j: PoseJitter, extra: str = "") -> str:
     """One markdown row of the table."""
     return (f"| {label} | {method} | {j.trans_mm:.2f} | {j.rot_deg:.3f} | {j.trans_pct_swing:.1f} | "
             f"{j.rot_pct_swing:.1f} | {j.trans_mm_raw:.1f} / {j.rot_deg_raw:.2f} | {extra} |")
+
+
+def track_note(info: dict) -> str:
+    """Median tracks / landmarks per frame and median per-frame reprojection error [px], where VO reports them."""
+    if not info.get("tracks_per_frame"):
+        return ""
+    med = {k: float(np.median(info[k])) for k in ("tracks_per_frame", "landmarks_per_frame", "reproj_px_per_frame")}
+    return (f", median {med['tracks_per_frame']:.0f} tracks / {med['landmarks_per_frame']:.0f} landmarks per frame, "
+            f"reprojection {med['reproj_px_per_frame']:.3f} px")
 
 
 def main() -> None:
@@ -110,7 +119,7 @@ def main() -> None:
             dt = time.perf_counter() - t0
             j = pose_jitter(truth, res.trajectory, swing, args.highpass_hz)
             note = (f"{res.num_frames / dt:.1f} frames/s, registered {100 * res.registered_fraction:.0f} %, "
-                    f"{1 + len(res.segments)} segment(s); {render_note}")
+                    f"{1 + len(res.segments)} segment(s){track_note(res.info)}; {render_note}")
             print(row(name, method, j, note), flush=True)
 
 

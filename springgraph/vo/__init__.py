@@ -1,15 +1,21 @@
 """Monocular VO front end: video -> camera poses ``T_w_c`` (arbitrary scale) with container timestamps.
 
-Two back ends behind one call, :func:`run_vo` (:mod:`springgraph.vo.frontend`):
+Three back ends behind one call, :func:`run_vo` (:mod:`springgraph.vo.frontend`):
 
 - ``colmap`` (:mod:`springgraph.vo.colmap`): pycolmap SIFT extraction with the
   given intrinsics (one camera, fixed), sequential matching, incremental
   mapping; the largest model is the trajectory, the others are ``segments``.
-  Every pycolmap call of springgraph lives in that module.
+  Every pycolmap call of springgraph lives in that module and in
+  :mod:`springgraph.vo.window_ba`.
 - ``klt`` (:mod:`springgraph.vo.klt`): OpenCV corners tracked with pyramidal
   Lucas-Kanade, essential-matrix initialisation, PnP against triangulated
   landmarks, periodic re-triangulation and a final pose/structure
   alternation. Fast, less accurate.
+- ``klt_ba`` (:mod:`springgraph.vo.klt_ba`): the same tracks with keyframes,
+  a sliding-window bundle adjustment (pycolmap / Ceres,
+  :mod:`springgraph.vo.window_ba`) and a final bundle adjustment of every
+  frame. Per-frame track counts and reprojection errors in ``info`` (also
+  for ``klt``).
 
 Frames: ``w`` is the VO's own world (for ``klt`` the first registered camera;
 for ``colmap`` COLMAP's), scale arbitrary; ``c`` is the OpenCV optical camera
@@ -24,6 +30,7 @@ from springgraph.vo.cache import DEFAULT_CACHE_DIR
 from springgraph.vo.colmap import ColmapOptions
 from springgraph.vo.frontend import check_vo_inputs, run_vo
 from springgraph.vo.klt import KLTOptions
+from springgraph.vo.klt_ba import KLTBAOptions
 from springgraph.vo.result import CACHE_VERSION, VOMethod, VOResult
 
-__all__ = ["run_vo", "check_vo_inputs", "VOMethod", "VOResult", "ColmapOptions", "KLTOptions", "CACHE_VERSION", "DEFAULT_CACHE_DIR"]
+__all__ = ["run_vo", "check_vo_inputs", "VOMethod", "VOResult", "ColmapOptions", "KLTOptions", "KLTBAOptions", "CACHE_VERSION", "DEFAULT_CACHE_DIR"]

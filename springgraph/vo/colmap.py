@@ -2,8 +2,9 @@
 
 One camera with the given intrinsics (fixed), sequential matching, incremental
 mapping; the largest model is the trajectory, the other models are reported as
-``segments``. Every pycolmap call of springgraph lives in this module (its API
-changes between versions; written against pycolmap 4.2.1).
+``segments``. Every pycolmap call of springgraph lives in this module and in
+:mod:`springgraph.vo.window_ba` (the API changes between versions; written
+against pycolmap 4.2.1).
 
 Frames: ``w`` is COLMAP's world, scale arbitrary; ``c`` the OpenCV optical
 camera frame; ``T_w_c`` maps camera coordinates into ``w``. Times are the
@@ -64,7 +65,7 @@ def backend_version() -> str:
 
 
 @contextlib.contextmanager
-def _quiet_colmap() -> Iterator[None]:
+def quiet_colmap() -> Iterator[None]:
     """Keep glog INFO lines of COLMAP off the terminal (warnings still show)."""
     old = pycolmap.logging.minloglevel
     pycolmap.logging.minloglevel = 2
@@ -93,7 +94,7 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
         n = len(names)
         database = work / "database.db"
         device = pycolmap.Device.cpu
-        with _quiet_colmap():
+        with quiet_colmap():
             # 1. SIFT extraction, one fixed camera from the given intrinsics, in chunks for progress
             t0 = time.perf_counter()
             model, params = _colmap_camera(intr)

@@ -1,10 +1,11 @@
 """VO front end entry point :func:`run_vo`: video -> camera poses ``T_w_c`` (arbitrary scale).
 
-Dispatches to one back end (:mod:`springgraph.vo.colmap`, :mod:`springgraph.vo.klt`)
+Dispatches to one back end (:mod:`springgraph.vo.colmap`, :mod:`springgraph.vo.klt`,
+:mod:`springgraph.vo.klt_ba`)
 after probing the video and checking the intrinsics, through the result cache
 (:mod:`springgraph.vo.cache`).
 
-Frames: ``w`` is the VO's own world (for ``klt`` the first registered camera;
+Frames: ``w`` is the VO's own world (for ``klt`` / ``klt_ba`` the first registered camera;
 for ``colmap`` COLMAP's), scale arbitrary; ``c`` is the OpenCV optical camera
 frame (x right, y down, z forward); ``T_w_c`` maps camera coordinates into
 ``w``. Times are the container's, in seconds.
@@ -19,11 +20,12 @@ from springgraph.errors import VOError
 from springgraph.formats import CameraIntrinsics
 from springgraph.progress import Progress
 from springgraph.ranges import Range, check_range
-from springgraph.vo import colmap, klt
+from springgraph.vo import colmap, klt, klt_ba
 from springgraph.vo.cache import cache_file, load_cached, store_cached
 from springgraph.vo.colmap import ColmapOptions
 from springgraph.vo.intrinsics import intrinsics_dict, load_intrinsics, scale_intrinsics
 from springgraph.vo.klt import KLTOptions
+from springgraph.vo.klt_ba import KLTBAOptions
 from springgraph.vo.result import VOMethod, VOResult
 from springgraph.vo.video import Resize, VideoInfo, iter_frames, output_size, probe_video
 
@@ -41,6 +43,7 @@ def run_vo(
     use_cache: bool = True,
     colmap_options: ColmapOptions | None = None,
     klt_options: KLTOptions | None = None,
+    klt_ba_options: KLTBAOptions | None = None,
 ) -> VOResult:
     """Camera poses ``T_w_c`` from a video (see :mod:`springgraph.vo` for frames and methods).
 
@@ -66,13 +69,15 @@ def run_vo(
     intr_vo = scale_intrinsics(intr, *size)
     copts = colmap_options or ColmapOptions()
     kopts = klt_options or KLTOptions()
+    bopts = klt_ba_options or KLTBAOptions()
+    opts = {VOMethod.COLMAP: copts, VOMethod.KLT: kopts, VOMethod.KLT_BA: bopts}[method]
     settings = {
         "method": method.value,
         "stride": int(stride),
         "resize": list(size),
         "max_frames": max_frames,
         "intrinsics": intrinsics_dict(intr_vo),
-        "options": dataclasses.asdict(copts if method is VOMethod.COLMAP else kopts),
+        "options": dataclasses.asdict(opts),
         "backend": _backend_version(method),
     }
     cache_path = cache_file(video_path, settings, cache_dir) if use_cache else None
@@ -85,6 +90,8 @@ def run_vo(
     total = _expected_frames(info.num_frames, stride, max_frames)
     if method is VOMethod.COLMAP:
         result = colmap.run_colmap(frames, total, intr_vo, copts, progress, str(video_path))
+    elif method is VOMethod.KLT_BA:
+        result = klt_ba.run_klt_ba(frames, total, intr_vo, bopts, progress, str(video_path))
     else:
         result = klt.run_klt(frames, total, intr_vo, kopts, progress, str(video_path))
     result.settings = settings
@@ -115,7 +122,8 @@ def _check_registered(result: VOResult, video_path: str | os.PathLike, min_fract
 
 
 def _backend_version(method: VOMethod) -> str:
-    return colmap.backend_version() if method is VOMethod.COLMAP else klt.backend_version()
+    return {VOMethod.COLMAP: colmap.backend_version, VOMethod.KLT: klt.backend_version,
+            VOMethod.KLT_BA: klt_ba.backend_version}[method]()
 
 
 def _expected_frames(n_container: int, stride: int, max_frames: int | None) -> int | None:

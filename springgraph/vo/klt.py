@@ -22,6 +22,7 @@ from springgraph.formats import CameraIntrinsics
 from springgraph.lie import inv_T
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
+from springgraph.vo.track_stats import frame_track_stats
 from springgraph.vo.video import VideoFrame
 
 
@@ -51,7 +52,7 @@ def backend_version() -> str:
     return f"opencv {cv2.__version__}"
 
 
-class _KLTTracker:
+class KLTTracker:
     """State of the KLT + PnP VO: tracks, landmarks and poses ``T_c_w`` per frame slot."""
 
     def __init__(self, intr: CameraIntrinsics, opts: KLTOptions) -> None:
@@ -315,11 +316,39 @@ def _ray_angle_deg(X: np.ndarray, c0: np.ndarray, c1: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def init_step(trk: KLTTracker, gray: np.ndarray, slot: int, failure: str | None) -> tuple[bool, str | None]:
+    """One frame of the two-view initialisation: ``(initialised now, failure message)``.
+
+    The first frame detects corners and becomes the reference; later frames
+    track and try the essential-matrix pair; when too few reference tracks
+    survive, or no pair is found within ``init_max_frames``, the reference
+    restarts at this frame.
+    """
+    o = trk.opts
+    if trk.prev is None:
+        trk.prev = gray
+        trk.detect(gray, slot)
+        trk.init_ref = slot
+        return False, failure
+    trk.track(gray, slot)
+    if trk.try_init(slot):
+        return True, failure
+    alive = sum(1 for i in trk.ids.tolist() if trk.obs[i][0][0] == trk.init_ref)
+    if alive < 40 or slot - trk.init_ref > o.init_max_frames:
+        if slot - trk.init_ref > o.init_max_frames and alive >= 40:
+            failure = f"no initial pair with {o.init_min_angle_deg} deg parallax within {o.init_max_frames} frames"
+        trk.ids = np.zeros(0, np.int64)
+        trk.pts = np.zeros((0, 2), np.float32)
+        trk.detect(gray, slot)
+        trk.init_ref = slot
+    return False, failure
+
+
 def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTOptions,
             progress: Progress | bool, label: str) -> VOResult:
     """KLT VO over ``frames`` (``total``: expected count for the progress bar); ``settings`` left empty."""
     timings = {"decode": 0.0, "tracking": 0.0, "refinement": 0.0}
-    trk = _KLTTracker(intr, opts)
+    trk = KLTTracker(intr, opts)
     stamps: list[float] = []
     failure = None
     it = iter(progress_bar(frames, desc="vo: KLT tracking", total=total, unit="frame", progress=progress))
@@ -338,22 +367,9 @@ def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrins
         if trk.lost_at is not None:
             timings["tracking"] += time.perf_counter() - t0
             continue  # keep counting frames after a loss
-        if trk.prev is None:
-            trk.prev = gray
-            trk.detect(gray, slot)
-            trk.init_ref = slot
-        elif trk.init_ref is not None and trk.init_ref not in trk.T_c_w:
-            trk.track(gray, slot)
-            if not trk.try_init(slot):
-                alive = sum(1 for i in trk.ids.tolist() if trk.obs[i][0][0] == trk.init_ref)
-                if alive < 40 or slot - trk.init_ref > opts.init_max_frames:
-                    if slot - trk.init_ref > opts.init_max_frames and alive >= 40:
-                        failure = f"no initial pair with {opts.init_min_angle_deg} deg parallax within {opts.init_max_frames} frames"
-                    trk.ids = np.zeros(0, np.int64)
-                    trk.pts = np.zeros((0, 2), np.float32)
-                    trk.detect(gray, slot)
-                    trk.init_ref = slot
-            else:
+        if trk.prev is None or (trk.init_ref is not None and trk.init_ref not in trk.T_c_w):
+            done, failure = init_step(trk, gray, slot, failure)
+            if done:
                 last_kf = slot
                 trk.triangulate(trk.ids.tolist(), opts.min_tri_angle_deg)
                 trk.detect(gray, slot)
@@ -379,7 +395,7 @@ def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrins
     n = len(stamps)
     slots = sorted(trk.T_c_w)
     traj = trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots], f"{label} (klt)")
-    info = {"num_landmarks": len(trk.X_w)}
+    info: dict = {"num_landmarks": len(trk.X_w), **frame_track_stats(trk.K, trk.frame_obs, trk.X_w, trk.T_c_w, slots)}
     if not trk.T_c_w and failure is None:
         failure = f"KLT found no initial pair with {opts.init_min_angle_deg} deg median parallax"
     if failure:

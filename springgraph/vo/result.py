@@ -23,6 +23,7 @@ class VOMethod(str, enum.Enum):
 
     COLMAP = "colmap"
     KLT = "klt"
+    KLT_BA = "klt_ba"
 
 
 @dataclass

@@ -1,0 +1,165 @@
+"""KLT + bundle adjustment back end of the VO front end (``klt_ba``).
+
+The KLT tracker of :mod:`springgraph.vo.klt` (corners, pyramidal LK,
+essential-matrix initialisation, PnP) with keyframes (every
+``keyframe_every`` frames, or sooner when the PnP inliers run low): at each
+keyframe the new tracks are triangulated and a sliding-window bundle
+adjustment (:mod:`springgraph.vo.window_ba`, pycolmap / Ceres, Huber loss)
+refines the last ``window_keyframes`` keyframes (the oldest two held) and
+their landmarks; landmarks that still reproject badly are dropped (a bad
+track costs a track, not a pose). Other frames are registered by PnP +
+Levenberg-Marquardt against the adjusted landmarks. A final bundle
+adjustment over every registered frame (first two keyframes held) gives
+the trajectory. Deterministic for the same frames: RANSAC seeded, one
+Ceres thread.
+
+Frames: ``w`` is the first registered camera, scale arbitrary; ``c`` the
+OpenCV optical camera frame; the tracker keeps ``T_c_w`` per frame slot and
+returns ``T_w_c``. Times are the container's, in seconds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from springgraph.formats import CameraIntrinsics
+from springgraph.lie import inv_T
+from springgraph.progress import Progress, progress_bar
+from springgraph.vo import colmap, klt
+from springgraph.vo.klt import KLTOptions, KLTTracker, init_step
+from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
+from springgraph.vo.track_stats import frame_track_stats
+from springgraph.vo.video import VideoFrame
+from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
+
+
+@dataclass(frozen=True)
+class KLTBAOptions:
+    """``klt_ba`` settings: the tracker's (``klt``; its ``keyframe_every`` spaces the keyframes, its
+    ``refine_iterations`` is unused), the window, the bundle adjustments and the landmark rejection [px]."""
+
+    klt: KLTOptions = field(default_factory=KLTOptions)
+    window_keyframes: int = 7
+    window_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=5))
+    final_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=20))
+    max_ba_reproj_px: float = 2.0
+    final_all_frames: bool = False
+    seed: int = 0
+
+
+def backend_version() -> str:
+    """OpenCV and pycolmap versions (part of the VO cache key)."""
+    return f"{klt.backend_version()}; {colmap.backend_version()}"
+
+
+def gather_problem(trk: KLTTracker, slots: list[int], fixed: set[int]) -> BAProblem | None:
+    """The bundle adjustment of frames ``slots`` over the landmarks seen at least twice in them (``None``
+    when fewer than three frames or no such landmark). The dicts are the tracker's own (refined in place)."""
+    if len(slots) < 3:
+        return None
+    rows_s, rows_i, rows_x = [], [], []
+    for s in slots:
+        for i, x in trk.frame_obs.get(s, {}).items():
+            if i in trk.X_w:
+                rows_s.append(s)
+                rows_i.append(i)
+                rows_x.append(x)
+    if not rows_i:
+        return None
+    obs_slot, obs_id = np.array(rows_s, np.int64), np.array(rows_i, np.int64)
+    ids, counts = np.unique(obs_id, return_counts=True)
+    keep = np.isin(obs_id, ids[counts >= 2])  # a frame left without landmarks drops out
+    if not keep.any():
+        return None
+    return BAProblem(trk.T_c_w, trk.X_w, obs_slot[keep], obs_id[keep], np.array(rows_x)[keep], set(fixed))
+
+
+def adjust(trk: KLTTracker, slots: list[int], fixed: set[int], ba: BAOptions, max_reproj_px: float) -> int:
+    """Bundle-adjust frames ``slots`` (``fixed`` held) and drop the landmarks with an observation above
+    ``max_reproj_px`` afterwards; returns the number dropped."""
+    prob = gather_problem(trk, slots, fixed)
+    if prob is None or (fixed and len(set(prob.obs_slot.tolist()) & fixed) < 2):
+        return 0  # two held poses (or none: a gauge of pycolmap's) fix the similarity
+    bundle_adjust(trk.K, prob, ba)
+    bad = np.unique(prob.obs_id[problem_errors_px(trk.K, prob) > max_reproj_px])
+    trk.drop(bad)
+    return len(bad)
+
+
+def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTBAOptions,
+               progress: Progress | bool, label: str) -> VOResult:
+    """``klt_ba`` VO over ``frames`` (``total``: expected count for the progress bar); ``settings`` left empty."""
+    cv2.setRNGSeed(opts.seed)  # RANSAC of findEssentialMat / solvePnPRansac
+    ko = opts.klt
+    timings = {"decode": 0.0, "tracking": 0.0, "window_ba": 0.0, "refinement": 0.0}
+    trk = KLTTracker(intr, ko)
+    stamps: list[float] = []
+    keyframes: list[int] = []
+    failure = None
+    dropped = 0
+    it = iter(progress_bar(frames, desc="vo: KLT + BA tracking", total=total, unit="frame", progress=progress))
+    slot = -1
+    while True:
+        t0 = time.perf_counter()
+        fr = next(it, None)
+        timings["decode"] += time.perf_counter() - t0
+        if fr is None:
+            break
+        t0 = time.perf_counter()
+        slot += 1
+        stamps.append(fr.t)
+        gray = cv2.cvtColor(fr.image, cv2.COLOR_BGR2GRAY) if fr.image.ndim == 3 else fr.image
+        if trk.lost_at is not None:
+            timings["tracking"] += time.perf_counter() - t0
+            continue  # keep counting frames after a loss
+        new_kf = False
+        if trk.prev is None or (trk.init_ref is not None and trk.init_ref not in trk.T_c_w):
+            done, failure = init_step(trk, gray, slot, failure)
+            if done:
+                keyframes = [trk.init_ref, slot]
+                trk.triangulate(trk.ids.tolist(), ko.min_tri_angle_deg)
+                trk.detect(gray, slot)
+        else:
+            trk.track(gray, slot)
+            n_inl = trk.solve_pnp(slot, refine_only=False, prior=trk.T_c_w.get(slot - 1))
+            if n_inl == 0:
+                trk.lost_at = slot
+                failure = f"tracking lost at frame {slot} (t = {fr.t:.3f} s)"
+            elif slot - keyframes[-1] >= ko.keyframe_every or n_inl < 3 * ko.min_pnp_inliers:
+                keyframes.append(slot)
+                trk.triangulate([i for i in trk.ids.tolist() if i not in trk.X_w], ko.min_tri_angle_deg)
+                new_kf = True
+        timings["tracking"] += time.perf_counter() - t0
+        if new_kf:
+            t0 = time.perf_counter()
+            window = keyframes[-opts.window_keyframes:]
+            dropped += adjust(trk, window, set(window[:2]), opts.window_ba, opts.max_ba_reproj_px)
+            trk.detect(gray, slot)
+            timings["window_ba"] += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    slots = sorted(trk.T_c_w)
+    if len(keyframes) >= 2 and len(slots) > 2:
+        final = slots if opts.final_all_frames else keyframes
+        dropped += adjust(trk, final, set(), opts.final_ba, opts.max_ba_reproj_px)
+        if not opts.final_all_frames:  # motion-only refinement of the other frames against the adjusted landmarks
+            for s in sorted(set(slots) - set(keyframes)):
+                trk.solve_pnp(s, refine_only=True, prior=trk.T_c_w[s])
+    timings["refinement"] = time.perf_counter() - t0
+    n = len(stamps)
+    traj = trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots],
+                                  f"{label} (klt_ba)")
+    info: dict = {"num_landmarks": len(trk.X_w), "num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped,
+                  **frame_track_stats(trk.K, trk.frame_obs, trk.X_w, trk.T_c_w, slots)}
+    if not trk.T_c_w and failure is None:
+        failure = f"KLT found no initial pair with {ko.init_min_angle_deg} deg median parallax"
+    if failure:
+        info["diagnosis"] = failure
+    if trk.lost_at is not None:
+        info["lost_at_frame"] = trk.lost_at
+    return VOResult(trajectory=traj, registered_fraction=len(traj) / max(n, 1), num_frames=n, segments=[],
+                    timings=timings, method=VOMethod.KLT_BA.value, settings={}, info=info)
