@@ -20,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=d.seed, help="simulation and render seed (default %(default)s)")
     parser.add_argument("--pattern", default=d.pattern, choices=list("ABCD"), help="base motion pattern")
     parser.add_argument("--seconds", type=float, default=d.seconds, help="clip length [s] (default %(default)s)")
-    parser.add_argument("--vo", default=d.vo_method, choices=["colmap", "klt"], help="VO method (default %(default)s)")
+    parser.add_argument("--vo", default=d.vo_method, choices=["colmap", "klt", "klt_ba"], help="VO method (default %(default)s)")
     parser.add_argument("--rig", default=None, metavar="RIG.yaml", help="rig config (default: the shipped rig.yaml)")
     parser.add_argument("--model", default=None, metavar="MODEL.pt", help="spring model (default: the shipped DFN)")
     parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",

@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--trajectory", metavar="VO.tum", help="VO camera poses (TUM or EuRoC CSV), any scale and frame")
     source.add_argument("--video", metavar="CLIP.mp4", help="run VO on this video first (any container OpenCV reads)")
     parser.add_argument("--intrinsics", metavar="CAM.yaml", help="camera intrinsics for --video (OpenCV YAML, Kalibr, plain text)")
-    parser.add_argument("--vo", default="colmap", choices=["colmap", "klt"], help="VO method for --video (default %(default)s)")
+    parser.add_argument("--vo", default="colmap", choices=["colmap", "klt", "klt_ba"], help="VO method for --video (default %(default)s)")
     parser.add_argument("--stride", type=int, default=1, help="use every n-th video frame (--video)")
     parser.add_argument("--vo-cache", metavar="DIR", default=None, help="VO cache folder (default ~/.cache/springgraph/vo)")
     src = parser.add_mutually_exclusive_group(required=True)

@@ -21,8 +21,8 @@ import numpy as np
 from springgraph.formats import CameraIntrinsics
 from springgraph.lie import inv_T
 from springgraph.progress import Progress, progress_bar
-from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
-from springgraph.vo.track_stats import frame_track_stats
+from springgraph.vo.result import VOMethod, VOResult
+from springgraph.vo.klt_result import klt_result
 from springgraph.vo.video import VideoFrame
 
 
@@ -317,13 +317,8 @@ def _ray_angle_deg(X: np.ndarray, c0: np.ndarray, c1: np.ndarray) -> np.ndarray:
 
 
 def init_step(trk: KLTTracker, gray: np.ndarray, slot: int, failure: str | None) -> tuple[bool, str | None]:
-    """One frame of the two-view initialisation: ``(initialised now, failure message)``.
-
-    The first frame detects corners and becomes the reference; later frames
-    track and try the essential-matrix pair; when too few reference tracks
-    survive, or no pair is found within ``init_max_frames``, the reference
-    restarts at this frame.
-    """
+    """One frame of the two-view initialisation: ``(initialised now, failure message)``. The first frame is the
+    reference; later ones track and try the pair; too few surviving tracks or ``init_max_frames``: restart here."""
     o = trk.opts
     if trk.prev is None:
         trk.prev = gray
@@ -392,23 +387,4 @@ def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrins
         for s in sorted(trk.T_c_w):
             trk.solve_pnp(s, refine_only=True, prior=trk.T_c_w[s])
     timings["refinement"] = time.perf_counter() - t0
-    n = len(stamps)
-    slots = sorted(trk.T_c_w)
-    traj = trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots], f"{label} (klt)")
-    info: dict = {"num_landmarks": len(trk.X_w), **frame_track_stats(trk.K, trk.frame_obs, trk.X_w, trk.T_c_w, slots)}
-    if not trk.T_c_w and failure is None:
-        failure = f"KLT found no initial pair with {opts.init_min_angle_deg} deg median parallax"
-    if failure:
-        info["diagnosis"] = failure
-    if trk.lost_at is not None:
-        info["lost_at_frame"] = trk.lost_at
-    return VOResult(
-        trajectory=traj,
-        registered_fraction=len(traj) / max(n, 1),
-        num_frames=n,
-        segments=[],
-        timings=timings,
-        method=VOMethod.KLT.value,
-        settings={},
-        info=info,
-    )
+    return klt_result(trk, stamps, timings, failure, VOMethod.KLT.value, label)

@@ -28,12 +28,11 @@ import cv2
 import numpy as np
 
 from springgraph.formats import CameraIntrinsics
-from springgraph.lie import inv_T
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo import colmap, klt
 from springgraph.vo.klt import KLTOptions, KLTTracker, init_step
-from springgraph.vo.result import VOMethod, VOResult, trajectory_from_stamps
-from springgraph.vo.track_stats import frame_track_stats
+from springgraph.vo.result import VOMethod, VOResult
+from springgraph.vo.klt_result import klt_result
 from springgraph.vo.video import VideoFrame
 from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
 
@@ -150,16 +149,5 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             for s in sorted(set(slots) - set(keyframes)):
                 trk.solve_pnp(s, refine_only=True, prior=trk.T_c_w[s])
     timings["refinement"] = time.perf_counter() - t0
-    n = len(stamps)
-    traj = trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots],
-                                  f"{label} (klt_ba)")
-    info: dict = {"num_landmarks": len(trk.X_w), "num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped,
-                  **frame_track_stats(trk.K, trk.frame_obs, trk.X_w, trk.T_c_w, slots)}
-    if not trk.T_c_w and failure is None:
-        failure = f"KLT found no initial pair with {ko.init_min_angle_deg} deg median parallax"
-    if failure:
-        info["diagnosis"] = failure
-    if trk.lost_at is not None:
-        info["lost_at_frame"] = trk.lost_at
-    return VOResult(trajectory=traj, registered_fraction=len(traj) / max(n, 1), num_frames=n, segments=[],
-                    timings=timings, method=VOMethod.KLT_BA.value, settings={}, info=info)
+    extra = {"num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped}
+    return klt_result(trk, stamps, timings, failure, VOMethod.KLT_BA.value, label, extra)

@@ -1,0 +1,105 @@
+"""``klt_ba`` VO front end: window bundle adjustment on synthetic data, the rendered clip, repeatability, CLI."""
+
+from __future__ import annotations
+
+import argparse
+
+import cv2
+import numpy as np
+import pytest
+
+import springgraph.vo as vo
+from springgraph.cli import cmd_demo, cmd_solve
+from springgraph.formats import CameraIntrinsics
+from springgraph.lie import make_T, so3_exp
+from springgraph.metrics import umeyama_alignment
+from springgraph.render import render_video, synthetic_camera_path
+from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
+
+FPS = 20
+K = np.array([[250.0, 0.0, 160.0], [0.0, 250.0, 120.0], [0.0, 0.0, 1.0]])
+
+
+def _pose_err_mm(T_a: np.ndarray, T_b: np.ndarray) -> float:
+    """Distance [mm] between the camera centres of two ``T_c_w``."""
+    c = lambda T: -T[:3, :3].T @ T[:3, 3]
+    return 1000.0 * float(np.linalg.norm(c(T_a) - c(T_b)))
+
+
+def test_window_ba_beats_pnp_poses_on_synthetic_views():
+    """8 views of 300 points (0.5 px noise, points off by ~5 cm as from a short-baseline triangulation):
+    the bundle adjustment lowers the reprojection error and the pose error of the PnP poses."""
+    rng = np.random.default_rng(3)
+    n_views, n_pts = 8, 300
+    X = np.column_stack([rng.uniform(-2, 2, n_pts), rng.uniform(-1.5, 1.5, n_pts), rng.uniform(3, 6, n_pts)])
+    T_true = {s: make_T(so3_exp(np.array([0.01, -0.02 * s, 0.0])), np.array([-0.15 * s, 0.02 * s, 0.0]))
+              for s in range(n_views)}
+    X_noisy = X + rng.normal(0, 0.05, X.shape)
+    slots, ids, xy = [], [], []
+    T_pnp = {}
+    for s, T in T_true.items():
+        Xc = X @ T[:3, :3].T + T[:3, 3]
+        x = Xc[:, :2] / Xc[:, 2:3] + rng.normal(0, 0.5 / 250.0, (n_pts, 2))
+        slots += [s] * n_pts
+        ids += list(range(n_pts))
+        xy.append(x)
+        ok, rvec, tvec = cv2.solvePnP(X_noisy, x, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+        assert ok
+        T_pnp[s] = make_T(cv2.Rodrigues(rvec)[0], tvec.ravel())
+    T0 = {s: (T_true[s] if s < 2 else T_pnp[s]) for s in T_true}  # two held poses: the gauge
+    prob = BAProblem(dict(T0), {i: X_noisy[i] for i in range(n_pts)}, np.array(slots), np.array(ids),
+                     np.concatenate(xy), {0, 1})
+    rep = bundle_adjust(K, prob, BAOptions(max_iterations=20))
+    err_before = np.mean([_pose_err_mm(T0[s], T_true[s]) for s in range(2, n_views)])
+    err_after = np.mean([_pose_err_mm(prob.T_c_w[s], T_true[s]) for s in range(2, n_views)])
+    assert rep.num_frames == n_views and rep.num_points == n_pts and rep.num_observations == n_views * n_pts
+    assert rep.rms_before_px > 2.0 * rep.rms_after_px, rep
+    assert rep.rms_after_px < 0.8  # the 0.5 px per axis noise (0.71 px norm) less the fitted freedom
+    assert err_after < 0.5 * err_before, (err_before, err_after)  # measured: 21.0 -> 5.0 mm
+    np.testing.assert_allclose(np.sqrt(np.mean(problem_errors_px(K, prob) ** 2)), rep.rms_after_px)
+    np.testing.assert_array_equal(prob.T_c_w[0], T_true[0])  # held
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    """3 s, 320x240, 20 fps rendered clip of a synthetic handheld path (~0.5 m/s, 3 deg wobble)."""
+    traj = synthetic_camera_path(seconds=3.0, seed=0)
+    intr = CameraIntrinsics(fx=250.0, fy=250.0, cx=159.5, cy=119.5, width=320, height=240)
+    return render_video(traj, intr, tmp_path_factory.mktemp("vo") / "clip", fps=FPS, seed=0, progress=False)
+
+
+def test_klt_ba_matches_truth_and_repeats(clip, tmp_path):
+    kw = dict(method="klt_ba", use_cache=False, progress=False)
+    res = vo.run_vo(clip.video_path, clip.intrinsics_path, **kw)
+    assert res.method == "klt_ba" and res.num_frames == 61 and res.registered_fraction > 0.95
+    truth, t0 = clip.T_w_c_frames, clip.container_t0_s
+    idx = np.array([np.argmin(np.abs(truth.t - t0 - t)) for t in res.trajectory.t])
+    R, t, s = umeyama_alignment(res.trajectory.positions, truth.positions[idx], with_scale=True)
+    ape = np.sqrt(np.mean(np.sum((s * res.trajectory.positions @ R.T + t - truth.positions[idx]) ** 2, axis=1)))
+    assert ape < 0.015, f"klt_ba APE {ape * 1000:.1f} mm"
+    n = len(res.trajectory)
+    for key in ("tracks_per_frame", "landmarks_per_frame", "reproj_px_per_frame"):
+        assert len(res.info[key]) == n, key
+    assert np.median(res.info["landmarks_per_frame"]) > 50
+    assert 0.0 < np.median(res.info["reproj_px_per_frame"]) < 1.0
+    assert res.info["num_keyframes"] >= 10
+    again = vo.run_vo(clip.video_path, clip.intrinsics_path, **kw)
+    np.testing.assert_array_equal(again.trajectory.T, res.trajectory.T)
+    assert again.info == res.info
+
+
+def test_klt_reports_per_frame_tracks(clip):
+    res = vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt", max_frames=30, use_cache=False,
+                    progress=False)
+    assert len(res.info["tracks_per_frame"]) == len(res.trajectory)
+    assert np.median(res.info["landmarks_per_frame"]) > 50
+
+
+@pytest.mark.parametrize("module, argv", [(cmd_solve, ["--video", "c.mp4", "--model", "m.pt", "--out", "o"]),
+                                          (cmd_demo, [])])
+def test_cli_accepts_every_vo_method(module, argv):
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    (vo_action,) = [a for a in parser._actions if "--vo" in a.option_strings]
+    assert set(vo_action.choices) == {m.value for m in vo.VOMethod}
+    assert parser.parse_args(argv + ["--vo", "klt_ba"]).vo == "klt_ba"
