@@ -11,7 +11,9 @@ setting (``sharp``; ``blur``: ``--exposure-ms``; ``rs``: ``--readout-ms`` rollin
 (:mod:`springgraph.pose_jitter`: Sim(3) alignment, ``--highpass-hz`` high-pass) in mm / deg and in
 % of the RMS spring swing, the unit of the ``bench sim`` noise rows. The same metric applied to
 the bench's own synthetic VO noise (``bench sim`` levels 3 / 5 / 10 %) is printed as reference
-rows. Also: render time per frame, VO frames/s (decode included) and registered fraction.
+rows. Also: render time per frame, VO frames/s (decode included; wall clock and per CPU-second of
+the process, the steadier number on a shared machine), registered fraction, and for the KLT front
+ends the median tracks and landmarks per frame and the median per-frame reprojection error.
 """
 
 from __future__ import annotations
@@ -110,15 +112,15 @@ def main() -> None:
         for method in args.methods:
             if method == "colmap" and name not in args.colmap_clips:
                 continue
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 res = run_vo(clip.video_path, clip.intrinsics_path, method=method, use_cache=False, progress=False)
             except VOError as exc:
                 print(f"| {name} | {method} | - | - | - | - | - | VO failed: {str(exc).split(': ', 1)[-1]} |", flush=True)
                 continue
-            dt = time.perf_counter() - t0
+            dt, dc = time.perf_counter() - t0, time.process_time() - c0
             j = pose_jitter(truth, res.trajectory, swing, args.highpass_hz)
-            note = (f"{res.num_frames / dt:.1f} frames/s, registered {100 * res.registered_fraction:.0f} %, "
+            note = (f"{res.num_frames / dt:.1f} frames/s ({res.num_frames / dc:.1f} per CPU-second), registered {100 * res.registered_fraction:.0f} %, "
                     f"{1 + len(res.segments)} segment(s){track_note(res.info)}; {render_note}")
             print(row(name, method, j, note), flush=True)
 

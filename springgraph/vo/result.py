@@ -35,7 +35,11 @@ class VOResult:
     over ``num_frames`` (frames handed to VO after stride and ``max_frames``).
     ``segments``: the other models (each in its own frame and scale).
     ``timings``: seconds per stage. ``info``: method-specific facts (models
-    found, frame where tracking was lost, ...).
+    found, frame where tracking was lost, ...); ``klt`` and ``klt_ba`` add,
+    per trajectory frame, ``tracks_per_frame`` (features tracked),
+    ``landmarks_per_frame`` (those with a landmark) and
+    ``reproj_px_per_frame`` (their median reprojection error [px])
+    (:mod:`springgraph.vo.klt_result`).
     """
 
     trajectory: Trajectory
