@@ -32,6 +32,7 @@ from springgraph.progress import Progress, progress_bar
 from springgraph.vo import colmap, klt
 from springgraph.vo.klt import KLTOptions, KLTTracker, init_step
 from springgraph.vo.result import VOMethod, VOResult
+from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
 from springgraph.vo.klt_result import klt_result
 from springgraph.vo.video import VideoFrame
 from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
@@ -48,6 +49,8 @@ class KLTBAOptions:
     final_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=20))
     max_ba_reproj_px: float = 2.0
     final_all_frames: bool = False
+    readout_s: float = 0.0
+    rs_iterations: int = 3
     seed: int = 0
 
 
@@ -88,6 +91,18 @@ def adjust(trk: KLTTracker, slots: list[int], fixed: set[int], ba: BAOptions, ma
     bad = np.unique(prob.obs_id[problem_errors_px(trk.K, prob) > max_reproj_px])
     trk.drop(bad)
     return len(bad)
+
+
+def final_refinement(trk: KLTTracker, keyframes: list[int], opts: KLTBAOptions) -> int:
+    """Bundle adjustment of the keyframes (or every frame: ``final_all_frames``) in COLMAP's two-camera gauge,
+    then motion-only refinement of the other frames; returns the landmarks dropped."""
+    slots = sorted(trk.T_c_w)
+    final = slots if opts.final_all_frames else keyframes
+    dropped = adjust(trk, final, set(), opts.final_ba, opts.max_ba_reproj_px)
+    if not opts.final_all_frames:
+        for s in sorted(set(slots) - set(keyframes)):
+            trk.solve_pnp(s, refine_only=True, prior=trk.T_c_w[s])
+    return dropped
 
 
 def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTBAOptions,
@@ -141,13 +156,16 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             trk.detect(gray, slot)
             timings["window_ba"] += time.perf_counter() - t0
     t0 = time.perf_counter()
-    slots = sorted(trk.T_c_w)
-    if len(keyframes) >= 2 and len(slots) > 2:
-        final = slots if opts.final_all_frames else keyframes
-        dropped += adjust(trk, final, set(), opts.final_ba, opts.max_ba_reproj_px)
-        if not opts.final_all_frames:  # motion-only refinement of the other frames against the adjusted landmarks
-            for s in sorted(set(slots) - set(keyframes)):
-                trk.solve_pnp(s, refine_only=True, prior=trk.T_c_w[s])
+    if len(keyframes) >= 2 and len(trk.T_c_w) > 2:
+        dropped += final_refinement(trk, keyframes, opts)
+        if opts.readout_s > 0:
+            raw = trk.frame_obs
+            frame_dt = float(np.median(np.diff(stamps)))
+            for _ in range(opts.rs_iterations):
+                twists = frame_twists(trk.T_c_w, frame_dt)
+                trk.frame_obs = unroll_observations(raw, trk.X_w, trk.T_c_w, twists, trk.K, intr.height,
+                                                    opts.readout_s)
+                dropped += final_refinement(trk, keyframes, opts)
     timings["refinement"] = time.perf_counter() - t0
     extra = {"num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped}
     return klt_result(trk, stamps, timings, failure, VOMethod.KLT_BA.value, label, extra)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pycolmap
 
+from springgraph.errors import VOError
 from springgraph.vo.colmap import quiet_colmap
 
 
@@ -90,6 +91,8 @@ def bundle_adjust(K: np.ndarray, prob: BAProblem, opts: BAOptions) -> BAReport:
     """Refine ``prob``'s free poses and all its points in place (module docstring); returns the report.
 
     Every point needs at least two observations; ``fixed`` empty or with two slots or more (the gauge).
+    A solve Ceres reports unusable changes nothing (``num_points`` 0 in the report); pycolmap's own
+    errors raise :class:`VOError`.
     """
     before = _rms(problem_errors_px(K, prob))
     slots = sorted(set(prob.obs_slot.tolist()))
@@ -130,8 +133,13 @@ def bundle_adjust(K: np.ndarray, prob: BAProblem, opts: BAOptions) -> BAReport:
     cfg.set_constant_cam_intrinsics(1)
     if not prob.fixed:
         cfg.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
-    with quiet_colmap():
-        pycolmap.create_default_bundle_adjuster(_ba_options(opts), cfg, rec).solve()
+    try:
+        with quiet_colmap():
+            summary = pycolmap.create_default_bundle_adjuster(_ba_options(opts), cfg, rec).solve()
+    except (RuntimeError, ValueError) as exc:  # pycolmap's checks (a malformed problem)
+        raise VOError(f"bundle adjustment of {len(slots)} frames failed: {exc}") from None
+    if not summary.is_solution_usable():
+        return BAReport(before, before, len(slots), 0, len(prob.obs_id))  # nothing written back
     for s in slots:
         if s not in prob.fixed:
             T = np.eye(4)
