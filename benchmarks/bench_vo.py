@@ -1,13 +1,14 @@
 """VO accuracy and throughput on rendered clips of the simulated rig: sharp, motion-blurred, rolling-shutter (benchmark).
 
     python benchmarks/bench_vo.py [--seconds 6] [--width 320 --height 240] [--fps 30] [--scene rich|poor]
-        [--methods klt klt_ba colmap] [--colmap-clips sharp] [--clips sharp blur rs all]
+        [--methods klt klt_ba klt_ba+rs colmap] [--colmap-clips sharp] [--clips sharp blur rs all]
         [--exposure-ms 8] [--readout-ms 25] [--noise 6000 5] [--highpass-hz 1] [--seed 1] [--out DIR]
 
 Simulates the default rig (pattern C, smooth base, ``--seed``), renders one clip per realism
 setting (``sharp``; ``blur``: ``--exposure-ms``; ``rs``: ``--readout-ms`` rolling shutter;
 ``all``: both plus ``--noise`` shot + read noise), runs each VO front end (COLMAP only on
-``--colmap-clips``: it is slow) and prints, per clip and front end, the camera-pose jitter
+``--colmap-clips``: it is slow; ``klt_ba+rs``: ``klt_ba`` given the clip's readout time, on the
+rolling-shutter clips) and prints, per clip and front end, the camera-pose jitter
 (:mod:`springgraph.pose_jitter`: Sim(3) alignment, ``--highpass-hz`` high-pass) in mm / deg and in
 % of the RMS spring swing, the unit of the ``bench sim`` noise rows. The same metric applied to
 the bench's own synthetic VO noise (``bench sim`` levels 3 / 5 / 10 %) is printed as reference
@@ -34,7 +35,7 @@ from springgraph.render import RenderSettings, SceneKind, SensorNoise, render_vi
 from springgraph.rig import DEFAULT_RIG_PATH, load_rig
 from springgraph.simulator import simulate
 from springgraph.trajectory import Trajectory
-from springgraph.vo import run_vo
+from springgraph.vo import KLTBAOptions, run_vo
 
 CLIPS = ("sharp", "blur", "rs", "all")
 BENCH_SIM_LEVELS = (3.0, 5.0, 10.0)
@@ -52,6 +53,11 @@ def row(label: str, method: str, j: PoseJitter, extra: str = "") -> str:
     """One markdown row of the table."""
     return (f"| {label} | {method} | {j.trans_mm:.2f} | {j.rot_deg:.3f} | {j.trans_pct_swing:.1f} | "
             f"{j.rot_pct_swing:.1f} | {j.trans_mm_raw:.1f} / {j.rot_deg_raw:.2f} | {extra} |")
+
+
+def vo_options(method: str, settings: RenderSettings) -> dict:
+    """``run_vo`` keywords of a bench method: ``klt_ba+rs`` is ``klt_ba`` told the clip's readout time."""
+    return {"klt_ba_options": KLTBAOptions(readout_s=settings.readout_s)} if method == "klt_ba+rs" else {}
 
 
 def track_note(info: dict) -> str:
@@ -112,9 +118,12 @@ def main() -> None:
         for method in args.methods:
             if method == "colmap" and name not in args.colmap_clips:
                 continue
+            if method == "klt_ba+rs" and clip_settings(name, args).readout_s == 0:
+                continue  # the same as klt_ba
             t0, c0 = time.perf_counter(), time.process_time()
             try:
-                res = run_vo(clip.video_path, clip.intrinsics_path, method=method, use_cache=False, progress=False)
+                res = run_vo(clip.video_path, clip.intrinsics_path, method=method.removesuffix("+rs"), use_cache=False,
+                             progress=False, **vo_options(method, clip_settings(name, args)))
             except VOError as exc:
                 print(f"| {name} | {method} | - | - | - | - | - | VO failed: {str(exc).split(': ', 1)[-1]} |", flush=True)
                 continue

@@ -1,4 +1,5 @@
-"""``klt_ba`` VO front end: window bundle adjustment on synthetic data, the rendered clip, repeatability, CLI."""
+"""``klt_ba`` VO front end: window bundle adjustment and rolling-shutter un-rolling on synthetic data, the rendered
+clip, repeatability, CLI."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ import pytest
 
 import springgraph.vo as vo
 from springgraph.cli import cmd_demo, cmd_solve
+from springgraph.errors import VOError
 from springgraph.formats import CameraIntrinsics
-from springgraph.lie import make_T, so3_exp
+from springgraph.lie import make_T, se3_exp, so3_exp
 from springgraph.metrics import umeyama_alignment
+from springgraph.pipeline import solve_video
 from springgraph.render import render_video, synthetic_camera_path
+from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
 from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
 
 FPS = 20
@@ -103,3 +107,42 @@ def test_cli_accepts_every_vo_method(module, argv):
     (vo_action,) = [a for a in parser._actions if "--vo" in a.option_strings]
     assert set(vo_action.choices) == {m.value for m in vo.VOMethod}
     assert parser.parse_args(argv + ["--vo", "klt_ba"]).vo == "klt_ba"
+
+
+def test_readout_needs_klt_ba(clip):
+    with pytest.raises(VOError, match="klt_ba"):
+        solve_video(clip.video_path, clip.intrinsics_path, None, vo_method="klt", readout_s=0.025, progress=False)
+    parser = argparse.ArgumentParser()
+    cmd_solve.add_arguments(parser)
+    args = parser.parse_args(["--video", "c.mp4", "--model", "m.pt", "--out", "o", "--vo", "klt_ba", "--readout-ms", "25"])
+    assert args.readout_ms == 25.0
+
+
+def test_unroll_observations_recovers_global_shutter_projection():
+    """A rolling-shutter camera (25 ms readout, 1 rad/s + 0.5 m/s): the un-rolled observations of the true
+    landmarks match the global-shutter projection to a small fraction of the raw skew."""
+    rng = np.random.default_rng(5)
+    H, readout = 240, 0.025
+    xi = np.array([0.3, 1.0, -0.2, 0.5, 0.1, 0.0])  # [omega rad/s, v m/s] in the camera frame
+    T = {s: se3_exp(s / FPS * xi) for s in range(3)}  # constant velocity: T(t) = exp(t xi) T(0)
+    X = np.column_stack([rng.uniform(-2, 2, 200), rng.uniform(-1.5, 1.5, 200), rng.uniform(3, 6, 200)])
+    X_w = {i: X[i] for i in range(200)}
+
+    def project(T_c_w, P):
+        Pc = P @ T_c_w[:3, :3].T + T_c_w[:3, 3]
+        return Pc[:, :2] / Pc[:, 2:3]
+
+    x_gs = project(T[1], X)
+    x_rs = x_gs.copy()
+    for _ in range(5):  # the row a point lands on depends on the rolling-shutter pose itself
+        tau = ((K[1, 1] * x_rs[:, 1] + K[1, 2] + 0.5) / H - 0.5) * readout
+        x_rs = np.array([project(se3_exp(t * xi) @ T[1], X[i:i + 1])[0] for i, t in enumerate(tau)])
+    frame_obs = {1: {i: x_rs[i] for i in range(200)}}
+    twists = frame_twists(T, 1.0 / FPS)
+    np.testing.assert_allclose(twists[1], xi, atol=1e-9)
+    out = unroll_observations(frame_obs, X_w, T, twists, K, H, readout)
+    x_un = np.array([out[1][i] for i in range(200)])
+    skew_px = 250.0 * np.abs(x_rs - x_gs).max()
+    left_px = 250.0 * np.abs(x_un - x_gs).max()
+    assert skew_px > 2.0, skew_px  # the effect is there
+    assert left_px < 0.05 * skew_px, (skew_px, left_px)

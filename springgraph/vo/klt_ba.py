@@ -10,8 +10,11 @@ their landmarks; landmarks that still reproject badly are dropped (a bad
 track costs a track, not a pose). Other frames are registered by PnP +
 Levenberg-Marquardt against the adjusted landmarks. A final bundle
 adjustment over every registered frame (first two keyframes held) gives
-the trajectory. Deterministic for the same frames: RANSAC seeded, one
-Ceres thread.
+the trajectory. With ``readout_s`` > 0 (the camera's rolling-shutter
+readout, first to last row) the final adjustment alternates with a
+first-order rolling-shutter correction of the observations
+(:mod:`springgraph.vo.rolling_shutter`). Deterministic for the same frames:
+RANSAC seeded, one Ceres thread.
 
 Frames: ``w`` is the first registered camera, scale arbitrary; ``c`` the
 OpenCV optical camera frame; the tracker keeps ``T_c_w`` per frame slot and
@@ -41,7 +44,9 @@ from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, proble
 @dataclass(frozen=True)
 class KLTBAOptions:
     """``klt_ba`` settings: the tracker's (``klt``; its ``keyframe_every`` spaces the keyframes, its
-    ``refine_iterations`` is unused), the window, the bundle adjustments and the landmark rejection [px]."""
+    ``refine_iterations`` is unused), the window, the bundle adjustments, the landmark rejection [px],
+    the final adjustment over every frame instead of the keyframes, the rolling-shutter readout [s]
+    (0: global shutter) with its correction rounds, and the OpenCV RNG seed."""
 
     klt: KLTOptions = field(default_factory=KLTOptions)
     window_keyframes: int = 7
