@@ -6,7 +6,8 @@ essential-matrix initialisation, PnP) with keyframes (every
 keyframe the new tracks are triangulated and a sliding-window bundle
 adjustment (:mod:`springgraph.vo.window_ba`, pycolmap / Ceres, Huber loss)
 refines the last ``window_keyframes`` keyframes (the oldest two held) and
-their landmarks; landmarks that still reproject badly are dropped (a bad
+their landmarks (after the two-view initialisation: its pair and the frames
+between at the keyframe spacing, no pose held); landmarks that still reproject badly are dropped (a bad
 track costs a track, not a pose). Other frames are registered by PnP +
 Levenberg-Marquardt against the adjusted landmarks. A final bundle
 adjustment over every registered frame (first two keyframes held) gives
@@ -136,13 +137,15 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
         if trk.lost_at is not None:
             timings["tracking"] += time.perf_counter() - t0
             continue  # keep counting frames after a loss
-        new_kf = False
+        new_kf = init_now = False
         if trk.prev is None or (trk.init_ref is not None and trk.init_ref not in trk.T_c_w):
             done, failure = init_step(trk, gray, slot, failure)
             if done:
-                keyframes = [trk.init_ref, slot]
+                # the frames between the two views (registered by PnP) join the keyframes at the usual spacing
+                between = range(trk.init_ref + ko.keyframe_every, slot - ko.keyframe_every // 2, ko.keyframe_every)
+                keyframes = [trk.init_ref, *[s for s in between if s in trk.T_c_w], slot]
                 trk.triangulate(trk.ids.tolist(), ko.min_tri_angle_deg)
-                trk.detect(gray, slot)
+                new_kf = init_now = True
         else:
             trk.track(gray, slot)
             n_inl = trk.solve_pnp(slot, refine_only=False, prior=trk.T_c_w.get(slot - 1))
@@ -156,8 +159,9 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
         timings["tracking"] += time.perf_counter() - t0
         if new_kf:
             t0 = time.perf_counter()
-            window = keyframes[-opts.window_keyframes:]
-            dropped += adjust(trk, window, set(window[:2]), opts.window_ba, opts.max_ba_reproj_px)
+            window = keyframes if init_now else keyframes[-opts.window_keyframes:]
+            held = set() if init_now else set(window[:2])  # after the initialisation no pose is held
+            dropped += adjust(trk, window, held, opts.window_ba, opts.max_ba_reproj_px)
             trk.detect(gray, slot)
             timings["window_ba"] += time.perf_counter() - t0
     t0 = time.perf_counter()
