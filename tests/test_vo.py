@@ -54,6 +54,8 @@ def test_colmap_matches_truth_after_sim3(clip, tmp_path):
     np.testing.assert_allclose(np.diff(res.trajectory.t)[:3], 2.0 / FPS, atol=1e-3)
     ape = _ape_sim3(clip.T_w_c_frames, clip.container_t0_s, res.trajectory)
     assert ape < 0.01, f"COLMAP APE {ape * 1000:.1f} mm"
+    assert len(res.info["landmarks_per_frame"]) == len(res.trajectory)  # per-frame stats, as the KLT ones
+    assert min(res.info["landmarks_per_frame"]) > 20 and 0 < np.median(res.info["reproj_px_per_frame"]) < 1.5
 
 
 def test_cache_hit_skips_vo(clip, tmp_path, monkeypatch):

@@ -148,7 +148,7 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             )
             bar.close()
             timings["mapping"] = time.perf_counter() - t0
-        models = []
+        models, stats = [], []
         for rec in recs.values():
             t_list, T_list = [], []
             for image in rec.images.values():
@@ -159,9 +159,12 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
                 t_list.append(stamps[image.name])
                 T_list.append(inv_T(T_c_w))
             models.append(trajectory_from_stamps(t_list, T_list, f"{label} (colmap)"))
-        models.sort(key=len, reverse=True)
+            stats.append(_frame_stats(rec, stamps, intr))
+        order = sorted(range(len(models)), key=lambda k: len(models[k]), reverse=True)
+        models = [models[k] for k in order]
         main = models[0] if models else trajectory_from_stamps([], [], f"{label} (colmap)")
-        info = {"num_models": len(models), "model_sizes": [len(m) for m in models]}
+        info = {"num_models": len(models), "model_sizes": [len(m) for m in models],
+                **(stats[order[0]] if models else {})}
         if not models:
             info["diagnosis"] = "COLMAP found no initial image pair (no model)"
         elif len(models) > 1:
@@ -178,6 +181,27 @@ def run_colmap(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
         )
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _frame_stats(rec: pycolmap.Reconstruction, stamps: dict[str, float], intr: CameraIntrinsics) -> dict[str, list]:
+    """Per registered image of ``rec`` in time order, the ``VOResult.info`` lists of the KLT front ends:
+    SIFT features (``tracks_per_frame``), those with a 3D point, and their median reprojection error [px]."""
+    rows = []
+    for image in rec.images.values():
+        if not image.has_pose or image.name not in stamps:
+            continue
+        pts = [p for p in image.points2D if p.has_point3D()]
+        err = 0.0
+        if pts:
+            X = np.array([rec.points3D[p.point3D_id].xyz for p in pts], float)
+            pose = image.cam_from_world().matrix()
+            rvec = cv2.Rodrigues(np.ascontiguousarray(pose[:, :3]))[0]
+            uv, _ = cv2.projectPoints(X, rvec, pose[:, 3].copy(), intr.K, np.asarray(intr.dist, float))
+            err = round(float(np.median(np.linalg.norm(uv.reshape(-1, 2) - [p.xy for p in pts], axis=1))), 4)
+        rows.append((stamps[image.name], image.num_points2D(), len(pts), err))
+    rows.sort()
+    return {"tracks_per_frame": [r[1] for r in rows], "landmarks_per_frame": [r[2] for r in rows],
+            "reproj_px_per_frame": [r[3] for r in rows]}
 
 
 def _colmap_camera(intr: CameraIntrinsics) -> tuple[str, str]:

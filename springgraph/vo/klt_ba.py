@@ -6,16 +6,17 @@ essential-matrix initialisation, PnP) with keyframes (every
 keyframe the new tracks are triangulated and a sliding-window bundle
 adjustment (:mod:`springgraph.vo.window_ba`, pycolmap / Ceres, Huber loss)
 refines the last ``window_keyframes`` keyframes (the oldest two held) and
-their landmarks (after the two-view initialisation: its pair and the frames
-between at the keyframe spacing, no pose held); landmarks that still reproject badly are dropped (a bad
-track costs a track, not a pose). Other frames are registered by PnP +
-Levenberg-Marquardt against the adjusted landmarks. A final bundle
-adjustment over every registered frame (first two keyframes held) gives
-the trajectory. With ``readout_s`` > 0 (the camera's rolling-shutter
-readout, first to last row) the final adjustment alternates with a
-first-order rolling-shutter correction of the observations
-(:mod:`springgraph.vo.rolling_shutter`). Deterministic for the same frames:
-RANSAC seeded, one Ceres thread.
+their landmarks; the first adjustment, after the two-view initialisation,
+covers the pair and the frames between at the keyframe spacing and holds no
+pose. Landmarks that still reproject badly are dropped (a bad track costs a
+track, not a pose). Other frames are registered by PnP + Levenberg-Marquardt
+against the adjusted landmarks. At the end one bundle adjustment of all
+keyframes (COLMAP's two-camera gauge, no pose held) and a motion-only
+refinement of the other frames give the trajectory. With ``readout_s`` > 0
+(the camera's rolling-shutter readout, first to last row) that last step
+alternates with a first-order rolling-shutter correction of the
+observations (:mod:`springgraph.vo.rolling_shutter`). Deterministic for the
+same frames: RANSAC seeded, one Ceres thread.
 
 Frames: ``w`` is the first registered camera, scale arbitrary; ``c`` the
 OpenCV optical camera frame; the tracker keeps ``T_c_w`` per frame slot and
@@ -35,9 +36,9 @@ from springgraph.formats import CameraIntrinsics
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo import colmap, klt
 from springgraph.vo.klt import KLTOptions, KLTTracker, init_step
+from springgraph.vo.klt_result import klt_result
 from springgraph.vo.result import VOMethod, VOResult
 from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
-from springgraph.vo.klt_result import klt_result
 from springgraph.vo.video import VideoFrame
 from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
 
