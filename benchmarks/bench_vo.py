@@ -1,14 +1,14 @@
 """VO accuracy and throughput on rendered clips of the simulated rig: sharp, motion-blurred, rolling-shutter (benchmark).
 
     python benchmarks/bench_vo.py [--seconds 6] [--width 320 --height 240] [--fps 30] [--scene rich|poor]
-        [--methods klt klt_ba klt_ba+rs colmap] [--colmap-clips sharp] [--clips sharp blur rs all]
+        [--methods klt klt_ba klt_ba+rs klt_ba+auto colmap] [--colmap-clips sharp] [--clips sharp blur rs all]
         [--exposure-ms 8] [--readout-ms 25] [--noise 6000 5] [--highpass-hz 1] [--seed 1] [--out DIR]
 
 Simulates the default rig (pattern C, smooth base, ``--seed``), renders one clip per realism
 setting (``sharp``; ``blur``: ``--exposure-ms``; ``rs``: ``--readout-ms`` rolling shutter;
 ``all``: both plus ``--noise`` shot + read noise), runs each VO front end (COLMAP only on
 ``--colmap-clips``: it is slow; ``klt_ba+rs``: ``klt_ba`` given the clip's readout time, on the
-rolling-shutter clips) and prints, per clip and front end, the camera-pose jitter
+rolling-shutter clips; ``klt_ba+auto``: ``klt_ba`` estimating it, the estimate in the notes) and prints, per clip and front end, the camera-pose jitter
 (:mod:`springgraph.pose_jitter`: Sim(3) alignment, ``--highpass-hz`` high-pass) in mm / deg and in
 % of the RMS spring swing, the unit of the ``bench sim`` noise rows. The same metric applied to
 the bench's own synthetic VO noise (``bench sim`` levels 3 / 5 / 10 %) is printed as reference
@@ -56,8 +56,11 @@ def row(label: str, method: str, j: PoseJitter, extra: str = "") -> str:
 
 
 def vo_options(method: str, settings: RenderSettings) -> dict:
-    """``run_vo`` keywords of a bench method: ``klt_ba+rs`` is ``klt_ba`` told the clip's readout time."""
-    return {"klt_ba_options": KLTBAOptions(readout_s=settings.readout_s)} if method == "klt_ba+rs" else {}
+    """``run_vo`` keywords of a bench method: ``klt_ba+rs`` is ``klt_ba`` told the clip's readout time,
+    ``klt_ba+auto`` ``klt_ba`` estimating it."""
+    if method == "klt_ba+rs":
+        return {"klt_ba_options": KLTBAOptions(readout_s=settings.readout_s)}
+    return {"klt_ba_options": KLTBAOptions(estimate_readout=True)} if method == "klt_ba+auto" else {}
 
 
 def track_note(info: dict) -> str:
@@ -122,14 +125,15 @@ def main() -> None:
                 continue  # the same as klt_ba
             t0, c0 = time.perf_counter(), time.process_time()
             try:
-                res = run_vo(clip.video_path, clip.intrinsics_path, method=method.removesuffix("+rs"), use_cache=False,
+                res = run_vo(clip.video_path, clip.intrinsics_path, method=method.split("+")[0], use_cache=False,
                              progress=False, **vo_options(method, clip_settings(name, args)))
             except VOError as exc:
                 print(f"| {name} | {method} | - | - | - | - | - | VO failed: {str(exc).split(': ', 1)[-1]} |", flush=True)
                 continue
             dt, dc = time.perf_counter() - t0, time.process_time() - c0
             j = pose_jitter(truth, res.trajectory, swing, args.highpass_hz)
-            note = (f"{res.num_frames / dt:.1f} frames/s ({res.num_frames / dc:.1f} per CPU-second), registered {100 * res.registered_fraction:.0f} %, "
+            found = f"readout found {1000 * res.info['readout_s']:.1f} ms; " if method == "klt_ba+auto" else ""
+            note = (f"{found}{res.num_frames / dt:.1f} frames/s ({res.num_frames / dc:.1f} per CPU-second), registered {100 * res.registered_fraction:.0f} %, "
                     f"{1 + len(res.segments)} segment(s){track_note(res.info)}; {render_note}")
             print(row(name, method, j, note), flush=True)
 

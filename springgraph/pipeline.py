@@ -43,7 +43,8 @@ class VideoSolve:
 def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | str | os.PathLike | None,
                 model: SpringModel, config: SolveConfig | None = None, vo_method: str = "colmap", stride: int = 1,
                 resize: Resize = None, cache_dir: str | os.PathLike | None = None, progress: Progress | bool = True,
-                min_registered_fraction: float = MIN_REGISTERED_FRACTION, readout_s: float = 0.0) -> VideoSolve:
+                min_registered_fraction: float = MIN_REGISTERED_FRACTION,
+                readout_s: float | None = 0.0) -> VideoSolve:
     """Run VO on ``video_path`` with ``intrinsics`` and solve the spring graph on its poses.
 
     Raises :class:`~springgraph.errors.VOError` for an unreadable video, missing
@@ -51,22 +52,28 @@ def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | st
     the frames (the message says what fraction registered); other VO models
     (segments) are reported, the main one is solved. ``progress``: VO and estimator
     stages (:mod:`springgraph.progress`; True: bars on a terminal, lines otherwise). ``readout_s``:
-    the camera's rolling-shutter readout time [s], corrected for by ``klt_ba`` (another method raises
-    :class:`~springgraph.errors.VOError` when it is not 0).
+    the camera's rolling-shutter readout time [s], corrected for by ``klt_ba`` (``None``: ``klt_ba``
+    estimates it; another method raises :class:`~springgraph.errors.VOError` when it is not 0).
     """
     progress = as_progress(progress)
     if intrinsics is None:
         raise VOError("solve --video needs camera intrinsics (--intrinsics: OpenCV YAML, Kalibr camchain or plain text)")
-    if readout_s and vo_method != "klt_ba":
+    if readout_s != 0 and vo_method != "klt_ba":
         raise VOError(f"a rolling-shutter readout time is used by the klt_ba VO only (got {vo_method!r})")
     vo = run_vo(video_path, intrinsics, method=vo_method, stride=stride, resize=resize, cache_dir=cache_dir,
                 progress=progress, min_registered_fraction=min_registered_fraction,
-                klt_ba_options=KLTBAOptions(readout_s=readout_s) if readout_s else None)
+                klt_ba_options=_klt_ba_options(readout_s))
     # run_vo already refused a main model below min_registered_fraction; other models (segments) are
     # reported in the outputs (separate maps share no frame or scale), the estimator uses the main one; gaps in
     # the main model's stamps are segments of one map, pooled (estimator/segment_solve.py).
     result = solve(vo.trajectory, model, config, progress=progress)
     return VideoSolve(vo=vo, result=result)
+
+
+def _klt_ba_options(readout_s: float | None) -> KLTBAOptions | None:
+    if readout_s is None:
+        return KLTBAOptions(estimate_readout=True)
+    return KLTBAOptions(readout_s=readout_s) if readout_s else None
 
 
 def residual_figure(result: SolveResult) -> Figure:

@@ -16,7 +16,7 @@ from springgraph.formats import CameraIntrinsics
 from springgraph.lie import make_T, se3_exp, so3_exp
 from springgraph.metrics import umeyama_alignment
 from springgraph.pipeline import solve_video
-from springgraph.render import render_video, synthetic_camera_path
+from springgraph.render import RenderSettings, render_video, synthetic_camera_path
 from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
 from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
 
@@ -72,14 +72,19 @@ def clip(tmp_path_factory):
     return render_video(traj, intr, tmp_path_factory.mktemp("vo") / "clip", fps=FPS, seed=0, progress=False)
 
 
+def _ape(clip, est) -> float:
+    """Position RMSE [m] of ``est`` (container times) against the clip's truth after Sim(3) alignment."""
+    truth, t0 = clip.T_w_c_frames, clip.container_t0_s
+    idx = np.array([np.argmin(np.abs(truth.t - t0 - t)) for t in est.t])
+    R, t, s = umeyama_alignment(est.positions, truth.positions[idx], with_scale=True)
+    return float(np.sqrt(np.mean(np.sum((s * est.positions @ R.T + t - truth.positions[idx]) ** 2, axis=1))))
+
+
 def test_klt_ba_matches_truth_and_repeats(clip, tmp_path):
     kw = dict(method="klt_ba", use_cache=False, progress=False)
     res = vo.run_vo(clip.video_path, clip.intrinsics_path, **kw)
     assert res.method == "klt_ba" and res.num_frames == 61 and res.registered_fraction > 0.95
-    truth, t0 = clip.T_w_c_frames, clip.container_t0_s
-    idx = np.array([np.argmin(np.abs(truth.t - t0 - t)) for t in res.trajectory.t])
-    R, t, s = umeyama_alignment(res.trajectory.positions, truth.positions[idx], with_scale=True)
-    ape = np.sqrt(np.mean(np.sum((s * res.trajectory.positions @ R.T + t - truth.positions[idx]) ** 2, axis=1)))
+    ape = _ape(clip, res.trajectory)
     assert ape < 0.015, f"klt_ba APE {ape * 1000:.1f} mm"
     n = len(res.trajectory)
     for key in ("tracks_per_frame", "landmarks_per_frame", "reproj_px_per_frame"):
@@ -114,8 +119,12 @@ def test_readout_needs_klt_ba(clip):
         solve_video(clip.video_path, clip.intrinsics_path, None, vo_method="klt", readout_s=0.025, progress=False)
     parser = argparse.ArgumentParser()
     cmd_solve.add_arguments(parser)
-    args = parser.parse_args(["--video", "c.mp4", "--model", "m.pt", "--out", "o", "--vo", "klt_ba", "--readout-ms", "25"])
-    assert args.readout_ms == 25.0
+    argv = ["--video", "c.mp4", "--model", "m.pt", "--out", "o", "--vo", "klt_ba", "--readout-ms"]
+    assert parser.parse_args(argv + ["25"]).readout_ms == 25.0
+    assert parser.parse_args(argv + ["auto"]).readout_ms is None
+    for bad in ("-1", "fast"):
+        with pytest.raises(SystemExit):
+            parser.parse_args(argv + [bad])
 
 
 def test_unroll_observations_recovers_global_shutter_projection():
@@ -146,3 +155,18 @@ def test_unroll_observations_recovers_global_shutter_projection():
     left_px = 250.0 * np.abs(x_un - x_gs).max()
     assert skew_px > 2.0, skew_px  # the effect is there
     assert left_px < 0.05 * skew_px, (skew_px, left_px)
+
+
+def test_klt_ba_finds_and_corrects_the_readout(tmp_path):
+    """A 15 ms rolling-shutter clip: ``estimate_readout`` finds the readout within 5 ms and the corrected poses
+    are closer to the truth than the uncorrected ones."""
+    traj = synthetic_camera_path(seconds=3.0, seed=0)
+    intr = CameraIntrinsics(fx=250.0, fy=250.0, cx=159.5, cy=119.5, width=320, height=240)
+    rs = render_video(traj, intr, tmp_path / "rs", fps=FPS, seed=0, settings=RenderSettings(readout_s=0.015),
+                      progress=False)
+    kw = dict(method="klt_ba", use_cache=False, progress=False)
+    plain = vo.run_vo(rs.video_path, rs.intrinsics_path, **kw)
+    est = vo.run_vo(rs.video_path, rs.intrinsics_path, klt_ba_options=vo.KLTBAOptions(estimate_readout=True), **kw)
+    assert abs(est.info["readout_s"] - 0.015) < 0.005, est.info["readout_s"]
+    ape_plain, ape_est = (_ape(rs, r.trajectory) for r in (plain, est))
+    assert ape_est < 0.7 * ape_plain, (ape_plain, ape_est)

@@ -30,9 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--intrinsics", metavar="CAM.yaml", help="camera intrinsics for --video (OpenCV YAML, Kalibr, plain text)")
     parser.add_argument("--vo", default="colmap", choices=["colmap", "klt", "klt_ba"], help="VO method for --video (default %(default)s)")
     parser.add_argument("--stride", type=int, default=1, help="use every n-th video frame (--video)")
-    parser.add_argument("--readout-ms", type=float, default=0.0, metavar="MS",
-                        help="rolling-shutter readout time of the camera, first to last row [ms]; --vo klt_ba "
-                             "corrects for it (default 0: global shutter)")
+    parser.add_argument("--readout-ms", type=readout_ms, default=0.0, metavar="MS|auto",
+                        help="rolling-shutter readout time of the camera, first to last row [ms], or auto (estimated "
+                             "from the video: slower); --vo klt_ba corrects for it (default 0: global shutter)")
     parser.add_argument("--vo-cache", metavar="DIR", default=None, help="VO cache folder (default ~/.cache/springgraph/vo)")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", metavar="MODEL.pt", help="learned spring model (DFN) file")
@@ -50,6 +50,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false "
                              "(the outputs are still written)")
     add_overwrite_argument(parser)
+
+
+def readout_ms(text: str) -> float | None:
+    """``--readout-ms``: milliseconds in [0, 1000], or ``auto`` (``None``: estimated by the VO)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected milliseconds or auto, got {text!r}") from None
+    if not 0.0 <= value <= 1000.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1000] ms, got {text}")
+    return value
 
 
 def solve_config(args: argparse.Namespace) -> SolveConfig:
@@ -105,25 +118,27 @@ def run_video(args: argparse.Namespace) -> int:
 
     cfg = solve_config(args)
     check_range(args.stride, Range(1, 1e6), "--stride")
-    check_range(args.readout_ms, Range(0.0, 1000.0), "--readout-ms")
-    if args.readout_ms > 0 and args.vo != "klt_ba":
+    if args.readout_ms != 0 and args.vo != "klt_ba":
         raise ConfigError(f"--readout-ms is used by --vo klt_ba only (got --vo {args.vo})")
     check_vo_inputs(args.video, args.intrinsics)  # an unreadable video fails here, before the model loads
     progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
-                         cache_dir=args.vo_cache, progress=progress, readout_s=args.readout_ms / 1000.0)
+                         cache_dir=args.vo_cache, progress=progress,
+                         readout_s=None if args.readout_ms is None else args.readout_ms / 1000.0)
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
     written = write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
                                   vo_trajectory=solved.vo.trajectory, overwrite=args.overwrite,
-                                  extra_json={"vo": {"method": args.vo, "readout_ms": args.readout_ms,
+                                  extra_json={"vo": {"method": args.vo,
+                                                     "readout_ms": 1000.0 * solved.vo.info.get("readout_s", 0.0),
                                                      "registered_fraction": solved.vo.registered_fraction,
                                                      "num_frames": solved.vo.num_frames,
                                                      "segments": len(solved.vo.segments)},
                                               "render": read_render_info(args.video)})
-    print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
+    readout = f", rolling-shutter readout {1000.0 * solved.vo.info['readout_s']:.1f} ms" if args.readout_ms != 0 else ""
+    print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames{readout}")
     for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings]:
         print(line)
     return exit_status(solved.result.reliable, args.strict)

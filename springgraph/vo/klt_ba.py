@@ -13,9 +13,10 @@ track, not a pose). Other frames are registered by PnP + Levenberg-Marquardt
 against the adjusted landmarks. At the end one bundle adjustment of all
 keyframes (COLMAP's two-camera gauge, no pose held) and a motion-only
 refinement of the other frames give the trajectory. With ``readout_s`` > 0
-(the camera's rolling-shutter readout, first to last row) that last step
-alternates with a first-order rolling-shutter correction of the
-observations (:mod:`springgraph.vo.rolling_shutter`). Deterministic for the
+(the camera's rolling-shutter readout, first to last row; or
+``estimate_readout``: the readout that leaves the smallest reprojection
+error) that last step alternates with a first-order rolling-shutter
+correction of the observations (:mod:`springgraph.vo.rolling_shutter`). Deterministic for the
 same frames: RANSAC seeded, one Ceres thread.
 
 Frames: ``w`` is the first registered camera, scale arbitrary; ``c`` the
@@ -25,6 +26,7 @@ returns ``T_w_c``. Times are the container's, in seconds.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -36,7 +38,7 @@ from springgraph.formats import CameraIntrinsics
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo import colmap, klt
 from springgraph.vo.klt import KLTOptions, KLTTracker, init_step
-from springgraph.vo.klt_result import klt_result
+from springgraph.vo.klt_result import frame_track_stats, klt_result
 from springgraph.vo.result import VOMethod, VOResult
 from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
 from springgraph.vo.video import VideoFrame
@@ -48,7 +50,9 @@ class KLTBAOptions:
     """``klt_ba`` settings: the tracker's (``klt``; its ``keyframe_every`` spaces the keyframes, its
     ``refine_iterations`` is unused), the window, the bundle adjustments, the landmark rejection [px],
     the final adjustment over every frame instead of the keyframes, the rolling-shutter readout [s]
-    (0: global shutter) with its correction rounds, and the OpenCV RNG seed."""
+    (0: global shutter) with its correction rounds, its estimation from the data (``estimate_readout``:
+    :func:`estimate_readout` over ``[0, max_readout_s]``; ``readout_s`` is then unused; the value found is
+    ``info["readout_s"]``), and the OpenCV RNG seed."""
 
     klt: KLTOptions = field(default_factory=KLTOptions)
     window_keyframes: int = 7
@@ -58,6 +62,11 @@ class KLTBAOptions:
     final_all_frames: bool = False
     readout_s: float = 0.0
     rs_iterations: int = 3
+    estimate_readout: bool = False
+    max_readout_s: float = 0.05
+    readout_search_steps: int = 8
+    readout_search_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=5))
+    readout_search_rs_iterations: int = 1
     seed: int = 0
 
 
@@ -100,16 +109,64 @@ def adjust(trk: KLTTracker, slots: list[int], fixed: set[int], ba: BAOptions, ma
     return len(bad)
 
 
-def final_refinement(trk: KLTTracker, keyframes: list[int], opts: KLTBAOptions) -> int:
+def final_refinement(trk: KLTTracker, keyframes: list[int], opts: KLTBAOptions, others: bool = True) -> int:
     """Bundle adjustment of the keyframes (or every frame: ``final_all_frames``) in COLMAP's two-camera gauge,
-    then motion-only refinement of the other frames; returns the landmarks dropped."""
+    then (``others``) motion-only refinement of the other frames; returns the landmarks dropped."""
     slots = sorted(trk.T_c_w)
     final = slots if opts.final_all_frames else keyframes
     dropped = adjust(trk, final, set(), opts.final_ba, opts.max_ba_reproj_px)
-    if not opts.final_all_frames:
+    if others and not opts.final_all_frames:
         for s in sorted(set(slots) - set(keyframes)):
             trk.solve_pnp(s, refine_only=True, prior=trk.T_c_w[s])
     return dropped
+
+
+def finish(trk: KLTTracker, keyframes: list[int], opts: KLTBAOptions, readout_s: float, frame_dt_s: float,
+           height_px: int, others: bool = True) -> int:
+    """The final stage: :func:`final_refinement`, alternated ``rs_iterations`` times with the rolling-shutter
+    correction of the observations when ``readout_s`` > 0; returns the landmarks dropped."""
+    dropped = final_refinement(trk, keyframes, opts, others)
+    if readout_s > 0:
+        raw = trk.frame_obs
+        for _ in range(opts.rs_iterations):
+            twists = frame_twists(trk.T_c_w, frame_dt_s)
+            trk.frame_obs = unroll_observations(raw, trk.X_w, trk.T_c_w, twists, trk.K, height_px, readout_s)
+            dropped += final_refinement(trk, keyframes, opts, others)
+    return dropped
+
+
+def estimate_readout(trk: KLTTracker, keyframes: list[int], opts: KLTBAOptions, frame_dt_s: float,
+                     height_px: int) -> float:
+    """The readout time [s] in ``[0, max_readout_s]`` whose :func:`finish` of the keyframes leaves the
+    smallest median reprojection error over them (golden-section search, ``readout_search_steps``
+    evaluations on copies of the tracker's state, then 0 if that is better still: a wrong readout
+    shows as a larger residual). Each evaluation is a quick :func:`finish` (``readout_search_ba``,
+    ``readout_search_rs_iterations``, no motion-only step) scored on the keyframes only."""
+    def cost(r: float) -> float:
+        T_c_w, X_w, frame_obs = dict(trk.T_c_w), dict(trk.X_w), trk.frame_obs
+        quick = dataclasses.replace(opts, final_ba=opts.readout_search_ba,
+                                    rs_iterations=opts.readout_search_rs_iterations)
+        try:  # finish writes new arrays into the dicts, never into the arrays: shallow copies suffice
+            finish(trk, keyframes, quick, r, frame_dt_s, height_px, others=False)
+            errs = frame_track_stats(trk.K, trk.frame_obs, trk.X_w, trk.T_c_w, keyframes)
+            return float(np.median(errs["reproj_px_per_frame"]))
+        finally:
+            trk.T_c_w, trk.X_w, trk.frame_obs = T_c_w, X_w, frame_obs
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    lo, hi = 0.0, opts.max_readout_s
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = cost(a), cost(b)
+    for _ in range(max(opts.readout_search_steps - 2, 0)):
+        if fa <= fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = cost(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = cost(b)
+    best = 0.5 * (lo + hi)
+    return 0.0 if cost(0.0) <= min(fa, fb) else best
 
 
 def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTBAOptions,
@@ -166,16 +223,12 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             trk.detect(gray, slot)
             timings["window_ba"] += time.perf_counter() - t0
     t0 = time.perf_counter()
+    readout_s = opts.readout_s
     if len(keyframes) >= 2 and len(trk.T_c_w) > 2:
-        dropped += final_refinement(trk, keyframes, opts)
-        if opts.readout_s > 0:
-            raw = trk.frame_obs
-            frame_dt = float(np.median(np.diff(stamps)))
-            for _ in range(opts.rs_iterations):
-                twists = frame_twists(trk.T_c_w, frame_dt)
-                trk.frame_obs = unroll_observations(raw, trk.X_w, trk.T_c_w, twists, trk.K, intr.height,
-                                                    opts.readout_s)
-                dropped += final_refinement(trk, keyframes, opts)
+        frame_dt = float(np.median(np.diff(stamps)))
+        if opts.estimate_readout:
+            readout_s = estimate_readout(trk, keyframes, opts, frame_dt, intr.height)
+        dropped += finish(trk, keyframes, opts, readout_s, frame_dt, intr.height)
     timings["refinement"] = time.perf_counter() - t0
-    extra = {"num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped}
+    extra = {"num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped, "readout_s": readout_s}
     return klt_result(trk, stamps, timings, failure, VOMethod.KLT_BA.value, label, extra)
