@@ -14,8 +14,10 @@ Three back ends behind one call, :func:`run_vo` (:mod:`springgraph.vo.frontend`)
 - ``klt_ba`` (:mod:`springgraph.vo.klt_ba`): the same tracks with keyframes,
   a sliding-window bundle adjustment (pycolmap / Ceres,
   :mod:`springgraph.vo.window_ba`) and a final bundle adjustment of every
-  frame. Per-frame track counts and reprojection errors in ``info`` (also
-  for ``klt``).
+  frame; optionally a rolling-shutter correction, with the readout time
+  given or estimated (:mod:`springgraph.vo.rolling_shutter`). Per-frame
+  track counts and reprojection errors in ``info`` (also for ``klt`` and
+  ``colmap``).
 
 Frames: ``w`` is the VO's own world (for ``klt`` the first registered camera;
 for ``colmap`` COLMAP's), scale arbitrary; ``c`` is the OpenCV optical camera
