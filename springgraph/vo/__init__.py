@@ -13,13 +13,13 @@ Three back ends behind one call, :func:`run_vo` (:mod:`springgraph.vo.frontend`)
   alternation. Fast, less accurate.
 - ``klt_ba`` (:mod:`springgraph.vo.klt_ba`): the same tracks with keyframes,
   a sliding-window bundle adjustment (pycolmap / Ceres,
-  :mod:`springgraph.vo.window_ba`) and a final bundle adjustment of every
-  frame; optionally a rolling-shutter correction, with the readout time
+  :mod:`springgraph.vo.window_ba`), a final bundle adjustment of the
+  keyframes and a motion-only refinement of the other frames; optionally a rolling-shutter correction, with the readout time
   given or estimated (:mod:`springgraph.vo.rolling_shutter`). Per-frame
   track counts and reprojection errors in ``info`` (also for ``klt`` and
   ``colmap``).
 
-Frames: ``w`` is the VO's own world (for ``klt`` the first registered camera;
+Frames: ``w`` is the VO's own world (for ``klt`` and ``klt_ba`` the first registered camera;
 for ``colmap`` COLMAP's), scale arbitrary; ``c`` is the OpenCV optical camera
 frame (x right, y down, z forward); ``T_w_c`` maps camera coordinates into
 ``w``. Times are the container's, in seconds (:mod:`springgraph.vo.video`).
