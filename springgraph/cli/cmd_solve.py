@@ -15,6 +15,7 @@ from springgraph.outputs import check_output_dir, check_rerun_output
 from springgraph.progress import Progress
 
 from springgraph.cli.exit_codes import EXIT_OK, EXIT_UNRELIABLE
+from springgraph.errors import ConfigError
 from springgraph.ranges import Range, check_range
 
 if TYPE_CHECKING:  # type hints only: the model stack (torch, GTSAM) is imported after the output check
@@ -30,8 +31,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--trajectory", metavar="VO.tum", help="VO camera poses (TUM or EuRoC CSV), any scale and frame")
     source.add_argument("--video", metavar="CLIP.mp4", help="run VO on this video first (any container OpenCV reads)")
     parser.add_argument("--intrinsics", metavar="CAM.yaml", help="camera intrinsics for --video (OpenCV YAML, Kalibr, plain text)")
-    parser.add_argument("--vo", default="colmap", choices=["colmap", "klt"], help="VO method for --video (default %(default)s)")
+    parser.add_argument("--vo", default="colmap", choices=["colmap", "klt", "klt_ba"], help="VO method for --video (default %(default)s)")
     parser.add_argument("--stride", type=int, default=1, help="use every n-th video frame (--video)")
+    parser.add_argument("--readout-ms", type=readout_ms, default=0.0, metavar="MS|auto",
+                        help="rolling-shutter readout time of the camera, first to last row [ms], or auto (estimated "
+                             "from the video: slower); --vo klt_ba corrects for it (default 0: global shutter)")
     parser.add_argument("--vo-cache", metavar="DIR", default=None, help="VO cache folder (default ~/.cache/springgraph/vo)")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--model", metavar="MODEL.pt", help="learned spring model (DFN) file")
@@ -50,6 +54,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(the outputs are still written)")
     add_rerun_argument(parser)
     add_overwrite_argument(parser)
+
+
+def readout_ms(text: str) -> float | None:
+    """``--readout-ms``: milliseconds in [0, 1000], or ``auto`` (``None``: estimated by the VO)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected milliseconds or auto, got {text!r}") from None
+    if not 0.0 <= value <= 1000.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1000] ms, got {text}")
+    return value
 
 
 def solve_config(args: argparse.Namespace) -> SolveConfig:
@@ -137,12 +154,15 @@ def run_video(args: argparse.Namespace) -> int:
 
     cfg = solve_config(args)
     check_range(args.stride, Range(1, 1e6), "--stride")
+    if args.readout_ms != 0 and args.vo != "klt_ba":
+        raise ConfigError(f"--readout-ms is used by --vo klt_ba only (got --vo {args.vo})")
     # an unreadable video fails here, before the model loads; the intrinsics place the recording's frames
     _, intrinsics = check_vo_inputs(args.video, args.intrinsics)
     progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
-                         cache_dir=args.vo_cache, progress=progress)
+                         cache_dir=args.vo_cache, progress=progress,
+                         readout_s=None if args.readout_ms is None else args.readout_ms / 1000.0)
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
@@ -152,11 +172,13 @@ def run_video(args: argparse.Namespace) -> int:
                                   vo_trajectory=solved.vo.trajectory, overwrite=args.overwrite, truth=truth,
                                   warnings=rrd_warnings,
                                   extra_json={"vo": {"method": args.vo,
+                                                     "readout_ms": 1000.0 * solved.vo.info.get("readout_s", 0.0),
                                                      "registered_fraction": solved.vo.registered_fraction,
                                                      "num_frames": solved.vo.num_frames,
                                                      "segments": len(solved.vo.segments)},
                                               "render": read_render_info(args.video)})
-    print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames")
+    readout = f", rolling-shutter readout {1000.0 * solved.vo.info['readout_s']:.1f} ms" if args.readout_ms != 0 else ""
+    print(f"VO: {args.vo}, registered {solved.vo.registered_fraction:.0%} of {solved.vo.num_frames} frames{readout}")
     rrd_warnings += finish_recording(args, rrd)
     for line in summary_lines(solved.result, metrics) + [f"warning: {w}" for w in written.warnings + rrd_warnings]:
         print(line)
