@@ -9,7 +9,9 @@ unless ``overwrite``, which replaces it whole):
 - ``video/``: ``video.mp4`` and ``intrinsics.yaml``
 - ``vo_cache/``: the VO result of the clip (``solve --video ... --vo-cache OUT/vo_cache`` reuses it)
 - ``solve/``: what ``springgraph solve --video`` writes (``base.tum``, ``camera.tum``,
-  ``vo.tum``, ``result.json``, ``metrics.json``, plots)
+  ``vo.tum``, ``result.json``, ``metrics.json``, plots); when scale or gravity is weakly observable,
+  ``result.json`` ``what_would_help`` lists what changes the clip's Cramer-Rao bound most
+  (:mod:`springgraph.demo_advice`)
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from springgraph.atomic import atomic_output_dir
+from springgraph.demo_advice import weakly_observable, what_would_help
 from springgraph.demo_settings import DemoSettings
 from springgraph.errors import SpringgraphError
 from springgraph.formats import CameraIntrinsics
@@ -43,6 +46,7 @@ class DemoReport:
     paths: dict
     timings: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    advice: list[str] = field(default_factory=list)  # what would help a weakly observable result (demo_advice)
 
 
 def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path: str | Path | None = None,
@@ -92,6 +96,14 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
             metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, stage / "sim",
                                                     t_offset=-rendered.container_t0_s)
             truth = read_ground_truth(stage / "sim", t_offset=-rendered.container_t0_s)
+            advice: list[str] = []
+            res = solved.result
+            if weakly_observable(res.warnings):  # say what would help (the clip's own what-if rows)
+                t0 = time.perf_counter()
+                with progress.stage("what would help (springgraph plan)"):
+                    advice = what_would_help(rig, "smooth" if s.handheld == 0 else "handheld", s.pattern, s.seed,
+                                             s.seconds, s.fps, res.vo_sigmas, res.scale, res.knot_spacing)
+                timings["what_would_help"] = time.perf_counter() - t0
             rrd, rrd_warnings = None, []
             if rerun_path is not None:
                 summary = "\n".join(summary_lines(solved.result, metrics))
@@ -100,7 +112,8 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
                     video=rendered.video_path, intrinsics=intr, summary=summary))
             written = write_solve_outputs(stage / "solve", solved.result, metrics=metrics,
                                           vo_trajectory=solved.vo.trajectory, truth=truth, warnings=rrd_warnings,
-                                          extra_json={"vo": {"method": s.vo_method,
+                                          extra_json={"what_would_help": advice,
+                                                      "vo": {"method": s.vo_method,
                                                              "registered_fraction": solved.vo.registered_fraction,
                                                              "num_frames": solved.vo.num_frames,
                                                              "segments": len(solved.vo.segments)}})
@@ -114,4 +127,4 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
     if rrd is not None and not rrd_warnings:
         paths["rerun"] = str(rerun_path)
     return DemoReport(metrics=metrics, result=solved.result.to_dict(), paths=paths, timings=timings,
-                      warnings=written.warnings + rrd_warnings)
+                      warnings=written.warnings + rrd_warnings, advice=advice)

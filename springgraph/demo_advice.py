@@ -41,8 +41,9 @@ def what_would_help(rig: Rig, base: str, pattern: str, seed: int, seconds: float
     except SpringgraphError as exc:
         return [f"what would help: not evaluated ({exc})"]
     lines = [f"what would help (Cramer-Rao bound of this clip: scale {100 * bound.sigma_scale_rel:.2g} %, gravity "
-             f"{bound.sigma_gravity_deg:.2g} deg at {plan.vo_noise_mm:.2g} mm / {plan.vo_noise_deg:.2g} deg VO noise; "
-             "each change's sigma as a multiple of today's):"]
+             f"{bound.sigma_gravity_deg:.2g} deg at {plan.vo_noise_mm:.2g} mm / {plan.vo_noise_deg:.2g} deg VO noise, "
+             "the data's limit, below the estimator's sigmas, which carry its model terms; "
+             "each change's bound as a multiple of this one):"]
     for r in rows:
         if math.isfinite(r.scale_gain) and math.isfinite(r.gravity_gain):
             lines.append(f"  {r.change}: scale x{1 / r.scale_gain:.2f}, gravity x{1 / r.gravity_gain:.2f}")

@@ -52,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  APE camera  {m['ape_camera_m']['rmse']:.4f} m RMSE (4-DoF aligned)")
     for w in r["warnings"] + report.warnings:
         print(f"  warning: {w}")
+    for line in report.advice:
+        print(f"  {line}")
     print("  time        " + ", ".join(f"{k} {v:.1f} s" for k, v in report.timings.items()))
     print(f"  outputs     {report.paths['result']}, plots {report.paths.get('trajectories.png', '-')}, "
           f"{report.paths.get('residuals.png', '-')}")
