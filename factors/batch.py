@@ -143,6 +143,28 @@ class TorchFactorBatch:
         self.n_evaluations = 0
         self.n_linearisations = 0
         self.eval_seconds = 0.0
+        self._vec_dims, self._group = vec_dims, group
+        self._active: np.ndarray | None = None  # samples evaluated (set_active); None: all
+        self._sub: TorchFactorBatch | None = None
+
+    @property
+    def n_active(self) -> int:
+        """Samples evaluated (:meth:`set_active`)."""
+        return self.N if self._active is None else len(self._active)
+
+    def set_active(self, mask: np.ndarray) -> None:
+        """Evaluate only the samples of ``mask`` (N,) from now on, the others' residuals and Jacobians read as
+        zero: for a graph that has dropped some of the batch's factors (a fixed-lag smoother's
+        marginalisation), whose variables the ``Values`` no longer hold."""
+        mask = np.asarray(mask, bool)
+        self._snapshot = self._r = self._J = None
+        if mask.all():
+            self._active, self._sub = None, None
+            return
+        idx = np.nonzero(mask)[0]
+        self._active = idx
+        self._sub = TorchFactorBatch(self.fn, self.kinds, self.keys[idx], {k: v[idx] for k, v in self.data.items()},
+                                     self.m, self._vec_dims, self._group)
 
     # ------------------------------------------------------------------ evaluation
     def _read_all(self, values: gtsam.Values) -> tuple[dict[int, np.ndarray], list[Tensor]]:
@@ -158,6 +180,17 @@ class TorchFactorBatch:
 
     def evaluate(self, values: gtsam.Values, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Residuals (N, m) and, if asked, Jacobians (N, m, D) at ``values``; refreshes the cache."""
+        if self._sub is not None:  # only the active samples (set_active)
+            r_a, J_a = self._sub.evaluate(values, jacobians)
+            r = np.zeros((self.N, self.m))
+            r[self._active] = r_a
+            J = None
+            if J_a is not None:
+                J = np.zeros((self.N, self.m, int(self.offsets[-1])))
+                J[self._active] = J_a
+            self._snapshot, self._r, self._J = self._sub._snapshot, r, J
+            self.n_evaluations += 1
+            return r, J
         t_start = time.perf_counter()
         snap, X0 = self._read_all(values)
         if jacobians:

@@ -74,6 +74,7 @@ def fit_pose_spline(
     rot_weight: float = 1.0,
     pos_weight: float = 1.0,
     max_nfev: int | None = None,
+    tol: float = 1e-10,
 ) -> SplitPoseSpline:
     """Least-squares :class:`SplitPoseSpline` through timestamped poses ``traj`` (``T_w_x``).
 
@@ -90,7 +91,8 @@ def fit_pose_spline(
     are solved exactly as a sparse linear (IRLS when robust) problem; rotations
     start from a slerp of the measurements at each control's centre time and are
     refined by ``scipy.optimize.least_squares`` (trf, lsmr) with a banded
-    ``jac_sparsity`` (each pose touches k controls).
+    ``jac_sparsity`` (each pose touches k controls), to ``tol`` (scipy's ``xtol``, ``ftol``,
+    ``gtol``; the Huber IRLS stops at a step below ``100 tol`` rad).
     """
     k = int(order)
     dt = float(dt)
@@ -151,11 +153,11 @@ def fit_pose_spline(
     for it in range(1 if huber is None else 30):
         sol = least_squares(
             lambda z: sqrt_w * residuals(z), x, jac_sparsity=sparsity, method="trf", tr_solver="lsmr",
-            max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10,
+            max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol,
         )
         step = np.max(np.abs(sol.x - x))
         x = sol.x
-        if huber is None or (it > 0 and step < 1e-8):
+        if huber is None or (it > 0 and step < 100 * tol):
             break
         r = residuals(x)
         sqrt_w[: 3 * N] = np.sqrt(huber_weights(r[: 3 * N], huber))

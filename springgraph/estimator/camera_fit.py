@@ -193,7 +193,7 @@ def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.
 
 
 def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: int, lam: float,
-                          huber_k: float | None, s_rot: float, s_tr: float) -> SplitPoseSpline:
+                          huber_k: float | None, s_rot: float, s_tr: float, tol: float = 1e-10) -> SplitPoseSpline:
     """Huber smoothing spline through the VO poses (``keep`` only; the rest replaced by neighbours).
 
     ``lam``: one ``lambda`` (unweighted units) for rotation and position, or ``(lambda_rot,
@@ -203,7 +203,7 @@ def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: in
     v = _cleaned(vo, keep)
     lam_rot, lam_pos = (lam, lam) if np.isscalar(lam) else lam
     rot = fit_pose_spline(v, dt, order, huber=huber_k, smoothness=lam_rot / s_rot ** 2, rot_weight=1.0 / s_rot,
-                          pos_weight=1.0 / s_tr, max_nfev=50)
+                          pos_weight=1.0 / s_tr, max_nfev=50, tol=tol)
     t0 = float(v.t[0])
     K = rot.num_knots
     i, u = segment_index(v.t, t0, dt, K, order)
@@ -230,7 +230,7 @@ def _reweight(spline: SplitPoseSpline, vo: Trajectory, keep: np.ndarray, mask: n
 def fit_camera_spline(
     vo: Trajectory, dt: float, order: int = 4, huber_k: float | None = 1.345,
     sigma_rot: float | None = None, sigma_trans: float | None = None, lm: LMParams | None = None,
-    smoothness: float | tuple[float, float] | None = None,
+    smoothness: float | tuple[float, float] | None = None, tol: float = 1e-10,
 ) -> tuple[SplitPoseSpline, dict]:
     """Stage one: camera spline ``T_vo_c(t)`` through the VO poses with Huber VO factors.
 
@@ -242,18 +242,21 @@ def fit_camera_spline(
     ``smoothness`` (``lambda`` of :func:`choose_camera_smoothing`, unweighted units, or per channel ``(rot, pos)``)
     > 0: a Huber smoothing spline instead (:func:`_fit_smoothing_spline`; sigmas
     re-estimated from its residuals, same outlier rounds, no GTSAM refinement).
+    ``tol``: the rotation fits' tolerance (:func:`springgraph.spline_fit.fit_pose_spline`).
     Returns the spline and ``info`` (sigmas, LM report, inlier fraction).
     """
     mask = coarse_inliers(vo)
     if smoothness is not None and np.max(smoothness) > 0:
         keep = mask.copy() if huber_k is not None else np.ones(len(vo), bool)
-        init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10)
-        r0 = vo_residuals(init, vo)[mask]
-        # an interpolating fit leaves ~ no residual: start the sigmas from third differences instead
-        s_rot = sigma_rot or max(_robust_sigma(r0[:, :3]), _diff3_sigma(_unwrapped_rotvec(vo.rotations[mask])))
-        s_tr = sigma_trans or max(_robust_sigma(r0[:, 3:]), _diff3_sigma(vo.positions[mask]))
+        s_rot, s_tr = sigma_rot, sigma_trans
+        if not (s_rot and s_tr):  # sigmas to estimate: from an initial fit
+            init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10, tol=tol)
+            r0 = vo_residuals(init, vo)[mask]
+            # an interpolating fit leaves ~ no residual: start the sigmas from third differences instead
+            s_rot = sigma_rot or max(_robust_sigma(r0[:, :3]), _diff3_sigma(_unwrapped_rotvec(vo.rotations[mask])))
+            s_tr = sigma_trans or max(_robust_sigma(r0[:, 3:]), _diff3_sigma(vo.positions[mask]))
         for round_ in range(4):
-            spline = _fit_smoothing_spline(vo, keep, dt, order, smoothness, huber_k, s_rot, s_tr)
+            spline = _fit_smoothing_spline(vo, keep, dt, order, smoothness, huber_k, s_rot, s_tr, tol)
             s_rot, s_tr, new_keep, change = _reweight(spline, vo, keep, mask, s_rot, s_tr, sigma_rot, sigma_trans,
                                                       huber_k)
             if change < 0.1 and np.array_equal(new_keep, keep):
@@ -261,7 +264,7 @@ def fit_camera_spline(
             keep = new_keep
         return spline, dict(sigma_rot=s_rot, sigma_trans=s_tr, lm_iterations=0, lm_seconds=0.0, smoothness=smoothness,
                             outlier_fraction=float(np.mean(~keep)), coarse_outliers=int((~mask).sum()))
-    init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10)
+    init = fit_pose_spline(_cleaned(vo, mask) if huber_k is not None else vo, dt, order, max_nfev=10, tol=tol)
     r0 = vo_residuals(init, vo)[mask]
     s_rot = sigma_rot or _robust_sigma(r0[:, :3])
     s_tr = sigma_trans or _robust_sigma(r0[:, 3:])

@@ -18,7 +18,7 @@ from springgraph.factors.batch import TorchFactorBatch
 from springgraph.factors.priors import jerk_sigma, scale_prior, yaw_prior
 from springgraph.factors.vo import vo_noise_model
 
-__all__ = ["GraphSpec", "build_graph"]
+__all__ = ["GraphSpec", "build_graph", "physics_noise"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,22 +49,24 @@ class GraphSpec:
     extra_factors: tuple[gtsam.NonlinearFactor, ...] = ()
 
 
+def physics_noise(cfg: SolveConfig, sigmas: tuple[float, float], n: int, whitened: bool = False) -> gtsam.noiseModel.Base:
+    """Noise model of a physics factor of ``n`` samples: sigmas ``(m/s^2, rad/s^2)`` per sample (unit noise when
+    the residual is ``whitened``), in ``Robust(Huber(physics_huber_k))`` unless that is null."""
+    if whitened:
+        base = gtsam.noiseModel.Unit.Create(6 * n)
+    else:
+        sl, sa = sigmas
+        base = gtsam.noiseModel.Diagonal.Sigmas(np.tile([sl] * 3 + [sa] * 3, n))
+    if cfg.physics_huber_k is None:
+        return base
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.physics_huber_k), base)
+
+
 def build_graph(spec: GraphSpec) -> gtsam.NonlinearFactorGraph:
     """The factor graph of ``spec``: physics, VO (joint), jerk prior, yaw gauge, scale prior, extra factors."""
     cfg = spec.config
     g = gtsam.NonlinearFactorGraph()
-    sl, sa = spec.physics_sigmas
-
-    def phys_noise(n: int) -> gtsam.noiseModel.Base:
-        if spec.whitening is not None:
-            base = gtsam.noiseModel.Unit.Create(6 * n)
-        else:
-            base = gtsam.noiseModel.Diagonal.Sigmas(np.tile([sl] * 3 + [sa] * 3, n))
-        if cfg.physics_huber_k is None:
-            return base
-        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.physics_huber_k), base)
-
-    for f in spec.physics.factors(phys_noise):
+    for f in spec.physics.factors(lambda n: physics_noise(cfg, spec.physics_sigmas, n, spec.whitening is not None)):
         g.add(f)
     if spec.vo is not None:
         sr, st = spec.vo_sigmas

@@ -59,7 +59,8 @@ class SpringProblem:
     :mod:`~springgraph.estimator.segments`), ``graph`` (all factors, built from ``spec``), ``config``, ``camera_spline``
     (stage one, VO frame), ``knots`` (base knot grid; also ``base_t0``/``base_dt``/``base_K``),
     ``t_samples`` (physics sample times [s]), ``physics`` (the physics
-    :class:`~springgraph.factors.batch.TorchFactorBatch`), ``timings`` [s] and ``info``.
+    :class:`~springgraph.factors.batch.TorchFactorBatch`), ``solution`` (the values :meth:`solve` reached, before
+    its post-solve re-solves; None before), ``timings`` [s] and ``info``.
     """
 
     def __init__(self, vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
@@ -120,6 +121,7 @@ class SpringProblem:
         # 3. graph; the noise factor scales the deflection noise model (solver's variance re-estimation)
         self.noise_factor = 1.0
         self.user_values = gtsam.Values()
+        self.solution: gtsam.Values | None = None  # set by solve(): the solved values of the main LM stage
         physics, vo_b, jerk = self._batches(None)
         cam_jerk, cam_jerk_sigmas = self._camera_smoothness()
         self.spec = GraphSpec(config=cfg, physics=physics, vo=vo_b, jerk=jerk,

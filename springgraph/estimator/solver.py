@@ -120,6 +120,7 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
             if change < 0.1:
                 break
     problem.timings["solve"] = time.perf_counter() - t0
+    problem.solution = values  # the solved values (before the post-solve re-solves), e.g. to warm-start a smoother
     result = build_result(problem, values, reports, time.perf_counter() - t_all)
     if cfg.information_shares:  # where scale and gravity came from (estimator/information.py)
         result.info["information_shares"] = problem.info["information_shares"] = information_shares(problem, values)

@@ -1,0 +1,273 @@
+"""Online mode: scale and gravity from VO poses as they arrive (docs/estimator.md, "Online mode").
+
+:class:`Stream` buffers VO poses (:meth:`Stream.push`) and, once it holds ``startup`` seconds, solves
+them as a batch :class:`~springgraph.estimator.problem.SpringProblem` (initialisation search, LM,
+physics-noise re-estimation) and hands that graph and its solution to GTSAM's fixed-lag smoother
+(:class:`~springgraph.estimator.online_graph.OnlineGraph`). After that, every ``update_every``
+seconds of VO: a camera spline is fitted to the trailing ``camera_window`` seconds (stage one, with
+the start's smoothing weight and VO sigmas), physics samples are made at the new VO stamps up to
+``settle`` seconds before the newest (where that local fit no longer moves with the next frames),
+the base controls they read are created (anchored on the local camera spline, started at the
+previous control's relative pose), and the smoother optimises and marginalises what is older than
+``lag``. Scale and gravity (``S(0)``, ``G(0)``) are never marginalised.
+
+Sigmas are the statistical ones: the smoother graph's marginal covariance (marginal factors of
+what was marginalised included), inflated by the residual autocorrelation time of the samples in
+the window, as the batch's marginals (E10, E11). They do **not** hold the batch's systematic terms
+(knot spacing, gravity mode, E12-E16).
+
+``converged`` (:meth:`Stream.estimate`): the scale's relative sigma is below ``converge_scale_rel``, the
+gravity sigma below ``converge_gravity_deg``, and the last ``converge_window`` estimates lie within
+one sigma (their own, now) of the newest: ``|log(s_j / s)| <= sigma_log_s`` and ``angle(g_j, g) <=
+gravity_sigma``. ``reliable``: the start's batch solve was reliable (its consistency checks) and both
+sigmas are finite.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+from typing import Callable
+
+import gtsam
+import numpy as np
+from torch import nn
+
+from springgraph.errors import ConfigError, EstimationError, TrajectoryError, fmt_num
+from springgraph.estimator.camera_fit import fit_camera_spline
+from springgraph.estimator.config import Formulation, PhysicsNoise, SolveConfig, SolveResult
+from springgraph.estimator.online_graph import OnlineGraph, control_prior
+from springgraph.estimator.problem import SpringProblem
+from springgraph.factors import B, G, S
+from springgraph.factors.priors import scale_prior, yaw_prior
+from springgraph.metrics import gravity_error_deg
+from springgraph.progress import Progress, as_progress
+from springgraph.trajectory import Trajectory
+
+__all__ = ["OnlineEstimate", "Stream"]
+
+FIT_TOL = 1e-6
+"""Tolerance of the local camera fits' rotation solves (rad; the batch's stage one uses 1e-10): 10x faster."""
+
+
+@dataclass(frozen=True)
+class OnlineEstimate:
+    """The stream's estimate after the VO up to ``t`` [s]: ``scale`` [m per VO unit], ``R_w_vo`` (3, 3),
+    ``gravity_vo`` (unit, VO frame), statistical sigmas (``scale_sigma`` [m per VO unit],
+    ``gravity_sigma_deg`` [deg]), the flags of the module docstring, ``n_frames`` VO poses pushed,
+    ``n_samples`` physics samples used (marginalised ones included)."""
+
+    t: float
+    scale: float
+    scale_sigma: float
+    R_w_vo: np.ndarray
+    gravity_vo: np.ndarray
+    gravity_sigma_deg: float
+    converged: bool
+    reliable: bool
+    n_frames: int
+    n_samples: int
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (lists for arrays)."""
+        d = asdict(self)
+        d.update(R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist())
+        return d
+
+
+def _check_pose(t: float, T: np.ndarray) -> tuple[float, np.ndarray]:
+    """A VO pose as (float, (4, 4) float64), or TrajectoryError: finite, SE(3) (orthonormal, det 1)."""
+    try:
+        t = float(t)
+        T = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise TrajectoryError(f"VO pose: need a time in s and a 4x4 pose ({e})") from None
+    if not np.isfinite(t):
+        raise TrajectoryError(f"VO pose: time {fmt_num(t)} s is not finite")
+    if T.shape != (4, 4):
+        raise TrajectoryError(f"VO pose at {fmt_num(t)} s: need a 4x4 matrix, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise TrajectoryError(f"VO pose at {fmt_num(t)} s: contains NaN or inf")
+    R = T[:3, :3]
+    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    if err > 1e-6 or np.linalg.det(R) <= 0 or np.max(np.abs(T[3] - [0, 0, 0, 1])) > 1e-9:
+        raise TrajectoryError(f"VO pose at {fmt_num(t)} s: not an SE(3) pose (rotation off orthonormal by "
+                              f"{fmt_num(err)}, or a last row other than 0 0 0 1)")
+    return t, T
+
+
+class Stream:
+    """Fixed-lag online estimation of scale and gravity (module docstring).
+
+    ``model``: a camera-frame spring model (as :class:`SpringProblem` takes); ``config``: the solve
+    options (two-stage formulation, diagonal physics noise, no jerk prior, VO-stamp samples); times in s.
+    ``progress``: where the start's batch solve reports (:mod:`springgraph.progress`; default silent).
+    """
+
+    def __init__(self, model: nn.Module, config: SolveConfig | None = None, lag: float = 3.0,
+                 update_every: float = 2.0, startup: float = 5.0, settle: float = 0.5, camera_window: float = 2.0,
+                 smoother_iterations: int = 4, converge_scale_rel: float = 0.02, converge_gravity_deg: float = 1.0,
+                 converge_window: int = 3, progress: Progress | Callable[[str], None] | None = None) -> None:
+        cfg = config or SolveConfig()
+        if cfg.formulation is not Formulation.TWO_STAGE or cfg.physics_noise is not PhysicsNoise.DIAGONAL:
+            raise ConfigError("the online mode needs formulation: two_stage and physics_noise: diagonal")
+        if cfg.jerk_psd_trans or cfg.jerk_psd_rot or cfg.physics_sample_rate:
+            raise ConfigError("the online mode takes no jerk prior and no physics_sample_rate (samples at the VO stamps)")
+        for name, v in (("lag", lag), ("update_every", update_every), ("startup", startup), ("settle", settle),
+                        ("camera_window", camera_window)):
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a positive number of seconds, got {fmt_num(v)}")
+        if lag < 2 * settle or camera_window < 2 * settle:
+            raise ConfigError(f"lag ({fmt_num(lag)} s) and camera_window ({fmt_num(camera_window)} s) must be at "
+                              f"least twice settle ({fmt_num(settle)} s)")
+        self.model, self.config = model, cfg
+        self.lag, self.update_every, self.startup, self.settle = float(lag), float(update_every), float(startup), float(settle)
+        self.camera_window, self.smoother_iterations = float(camera_window), int(smoother_iterations)
+        self.converge = (float(converge_scale_rel), float(converge_gravity_deg), int(converge_window))
+        self.progress: Progress = as_progress(progress)
+        self._t: list[float] = []
+        self._T: list[np.ndarray] = []
+        self.graph: OnlineGraph | None = None
+        self.startup_result: SolveResult | None = None
+        self.history: list[OnlineEstimate] = []
+        self._t_done = -np.inf  # s: newest physics sample made
+        self._t_update = -np.inf  # s: VO stamp of the last update
+        self._camera: dict = {}
+        self.seconds_online = 0.0  # wall s spent in updates after the start
+        self.seconds_startup = 0.0  # wall s of the start's batch solve
+        self.t_started = float("nan")  # s: VO stamp at which the start ran
+
+    # ------------------------------------------------------------------ input
+    @property
+    def started(self) -> bool:
+        """Whether the start's batch solve has run (estimates exist)."""
+        return self.graph is not None
+
+    def push(self, t: float, T_vo_c: np.ndarray) -> None:
+        """Add the VO pose ``T_vo_c`` (4, 4; VO frame, VO units) at ``t`` [s]; runs the start or an update when due.
+
+        Raises TrajectoryError for a non-finite or non-SE(3) pose, a time not after the previous one, or
+        a gap longer than ``max_vo_gap`` (default ``max(0.25 s, 5`` median frame intervals``)``: the
+        online mode needs continuous VO; start a new stream after a gap)."""
+        t, T = _check_pose(t, T_vo_c)
+        if self._t:
+            prev = self._t[-1]
+            if t <= prev:
+                raise TrajectoryError(f"VO pose at {fmt_num(t)} s: time not after the previous pose ({fmt_num(prev)} s)")
+            if len(self._t) >= 5:
+                gap = self.config.max_vo_gap or max(0.25, 5 * float(np.median(np.diff(self._t[-50:]))))
+                if t - prev > gap:
+                    raise TrajectoryError(f"VO gap of {fmt_num(round(t - prev, 6))} s before {fmt_num(t)} s (longer "
+                                          f"than {fmt_num(round(gap, 6))} s): the online mode needs continuous VO")
+        self._t.append(t)
+        self._T.append(T)
+        if not self.started:
+            if t - self._t[0] >= self.startup:
+                self._start()
+        elif t - self._t_update >= self.update_every - 1e-9:
+            self._timed_update(t - self.settle)
+
+    def finish(self) -> OnlineEstimate:
+        """Use the VO up to ``edge_trim`` before the newest pose (the end of the recording) and return the estimate."""
+        if not self.started:
+            self._start()
+        else:
+            self._timed_update(self._t[-1] - self.config.edge_trim)
+        return self.estimate()
+
+    def estimate(self) -> OnlineEstimate:
+        """The newest estimate; EstimationError before the start (``startup`` seconds of VO)."""
+        if not self.history:
+            have = self._t[-1] - self._t[0] if self._t else 0.0
+            raise EstimationError(f"no estimate yet: the stream starts after {fmt_num(self.startup)} s of VO, "
+                                  f"it has {fmt_num(round(have, 3))} s")
+        return self.history[-1]
+
+    @property
+    def realtime_factor(self) -> float:
+        """VO seconds processed per wall second in the updates after the start (NaN before any)."""
+        span = self._t_update - self.t_started if self.history else 0.0
+        return span / self.seconds_online if self.seconds_online > 0 else float("nan")
+
+    # ------------------------------------------------------------------ steps
+    def _vo(self, t_from: float = -np.inf) -> Trajectory:
+        t = np.asarray(self._t)
+        i = int(np.searchsorted(t, t_from))
+        return Trajectory(t[i:], np.stack(self._T[i:]), "vo")
+
+    def _start(self) -> None:
+        """The batch solve of the buffered VO, its graph and solution handed to the smoother."""
+        t_wall = time.perf_counter()
+        cfg = replace(self.config, knot_systematic=False, gravity_profile=False, information_shares=False)
+        vo = self._vo()
+        problem = SpringProblem(vo, self.model, cfg, progress=self.progress)
+        if problem.vo.t[-1] != vo.t[-1]:
+            raise EstimationError("the VO of the start has a gap: the online mode needs continuous VO")
+        for k in range(1, problem.knots.count):  # the smoother's weak control prior, in the start's graph too
+            problem.add_factor(control_prior(k))
+        result = problem.solve()
+        values = problem.solution
+        kn = problem.knots
+        graph = OnlineGraph(self.model, cfg, result.physics_sigmas, kn.t0, kn.dt, kn.order, self.lag,
+                            self.smoother_iterations)
+        extra = gtsam.NonlinearFactorGraph()
+        extra.add(yaw_prior(G(0), problem.spec.yaw_R0, cfg.yaw_sigma)[1])
+        if cfg.scale_prior is not None:
+            extra.add(scale_prior(S(0), cfg.scale_prior, cfg.scale_prior_sigma_rel))
+        theta = gtsam.Values()
+        theta.insert(S(0), values.atVector(S(0)))
+        theta.insert(G(0), values.atRot3(G(0)))
+        rel = np.stack([values.atPose3(B(k)).matrix() for k in range(kn.count)])
+        t_s = problem.t_samples
+        graph.update(t_s, problem.camera_spline.evaluate(t_s), float(t_s[-1]), (problem.anchors, rel), extra, theta)
+        self._camera = dict(dt=problem.camera_dt, smoothness=problem.camera_fit.info["camera_fit"].get("smoothness"),
+                            sigmas=problem.vo_sigmas)
+        self.graph, self.startup_result = graph, result
+        self._t_done = float(t_s[-1])
+        self._t_update = self.t_started = self._t[-1]
+        self.seconds_startup = time.perf_counter() - t_wall
+        self._record()
+
+    def _timed_update(self, t_settled: float) -> None:
+        t_wall = time.perf_counter()
+        self._update(t_settled)
+        self.seconds_online += time.perf_counter() - t_wall
+        self._t_update = self._t[-1]
+
+    def _update(self, t_settled: float) -> None:
+        """Physics samples at the VO stamps in ``(newest sample, t_settled]`` [s] from a local camera fit."""
+        t_all = np.asarray(self._t)
+        t_new = t_all[(t_all > self._t_done + 1e-9) & (t_all <= t_settled + 1e-9)]
+        if len(t_new) == 0:
+            return
+        cfg, cam, graph = self.config, self._camera, self.graph
+        vo = self._vo(min(t_new[0] - self.settle, self._t[-1] - self.camera_window))  # the fit's start edge well before
+        spline, _ = fit_camera_spline(vo, cam["dt"], cfg.camera_order, cfg.huber_k, cam["sigmas"][0],
+                                      cam["sigmas"][1], smoothness=cam["smoothness"], tol=FIT_TOL)
+        need = graph.controls_needed(t_new)
+        new = None
+        if need > graph.n_controls:
+            ks = np.arange(graph.n_controls, need)
+            tc = np.clip([graph.control_time(int(k)) for k in ks], *spline.valid_range())
+            prev = graph.control_value(graph.n_controls - 1)
+            new = (spline.pose(tc), np.repeat(prev[None], len(ks), 0))
+        graph.update(t_new, spline.evaluate(t_new), float(t_new[-1]), new)
+        self._t_done = float(t_new[-1])
+        self._record()
+
+    def _record(self) -> None:
+        sg = self.graph.scale_gravity(self.config.correlation_inflation)
+        s, ss, gs = sg["scale"], sg["scale_sigma"], sg["gravity_sigma_deg"]
+        lsig = sg["log_scale_sigma"]
+        rel_max, g_max, n_win = self.converge
+        conv = bool(np.isfinite(ss) and np.isfinite(gs) and ss / s < rel_max and gs < g_max)
+        recent = self.history[-(n_win - 1):] if n_win > 1 else []
+        if conv and len(recent) < n_win - 1:
+            conv = False
+        for e in recent:
+            if abs(np.log(e.scale / s)) > lsig or gravity_error_deg(sg["gravity_vo"], e.gravity_vo) > gs:
+                conv = False
+        reliable = bool(self.startup_result.reliable and np.isfinite(ss) and np.isfinite(gs))
+        self.history.append(OnlineEstimate(t=float(self._t[-1]), scale=s, scale_sigma=float(ss), R_w_vo=sg["R_w_vo"],
+                                           gravity_vo=sg["gravity_vo"], gravity_sigma_deg=float(gs), converged=conv,
+                                           reliable=reliable, n_frames=len(self._t), n_samples=self.graph.n_samples))
