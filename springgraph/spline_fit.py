@@ -75,6 +75,7 @@ def fit_pose_spline(
     pos_weight: float = 1.0,
     max_nfev: int | None = None,
     tol: float = 1e-10,
+    positions: bool = True,
 ) -> SplitPoseSpline:
     """Least-squares :class:`SplitPoseSpline` through timestamped poses ``traj`` (``T_w_x``).
 
@@ -92,7 +93,8 @@ def fit_pose_spline(
     start from a slerp of the measurements at each control's centre time and are
     refined by ``scipy.optimize.least_squares`` (trf, lsmr) with a banded
     ``jac_sparsity`` (each pose touches k controls), to ``tol`` (scipy's ``xtol``, ``ftol``,
-    ``gtol``; the Huber IRLS stops at a step below ``100 tol`` rad).
+    ``gtol``; the Huber IRLS stops at a step below ``100 tol`` rad). ``positions=False``: rotations
+    only, the control positions left at zero (for a caller that fits them itself).
     """
     k = int(order)
     dt = float(dt)
@@ -113,7 +115,7 @@ def fit_pose_spline(
 
     # -- positions: linear in the controls
     B = basis_matrix(i, lam, K)
-    p_ctrl = fit_positions(B, traj.positions, pos_weight, smoothness, huber, K)
+    p_ctrl = fit_positions(B, traj.positions, pos_weight, smoothness, huber, K) if positions else np.zeros((K, 3))
 
     # -- rotations: slerp initial values at control centre times, then least squares
     t_c = np.clip(t0 + (np.arange(K) + 1 - k / 2) * dt, t[0], t[-1])

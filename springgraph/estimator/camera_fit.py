@@ -203,7 +203,7 @@ def _fit_smoothing_spline(vo: Trajectory, keep: np.ndarray, dt: float, order: in
     v = _cleaned(vo, keep)
     lam_rot, lam_pos = (lam, lam) if np.isscalar(lam) else lam
     rot = fit_pose_spline(v, dt, order, huber=huber_k, smoothness=lam_rot / s_rot ** 2, rot_weight=1.0 / s_rot,
-                          pos_weight=1.0 / s_tr, max_nfev=50, tol=tol)
+                          pos_weight=1.0 / s_tr, max_nfev=50, tol=tol, positions=False)  # positions below
     t0 = float(v.t[0])
     K = rot.num_knots
     i, u = segment_index(v.t, t0, dt, K, order)

@@ -11,13 +11,17 @@ the base controls they read are created (anchored on the local camera spline, st
 previous control's relative pose), and the smoother optimises and marginalises what is older than
 ``lag``. Scale and gravity (``S(0)``, ``G(0)``) are never marginalised.
 
-Sigmas are the statistical ones: the smoother graph's marginal covariance (marginal factors of
-what was marginalised included), inflated by the residual autocorrelation time of the samples in
-the window, as the batch's marginals (E10, E11). They do **not** hold the batch's systematic terms
-(knot spacing, gravity mode, E12-E16).
+Sigmas: the statistical ones (``*_stat``) are the smoother graph's marginal covariance (marginal
+factors of what was marginalised included), inflated by the residual autocorrelation time of the
+samples in the window, as the batch's marginals (E10, E11). The reported ones add in quadrature the
+knot-spacing systematic term (E12) of the start's batch solve (``knot_systematic`` of the config), held
+fixed from then on: relative for the scale, in degrees for gravity. A model error does not average
+out with more data, so this term does not shrink; it is computed on the start's window only. The
+gravity-mode term (E16) and the gravity profile (E13) are not carried over.
 
-``converged`` (:meth:`Stream.estimate`): the scale's relative sigma is below ``converge_scale_rel``, the
-gravity sigma below ``converge_gravity_deg``, and the last ``converge_window`` estimates lie within
+``converged`` (:meth:`Stream.estimate`): the scale's relative sigma is below the config's
+``scale_rel_warn``, the gravity sigma below its ``gravity_warn_deg`` (the batch's thresholds of "weakly
+observable", docs/estimator.md, "Observability warnings"), and the last ``converge_window`` estimates lie within
 one sigma (their own, now) of the newest: ``|log(s_j / s)| <= sigma_log_s`` and ``angle(g_j, g) <=
 gravity_sigma``. ``reliable``: the start's batch solve was reliable (its consistency checks) and both
 sigmas are finite.
@@ -36,7 +40,7 @@ from torch import nn
 from springgraph.errors import ConfigError, EstimationError, TrajectoryError, fmt_num
 from springgraph.estimator.camera_fit import fit_camera_spline
 from springgraph.estimator.config import Formulation, PhysicsNoise, SolveConfig, SolveResult
-from springgraph.estimator.online_graph import OnlineGraph, control_prior
+from springgraph.estimator.online_graph import OnlineGraph
 from springgraph.estimator.problem import SpringProblem
 from springgraph.factors import B, G, S
 from springgraph.factors.priors import scale_prior, yaw_prior
@@ -53,9 +57,10 @@ FIT_TOL = 1e-6
 @dataclass(frozen=True)
 class OnlineEstimate:
     """The stream's estimate after the VO up to ``t`` [s]: ``scale`` [m per VO unit], ``R_w_vo`` (3, 3),
-    ``gravity_vo`` (unit, VO frame), statistical sigmas (``scale_sigma`` [m per VO unit],
-    ``gravity_sigma_deg`` [deg]), the flags of the module docstring, ``n_frames`` VO poses pushed,
-    ``n_samples`` physics samples used (marginalised ones included)."""
+    ``gravity_vo`` (unit, VO frame), sigmas (``scale_sigma`` [m per VO unit], ``gravity_sigma_deg`` [deg]:
+    the statistical ones ``*_stat`` and the start's systematic term in quadrature, module docstring),
+    the flags of the module docstring, ``n_frames`` VO poses pushed, ``n_samples`` physics samples used
+    (marginalised ones included)."""
 
     t: float
     scale: float
@@ -67,6 +72,9 @@ class OnlineEstimate:
     reliable: bool
     n_frames: int
     n_samples: int
+    scale_sigma_stat: float = float("nan")
+    gravity_sigma_stat_deg: float = float("nan")
+    sigma_inflation: float = 1.0  # sqrt(tau) of the window's physics residuals, in the *_stat sigmas
 
     def to_dict(self) -> dict:
         """Plain-JSON form (lists for arrays)."""
@@ -106,8 +114,8 @@ class Stream:
 
     def __init__(self, model: nn.Module, config: SolveConfig | None = None, lag: float = 3.0,
                  update_every: float = 2.0, startup: float = 5.0, settle: float = 0.5, camera_window: float = 2.0,
-                 smoother_iterations: int = 4, converge_scale_rel: float = 0.02, converge_gravity_deg: float = 1.0,
-                 converge_window: int = 3, progress: Progress | Callable[[str], None] | None = None) -> None:
+                 smoother_iterations: int = 4, converge_window: int = 3, smoother: str = "isam2",
+                 progress: Progress | Callable[[str], None] | None = None) -> None:
         cfg = config or SolveConfig()
         if cfg.formulation is not Formulation.TWO_STAGE or cfg.physics_noise is not PhysicsNoise.DIAGONAL:
             raise ConfigError("the online mode needs formulation: two_stage and physics_noise: diagonal")
@@ -123,7 +131,10 @@ class Stream:
         self.model, self.config = model, cfg
         self.lag, self.update_every, self.startup, self.settle = float(lag), float(update_every), float(startup), float(settle)
         self.camera_window, self.smoother_iterations = float(camera_window), int(smoother_iterations)
-        self.converge = (float(converge_scale_rel), float(converge_gravity_deg), int(converge_window))
+        if smoother not in ("batch", "isam2"):
+            raise ConfigError(f"smoother must be 'batch' or 'isam2', got {smoother!r}")
+        self.smoother = smoother
+        self.converge = (float(cfg.scale_rel_warn), float(cfg.gravity_warn_deg), int(converge_window))
         self.progress: Progress = as_progress(progress)
         self._t: list[float] = []
         self._T: list[np.ndarray] = []
@@ -136,8 +147,14 @@ class Stream:
         self.seconds_online = 0.0  # wall s spent in updates after the start
         self.seconds_startup = 0.0  # wall s of the start's batch solve
         self.t_started = float("nan")  # s: VO stamp at which the start ran
+        self.systematic = (0.0, 0.0)  # the start's knot-spacing term: (relative scale, gravity deg)
 
     # ------------------------------------------------------------------ input
+    @property
+    def n_frames(self) -> int:
+        """VO poses pushed (and kept)."""
+        return len(self._t)
+
     @property
     def started(self) -> bool:
         """Whether the start's batch solve has run (estimates exist)."""
@@ -167,12 +184,18 @@ class Stream:
         elif t - self._t_update >= self.update_every - 1e-9:
             self._timed_update(t - self.settle)
 
-    def finish(self) -> OnlineEstimate:
-        """Use the VO up to ``edge_trim`` before the newest pose (the end of the recording) and return the estimate."""
+    def finish(self, refine: int = 10) -> OnlineEstimate:
+        """Use the VO up to ``edge_trim`` before the newest pose (the end of the recording), run the smoother
+        up to ``refine`` more times without new data (to convergence: GTSAM's ``BatchFixedLagSmoother``
+        runs ``smoother_iterations`` LM iterations per update) and return the estimate."""
         if not self.started:
             self._start()
         else:
             self._timed_update(self._t[-1] - self.config.edge_trim)
+            if refine > 0:
+                self.graph.refine(refine)
+                self.history.pop()
+                self._record()
         return self.estimate()
 
     def estimate(self) -> OnlineEstimate:
@@ -198,18 +221,19 @@ class Stream:
     def _start(self) -> None:
         """The batch solve of the buffered VO, its graph and solution handed to the smoother."""
         t_wall = time.perf_counter()
-        cfg = replace(self.config, knot_systematic=False, gravity_profile=False, information_shares=False)
+        cfg = replace(self.config, gravity_profile=False, information_shares=False)
         vo = self._vo()
         problem = SpringProblem(vo, self.model, cfg, progress=self.progress)
         if problem.vo.t[-1] != vo.t[-1]:
             raise EstimationError("the VO of the start has a gap: the online mode needs continuous VO")
-        for k in range(1, problem.knots.count):  # the smoother's weak control prior, in the start's graph too
-            problem.add_factor(control_prior(k))
         result = problem.solve()
         values = problem.solution
         kn = problem.knots
+        # systematic terms of the start (knot spacing, E12), held fixed: relative for the scale, deg for gravity
+        knot = result.info.get("knot_systematic", {})
+        self.systematic = (float(knot.get("scale_delta", 0.0)) / result.scale, float(knot.get("gravity_delta_deg", 0.0)))
         graph = OnlineGraph(self.model, cfg, result.physics_sigmas, kn.t0, kn.dt, kn.order, self.lag,
-                            self.smoother_iterations)
+                            self.smoother_iterations, self.smoother)
         extra = gtsam.NonlinearFactorGraph()
         extra.add(yaw_prior(G(0), problem.spec.yaw_R0, cfg.yaw_sigma)[1])
         if cfg.scale_prior is not None:
@@ -219,6 +243,10 @@ class Stream:
         theta.insert(G(0), values.atRot3(G(0)))
         rel = np.stack([values.atPose3(B(k)).matrix() for k in range(kn.count)])
         t_s = problem.t_samples
+        # controls centred after the last sample are barely read by it and wander off in the batch solve; they
+        # start the smoother at the last control centred within the samples (its weak control prior holds them)
+        last = int(np.searchsorted(kn.control_times(), t_s[-1], side="right")) - 1
+        rel[last + 1:] = rel[last]
         graph.update(t_s, problem.camera_spline.evaluate(t_s), float(t_s[-1]), (problem.anchors, rel), extra, theta)
         self._camera = dict(dt=problem.camera_dt, smoothness=problem.camera_fit.info["camera_fit"].get("smoothness"),
                             sigmas=problem.vo_sigmas)
@@ -257,8 +285,9 @@ class Stream:
 
     def _record(self) -> None:
         sg = self.graph.scale_gravity(self.config.correlation_inflation)
-        s, ss, gs = sg["scale"], sg["scale_sigma"], sg["gravity_sigma_deg"]
-        lsig = sg["log_scale_sigma"]
+        s, ss_stat, gs_stat = sg["scale"], sg["scale_sigma"], sg["gravity_sigma_deg"]
+        ss, gs = float(np.hypot(ss_stat, self.systematic[0] * s)), float(np.hypot(gs_stat, self.systematic[1]))
+        lsig = ss / s
         rel_max, g_max, n_win = self.converge
         conv = bool(np.isfinite(ss) and np.isfinite(gs) and ss / s < rel_max and gs < g_max)
         recent = self.history[-(n_win - 1):] if n_win > 1 else []
@@ -270,4 +299,6 @@ class Stream:
         reliable = bool(self.startup_result.reliable and np.isfinite(ss) and np.isfinite(gs))
         self.history.append(OnlineEstimate(t=float(self._t[-1]), scale=s, scale_sigma=float(ss), R_w_vo=sg["R_w_vo"],
                                            gravity_vo=sg["gravity_vo"], gravity_sigma_deg=float(gs), converged=conv,
-                                           reliable=reliable, n_frames=len(self._t), n_samples=self.graph.n_samples))
+                                           reliable=reliable, n_frames=len(self._t), n_samples=self.graph.n_samples,
+                                           scale_sigma_stat=float(ss_stat), gravity_sigma_stat_deg=float(gs_stat),
+                                           sigma_inflation=float(sg["inflation"])))

@@ -5,7 +5,9 @@ relative to their anchors (E1), ``S(0)`` log-scale, ``G(0)`` ``R_w_vo``. The smo
 variable whose timestamp is within ``lag`` [s] of the newest one and marginalises the older ones
 (their factors become one linear ``LinearContainerFactor`` on the variables they shared):
 
-- ``B(k)``: timestamp ``t0 + (k + 1) dt``, the end of the last spline segment that reads it;
+- ``B(k)``: timestamp ``t0 + (k + 1) dt``, the end of the last spline segment that reads it, from the
+  update after the one that made it (in that one it carries the newest stamp: no variable is
+  marginalised before the smoother has optimised it with its samples);
 - ``S(0)``, ``G(0)``: the newest timestamp, refreshed on every update, so they are never
   marginalised: scale and gravity are long-lived and collect the information of every sample.
 
@@ -55,18 +57,28 @@ class OnlineGraph:
     and the smoother (``lag`` [s], at most ``iterations`` LM iterations per update)."""
 
     def __init__(self, model: nn.Module, config: SolveConfig, physics_sigmas: tuple[float, float], t0: float,
-                 dt: float, order: int, lag: float, iterations: int = 10) -> None:
+                 dt: float, order: int, lag: float, iterations: int = 10, smoother: str = "batch") -> None:
         self.model = model
         self.config = config
         self.physics_sigmas = (float(physics_sigmas[0]), float(physics_sigmas[1]))
         self.t0, self.dt, self.order = float(t0), float(dt), int(order)
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(int(iterations))
+        self.kind, self.max_iterations = smoother, int(iterations)
         # controls are stamped by their last use, up to (order - 1) dt after the newest sample they serve:
         # the smoother's lag counts from the newest stamp, so it is longer by that much
         self.lag = float(lag)
-        self.smoother = gtsam.BatchFixedLagSmoother(self.lag + (self.order - 1) * self.dt, params)
+        lag_s = self.lag + (self.order - 1) * self.dt
+        if smoother == "batch":
+            params = gtsam.LevenbergMarquardtParams()
+            params.setMaxIterations(self.max_iterations)
+            self.smoother = gtsam.BatchFixedLagSmoother(lag_s, params)
+        else:  # ISAM2, Gauss-Newton, every variable relinearised on every update
+            params = gtsam.ISAM2Params()
+            params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams())
+            params.setRelinearizeThreshold(0.0)
+            params.relinearizeSkip = 1
+            self.smoother = gtsam.IncrementalFixedLagSmoother(lag_s, params)
         self._t_stamp = -np.inf  # s: newest timestamp given to the smoother
+        self._pending: dict[int, float] = {}  # the last update's new controls: their own stamps, given next update
         self.anchors: list[np.ndarray] = []  # (4, 4) VO-frame anchor of each control, fixed at creation
         self.batches: list[TorchFactorBatch] = []  # physics batches still in the smoother
         self.estimate: gtsam.Values = gtsam.Values()
@@ -101,17 +113,19 @@ class OnlineGraph:
         priors, ``S(0)``, ``G(0)``)."""
         graph = gtsam.NonlinearFactorGraph() if extra is None else extra
         theta = gtsam.Values() if extra_values is None else extra_values
-        stamps: dict[int, float] = {}
+        stamps, self._pending = self._pending, {}  # the previous update's new controls get their own stamps now
         if new_controls is not None:
             for anchor, rel in zip(*new_controls):
                 k = self.n_controls
                 self.anchors.append(np.asarray(anchor, float))
                 theta.insert(B(k), gtsam.Pose3(rel))
-                stamps[B(k)] = self.t0 + (k + 1) * self.dt
+                self._pending[B(k)] = self.t0 + (k + 1) * self.dt
                 if k > 0:
                     graph.add(control_prior(k))
-        # scale and gravity carry the newest stamp: never older than the lag
-        self._t_stamp = max([self._t_stamp, float(t_now)] + list(stamps.values()))
+        # scale and gravity carry the newest stamp: never older than the lag; so do this update's new controls,
+        # which are never marginalised before the smoother has optimised them once
+        self._t_stamp = max([self._t_stamp, float(t_now)] + list(self._pending.values()))
+        stamps.update({k: self._t_stamp for k in self._pending})
         stamps[S(0)] = stamps[G(0)] = self._t_stamp
         if self.controls_needed(t) > self.n_controls:
             raise ValueError("samples read base controls that do not exist yet")
@@ -126,8 +140,17 @@ class OnlineGraph:
         self.n_samples += len(t)
         res = self.smoother.update(graph, theta, stamps)
         self.iterations = int(res.getIterations())
+        self._prune()
+        if self.kind != "batch":  # one Gauss-Newton step per ISAM2 update: the others without new data
+            for _ in range(self.max_iterations - 1):
+                self.smoother.update()
+                self._prune()
+            self.iterations = self.max_iterations
+
+    def _prune(self) -> None:
+        """After a smoother update: the estimate, and the batches told which samples are left (the smoother
+        dropped the factors of marginalised variables)."""
         self.estimate = self.smoother.calculateEstimate()
-        # the smoother dropped the factors of marginalised variables: evaluate only the samples left
         alive = np.array(sorted(int(k) for k in self.estimate.keys()), dtype=np.int64)
         kept = []
         for b in self.batches:
@@ -137,6 +160,20 @@ class OnlineGraph:
                     b.set_active(mask)
                 kept.append(b)
         self.batches = kept
+
+    def refine(self, rounds: int = 10, rtol: float = 1e-6) -> int:
+        """More smoother LM runs without new data (no marginalisation), until the graph error changes by less
+        than ``rtol`` relative, at most ``rounds``; returns the runs made."""
+        graph = self.smoother.getFactors()
+        err = graph.error(self.estimate)
+        for n in range(1, rounds + 1):
+            self.smoother.update()
+            self._prune()
+            new = graph.error(self.estimate)
+            if abs(err - new) <= rtol * max(err, 1e-300):
+                return n
+            err = new
+        return rounds
 
     def control_value(self, k: int) -> np.ndarray:
         """(4, 4) current value of ``B(k)`` (relative to its anchor); must not be marginalised yet."""

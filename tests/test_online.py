@@ -1,0 +1,168 @@
+"""Online mode (springgraph.estimator.online): equal to the batch when nothing is marginalised, sigmas kept
+by the smoother's marginalisation, coverage, input validation."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from springgraph.bench_sim import make_vo
+from springgraph.errors import ConfigError, EstimationError, TrajectoryError
+from springgraph.estimator import Formulation, SolveConfig, SpringProblem
+from springgraph.estimator.online import Stream
+from springgraph.estimator.online_graph import control_prior
+from springgraph.factors import G, S
+from springgraph.lm import LMParams, levenberg_marquardt
+from springgraph.metrics import gravity_error_deg
+from springgraph.models.exact import ExactSpringModel
+from springgraph.pose_jitter import swing_rms
+from springgraph.rig import load_rig
+from springgraph.simulator import simulate
+
+FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=100,
+            consistency_check=False, knot_systematic=False)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    torch.set_num_threads(1)
+    return load_rig()
+
+
+def _vo(rig, seconds: float, seed: int = 1, noise: float = 3.0, handheld: float = 0.0):
+    """30 Hz VO (bench noise ``noise`` % of the swing, a random Sim(3)) of the damped default rig, pattern C."""
+    sim = simulate(rig, "C", seconds=seconds, seed=seed, handheld=handheld)
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    return make_vo(cam, swing_rms(sim.arrays["e"]), noise, 0.0, np.random.default_rng(seed + 4))
+
+
+def _fixed(truth: dict) -> SolveConfig:
+    """A config with nothing chosen from the data's length: knots, camera smoothing, VO and physics sigmas fixed,
+    so a 4 s start and the 7 s batch build the same kind of graph."""
+    return SolveConfig(**FAST, reweight=False, base_knot_spacing=0.3, camera_smoothing=0.3,
+                       vo_sigma_rot=truth["sigma_rot"], vo_sigma_trans=truth["sigma_trans"] / truth["scale"],
+                       physics_sigma_lin=0.15, physics_sigma_ang=2.5)
+
+
+def _run(stream: Stream, vo) -> None:
+    for t, T in zip(vo.t, vo.T):
+        stream.push(t, T)
+
+
+def test_online_equals_batch_when_the_lag_covers_the_sequence(rig):
+    """Lag longer than the VO: nothing is marginalised, so the smoother's graph is the batch graph up to the
+    camera spline (local fits of the trailing window instead of one fit of all the VO), given the same weak prior
+    between consecutive base controls (added to the batch as user factors). The optimum is the batch's: scale within 0.1 sigma, gravity (the flat direction)
+    within 0.5 sigma, sigmas within 5 %; and the smoother stopped at its own graph's optimum (a further LM
+    moves it by less than 0.01 sigma)."""
+    model = ExactSpringModel(rig, damping=True)
+    vo, truth = _vo(rig, 7.0)
+    cfg = _fixed(truth)
+    stream = Stream(model, cfg, lag=100.0, update_every=1.0, startup=4.0)
+    _run(stream, vo)
+    est = stream.finish()
+    batch = SpringProblem(vo, model, replace(cfg, information_shares=False))
+    for k in range(1, batch.knots.count):  # the smoother's weak control prior, in the batch graph too
+        batch.add_factor(control_prior(k))
+    res = batch.solve()
+    assert stream.graph.n_samples == len(res.residual_t)  # the same physics samples
+    ls_sigma = res.scale_sigma / res.scale
+    assert abs(np.log(est.scale / res.scale)) < 0.1 * ls_sigma
+    assert gravity_error_deg(res.gravity_vo, est.gravity_vo) < 0.5 * res.gravity_sigma_deg
+    assert est.scale_sigma / est.scale == pytest.approx(ls_sigma, rel=0.05)
+    assert est.gravity_sigma_deg == pytest.approx(res.gravity_sigma_deg, rel=0.05)
+    graph, v0 = stream.graph.smoother.getFactors(), stream.graph.estimate
+    v1, _ = levenberg_marquardt(graph, v0, LMParams(max_iterations=50, diagonal_damping=True))
+    assert abs(v1.atVector(S(0))[0] - v0.atVector(S(0))[0]) < 0.01 * ls_sigma
+    dG = np.degrees(np.linalg.norm(v0.atRot3(G(0)).localCoordinates(v1.atRot3(G(0)))))
+    assert dG < 0.01 * res.gravity_sigma_deg
+
+
+def test_marginalisation_keeps_the_sigmas(rig):
+    """A 1.5 s lag (base controls marginalised on every update) against no marginalisation on the same 9 s VO:
+    GTSAM's marginal factors keep the information on scale and gravity, so the marginal sigmas (before the
+    autocorrelation inflation, which each takes from the residuals in its own window) agree within 15 %.
+    The estimates agree within 3 statistical sigmas, not closer: the cost is not quadratic in gravity
+    (docs/estimator.md, E13) and a marginal factor is linear about the estimate of its time, while without
+    marginalisation the newest samples still move every base control (measured on this case: 2.5 sigmas)."""
+    model = ExactSpringModel(rig, damping=True)
+    vo, truth = _vo(rig, 9.0, seed=2)
+    out = []
+    for lag in (1.5, 100.0):
+        stream = Stream(model, SolveConfig(**FAST), lag=lag, update_every=2.0, startup=4.0)
+        _run(stream, vo)
+        out.append(stream.finish())
+    short, full = out
+    assert short.n_samples == full.n_samples
+
+    def raw(e):
+        return e.scale_sigma_stat / e.scale / e.sigma_inflation, e.gravity_sigma_stat_deg / e.sigma_inflation
+
+    (s1, g1), (s2, g2) = raw(short), raw(full)
+    assert s1 == pytest.approx(s2, rel=0.15) and g1 == pytest.approx(g2, rel=0.15), (raw(short), raw(full))
+    ls, dg = abs(np.log(short.scale / full.scale)), gravity_error_deg(short.gravity_vo, full.gravity_vo)
+    print(f"short lag vs none: |d log s| {ls:.4f} = {ls / (full.scale_sigma_stat / full.scale):.2f} sigma, "
+          f"d g {dg:.2f} deg = {dg / full.gravity_sigma_stat_deg:.2f} sigma")
+    assert ls < 3 * full.scale_sigma_stat / full.scale and dg < 3 * full.gravity_sigma_stat_deg
+
+
+def test_online_sigmas_cover_the_truth(rig):
+    """9 s, 3 % VO noise, 1.5 s lag (marginalising): the truth inside 3 sigma (with the start's knot-spacing
+    term, which the statistical sigma alone does not cover on this data), and the sigmas not vacuous (scale
+    below 5 %, gravity below 10 deg)."""
+    model = ExactSpringModel(rig, damping=True)
+    vo, truth = _vo(rig, 9.0, seed=2)
+    stream = Stream(model, SolveConfig(**{**FAST, "knot_systematic": True}), lag=1.5, update_every=2.0, startup=4.0)
+    _run(stream, vo)
+    e = stream.finish()
+    err_s = abs(e.scale / truth["scale"] - 1)
+    err_g = gravity_error_deg(truth["gravity_vo"], e.gravity_vo)
+    print(f"err_s {err_s:.4f} sigma {e.scale_sigma / e.scale:.4f} (stat {e.scale_sigma_stat / e.scale:.4f}); "
+          f"err_G {err_g:.2f} sigma {e.gravity_sigma_deg:.2f} (stat {e.gravity_sigma_stat_deg:.2f})")
+    assert err_s <= 3 * e.scale_sigma / e.scale and err_g <= 3 * e.gravity_sigma_deg
+    assert e.scale_sigma / e.scale < 0.05 and e.gravity_sigma_deg < 10.0
+    assert e.reliable
+
+
+@pytest.mark.benchmark
+@pytest.mark.parametrize("handheld", [0.0, 1.0])
+def test_online_coverage_over_seeds(rig, handheld):
+    """Six seeded 12 s sequences (3 % VO noise, default config, 3 s lag): the truth inside 3 sigma in all,
+    sigmas below 5 % (scale) and 10 deg (gravity)."""
+    model = ExactSpringModel(rig, damping=True)
+    for seed in range(1, 7):
+        vo, truth = _vo(rig, 12.0, seed=seed, handheld=handheld)
+        stream = Stream(model, SolveConfig(), lag=3.0)
+        _run(stream, vo)
+        e = stream.finish()
+        err_s = abs(e.scale / truth["scale"] - 1)
+        err_g = gravity_error_deg(truth["gravity_vo"], e.gravity_vo)
+        assert err_s <= 3 * e.scale_sigma / e.scale and err_g <= 3 * e.gravity_sigma_deg, (seed, err_s, err_g, e)
+        assert e.scale_sigma / e.scale < 0.05 and e.gravity_sigma_deg < 10.0
+
+
+def test_stream_validates_its_input(rig):
+    model = ExactSpringModel(rig)
+    with pytest.raises(ConfigError, match="two_stage"):
+        Stream(model, SolveConfig(formulation=Formulation.JOINT))
+    with pytest.raises(ConfigError, match="lag"):
+        Stream(model, lag=-1.0)
+    st = Stream(model)
+    with pytest.raises(EstimationError, match="no estimate yet"):
+        st.estimate()
+    with pytest.raises(TrajectoryError, match="NaN"):
+        st.push(0.0, np.full((4, 4), np.nan))
+    with pytest.raises(TrajectoryError, match="SE\\(3\\)"):
+        st.push(0.0, 2 * np.eye(4))
+    with pytest.raises(TrajectoryError, match="4x4"):
+        st.push(0.0, np.eye(3))
+    for i in range(6):
+        st.push(i / 30, np.eye(4))
+    with pytest.raises(TrajectoryError, match="not after"):
+        st.push(0.1, np.eye(4))
+    with pytest.raises(TrajectoryError, match="gap"):
+        st.push(5.0, np.eye(4))
+    assert st.n_frames == 6  # refused poses are not kept
