@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from springgraph.cli.options import add_overwrite_argument
+from springgraph.errors import ConfigError
 from springgraph.outputs import check_output_dir
 from springgraph.progress import Progress
 
@@ -45,7 +46,52 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true",
                         help=f"exit with status {EXIT_UNRELIABLE} when the result is reliable: false "
                              "(the outputs are still written)")
+    online = parser.add_argument_group("online mode (--trajectory only; docs/estimator.md, \"Online mode\")")
+    online.add_argument("--online", action="store_true",
+                        help="feed the VO pose by pose to the fixed-lag smoother (springgraph.estimator.online.Stream); "
+                             "writes online.csv, online.png and result.json of the final estimate")
+    online.add_argument("--lag", type=float, default=3.0, metavar="S", help="smoother lag (default %(default)s s)")
+    online.add_argument("--update-every", type=float, default=2.0, metavar="S",
+                        help="smoother update interval in VO time (default %(default)s s)")
+    online.add_argument("--startup", type=float, default=5.0, metavar="S",
+                        help="VO seconds solved as a batch before the smoother starts (default %(default)s s)")
     add_overwrite_argument(parser)
+
+
+def run_online(args: argparse.Namespace) -> int:
+    """``solve --online``: the VO pushed pose by pose into a :class:`~springgraph.estimator.online.Stream`."""
+    import numpy as np  # lazy import: after the output check (module docstring)
+
+    from springgraph.estimator.online import Stream  # lazy import: after the output check (module docstring)
+    from springgraph.metrics import gravity_error_deg  # lazy import: after the output check (module docstring)
+    from springgraph.formats import read_trajectory  # lazy import: after the output check (module docstring)
+    from springgraph.online_outputs import (  # lazy import: after the output check (module docstring)
+        truth_scale_gravity, write_online_outputs)
+    from springgraph.pipeline import format_sigma  # lazy import: after the output check (module docstring)
+
+    cfg = solve_config(args)
+    vo = read_trajectory(args.trajectory)
+    truth = truth_scale_gravity(vo, read_trajectory(Path(args.gt) / "camera.tum")) if args.gt else None
+    model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
+    progress = Progress.off() if args.quiet else Progress()
+    stream = Stream(model, cfg, lag=args.lag, update_every=args.update_every, startup=args.startup, progress=progress)
+    with progress.stage("online: VO poses", total=len(vo), unit="pose") as bar:
+        for t, T in zip(vo.t, vo.T):
+            stream.push(t, T)
+            bar.update(1)
+    e = stream.finish()
+    warnings = write_online_outputs(args.out, stream, truth, plots=not args.no_plots, overwrite=args.overwrite)
+    if not e.reliable:
+        print("UNRELIABLE RESULT (reliable: false): the start's batch solve was unreliable or a sigma is undetermined")
+    print(f"online: scale {e.scale:.6g} +- {format_sigma(e.scale_sigma)} m/VO unit, gravity_vo "
+          f"{np.round(e.gravity_vo, 4).tolist()} +- {format_sigma(e.gravity_sigma_deg)} deg, converged {e.converged}")
+    print(f"online: {len(stream.history)} estimates, {stream.realtime_factor:.2f}x real time after the start "
+          f"({stream.seconds_startup:.1f} s for the start's {stream.t_started - vo.t[0]:.1f} s of VO)")
+    if truth:
+        print(f"err_s {e.scale / truth[0] - 1:+.4g}, err_G {gravity_error_deg(truth[1], e.gravity_vo):.3g} deg")
+    for w in list(stream.startup_result.warnings) + warnings:
+        print(f"warning: {w}")
+    return exit_status(e.reliable, args.strict)
 
 
 def solve_config(args: argparse.Namespace) -> SolveConfig:
@@ -126,6 +172,10 @@ def run(args: argparse.Namespace) -> int:
     # the output folder first, before the model loads and any compute (docs/architecture.md, "All-or-nothing output")
     check_output_dir(args.out, args.overwrite, inputs=[args.trajectory, args.video, args.intrinsics, args.model,
                                                        args.exact_rig, args.config, args.gt, args.vo_cache])
+    if args.online:
+        if args.video:
+            raise ConfigError("--online takes --trajectory (VO poses), not --video")
+        return run_online(args)
     if args.video:
         return run_video(args)
     from springgraph.estimator import solve  # lazy import: after the output check (module docstring)
