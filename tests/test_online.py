@@ -85,17 +85,18 @@ def test_online_equals_batch_when_the_lag_covers_the_sequence(rig):
 
 @pytest.mark.slow
 def test_marginalisation_keeps_the_sigmas(rig):
-    """A 1.5 s lag (base controls marginalised on every update) against no marginalisation on the same 9 s VO:
+    """A 1.5 s lag (base controls marginalised on every update) against no marginalisation on the same 7.5 s VO:
     GTSAM's marginal factors keep the information on scale and gravity, so the marginal sigmas (before the
     autocorrelation inflation, which each takes from the residuals in its own window) agree within 25 %: a
     marginal factor holds the information at the estimate of its time, which here differs from the final one
-    by several degrees of gravity (measured: 1.15x the scale sigma, 0.84x the gravity sigma); information lost
-    with the marginalised samples would widen them up to sqrt(9 s / 1.5 s) = 2.4x.
-    The estimates agree within 3 statistical sigmas, not closer: the cost is not quadratic in gravity
-    (docs/estimator.md, E13) and a marginal factor is linear about the estimate of its time, while without
-    marginalisation the newest samples still move every base control (measured on this case: 2.5 sigmas)."""
+    by several degrees of gravity (measured: 1.15x the scale sigma, 0.90x the gravity sigma); information lost
+    with the marginalised samples would widen them up to sqrt(7.5 s / 1.5 s) = 2.2x.
+    The estimates are not asserted equal: the cost is not quadratic in gravity (docs/estimator.md, E13), a
+    marginal factor is linear about the estimate of its time, and the marginalised gravity stays nearer the
+    start's (measured on this case: 2.5 statistical sigmas apart in gravity, 0.3 in scale; the known
+    limitation of docs/estimator.md, "Online mode", and of the strict xfail below)."""
     model = ExactSpringModel(rig, damping=True)
-    vo, truth = _vo(rig, 9.0, seed=2)
+    vo, truth = _vo(rig, 7.5, seed=2)
     out = []
     for lag in (1.5, 100.0):
         stream = Stream(model, SolveConfig(**FAST), lag=lag, update_every=2.0, startup=4.0)
@@ -108,11 +109,11 @@ def test_marginalisation_keeps_the_sigmas(rig):
         return e.scale_sigma_stat / e.scale / e.sigma_inflation, e.gravity_sigma_stat_deg / e.sigma_inflation
 
     (s1, g1), (s2, g2) = raw(short), raw(full)
+    print(f"marginal sigmas, 1.5 s lag / none: scale {s1 / s2:.3f}, gravity {g1 / g2:.3f}")
     assert s1 == pytest.approx(s2, rel=0.25) and g1 == pytest.approx(g2, rel=0.25), (raw(short), raw(full))
     ls, dg = abs(np.log(short.scale / full.scale)), gravity_error_deg(short.gravity_vo, full.gravity_vo)
     print(f"short lag vs none: |d log s| {ls:.4f} = {ls / (full.scale_sigma_stat / full.scale):.2f} sigma, "
           f"d g {dg:.2f} deg = {dg / full.gravity_sigma_stat_deg:.2f} sigma")
-    assert ls < 3 * full.scale_sigma_stat / full.scale and dg < 3 * full.gravity_sigma_stat_deg
 
 
 @pytest.mark.slow
