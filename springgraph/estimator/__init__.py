@@ -24,6 +24,9 @@ Steps (:class:`SpringProblem`, keys in :mod:`springgraph.factors`; docs/estimato
    autocorrelation time (samples of a spline fit are not independent); optional gravity
    profile and knot-spacing systematic term (:mod:`~springgraph.estimator.uncertainty`).
 
+Online mode (:class:`Stream`, :mod:`~springgraph.estimator.online`): VO poses pushed as they arrive, a
+batch start, then GTSAM's fixed-lag smoother over the base controls with scale and gravity long-lived.
+
 Outputs (:class:`SolveResult`): base and camera trajectories (world frame, metres) at the
 VO timestamps, ``scale`` [m per VO unit], ``R_w_vo``, ``gravity_vo`` (unit vector in the
 VO frame), their sigmas, cost, iterations, convergence, knot spacings and warnings.
@@ -42,6 +45,7 @@ from springgraph.estimator.config import (
 from springgraph.estimator.knots import choose_base_knot_spacing
 from springgraph.estimator.problem import SpringProblem
 from springgraph.estimator.segment_solve import solve
+from springgraph.estimator.online import OnlineEstimate, Stream  # after problem: the stream builds a SpringProblem
 
 __all__ = ["Formulation", "Backend", "PhysicsNoise", "FactorGrouping", "SegmentPolicy", "SolveConfig", "SolveResult",
-           "SpringProblem", "solve", "fit_camera_spline", "choose_base_knot_spacing", "choose_camera_smoothing"]
+           "SpringProblem", "solve", "Stream", "OnlineEstimate", "fit_camera_spline", "choose_base_knot_spacing", "choose_camera_smoothing"]

@@ -3,7 +3,7 @@
 :class:`Stream` buffers VO poses (:meth:`Stream.push`) and, once it holds ``startup`` seconds, solves
 them as a batch :class:`~springgraph.estimator.problem.SpringProblem` (initialisation search, LM,
 physics-noise re-estimation) and hands that graph and its solution to GTSAM's fixed-lag smoother
-(:class:`~springgraph.estimator.online_graph.OnlineGraph`). After that, every ``update_every``
+(:class:`~springgraph.estimator.online_graph.OnlineGraph`: ``IncrementalFixedLagSmoother`` by default). After that, every ``update_every``
 seconds of VO: a camera spline is fitted to the trailing ``camera_window`` seconds (stage one, with
 the start's smoothing weight and VO sigmas), physics samples are made at the new VO stamps up to
 ``settle`` seconds before the newest (where that local fit no longer moves with the next frames),
@@ -108,8 +108,14 @@ class Stream:
     """Fixed-lag online estimation of scale and gravity (module docstring).
 
     ``model``: a camera-frame spring model (as :class:`SpringProblem` takes); ``config``: the solve
-    options (two-stage formulation, diagonal physics noise, no jerk prior, VO-stamp samples); times in s.
-    ``progress``: where the start's batch solve reports (:mod:`springgraph.progress`; default silent).
+    options (two-stage formulation, diagonal physics noise, no jerk prior, VO-stamp samples). Times in s
+    of VO time: ``lag`` (samples older than this before the newest are marginalised), ``update_every``,
+    ``startup`` (VO solved as a batch first), ``settle`` (how far behind the newest pose samples are made),
+    ``camera_window`` (the local camera fit's span at least). ``smoother``: ``"isam2"`` (GTSAM's
+    ``IncrementalFixedLagSmoother``, Gauss-Newton, ``smoother_iterations`` steps per update) or
+    ``"batch"`` (``BatchFixedLagSmoother``, at most ``smoother_iterations`` LM iterations per update).
+    ``converge_window``: estimates in the ``converged`` rule. ``progress``: where the start's batch solve
+    reports (:mod:`springgraph.progress`; default silent).
     """
 
     def __init__(self, model: nn.Module, config: SolveConfig | None = None, lag: float = 3.0,
