@@ -39,17 +39,17 @@ def main() -> int:
     ap.add_argument("--no-batch", action="store_true", help="skip the batch solves")
     args = ap.parse_args()
 
-    import numpy as np
-    import torch
+    import numpy as np  # lazy import: after the thread settings and --help
+    import torch  # lazy import: after the thread settings and --help
 
-    from springgraph.bench_sim import make_vo
-    from springgraph.estimator import SolveConfig, SpringProblem
-    from springgraph.estimator.online import Stream
-    from springgraph.metrics import gravity_error_deg
-    from springgraph.models.exact import ExactSpringModel
-    from springgraph.pose_jitter import swing_rms
-    from springgraph.rig import load_rig
-    from springgraph.simulator import simulate
+    from springgraph.bench_sim import make_vo  # lazy import: after the thread settings and --help
+    from springgraph.estimator import SolveConfig, SpringProblem  # lazy import: after the thread settings and --help
+    from springgraph.estimator.online import Stream  # lazy import: after the thread settings and --help
+    from springgraph.metrics import gravity_error_deg  # lazy import: after the thread settings and --help
+    from springgraph.models.exact import ExactSpringModel  # lazy import: after the thread settings and --help
+    from springgraph.pose_jitter import swing_rms  # lazy import: after the thread settings and --help
+    from springgraph.rig import load_rig  # lazy import: after the thread settings and --help
+    from springgraph.simulator import simulate  # lazy import: after the thread settings and --help
 
     torch.set_num_threads(1)
     rig = load_rig()

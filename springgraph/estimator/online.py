@@ -3,8 +3,8 @@
 :class:`Stream` buffers VO poses (:meth:`Stream.push`) and, once it holds ``startup`` seconds, solves
 them as a batch :class:`~springgraph.estimator.problem.SpringProblem` (initialisation search, LM,
 physics-noise re-estimation) and hands that graph and its solution to GTSAM's fixed-lag smoother
-(:class:`~springgraph.estimator.online_graph.OnlineGraph`: ``IncrementalFixedLagSmoother`` by default). After that, every ``update_every``
-seconds of VO: a camera spline is fitted to the trailing ``camera_window`` seconds (stage one, with
+(:class:`~springgraph.estimator.online_graph.OnlineGraph`: ``IncrementalFixedLagSmoother`` by default).
+After that, every ``update_every`` seconds of VO: a camera spline is fitted to the trailing ``camera_window`` seconds (stage one, with
 the start's smoothing weight and VO sigmas), physics samples are made at the new VO stamps up to
 ``settle`` seconds before the newest (where that local fit no longer moves with the next frames),
 the base controls they read are created (anchored on the local camera spline, started at the
