@@ -143,7 +143,8 @@ def test_online_sigmas_cover_the_truth(rig):
 def test_online_coverage_over_seeds(rig, handheld):
     """Six seeded 12 s sequences (3 % VO noise, default config, 3 s lag): the truth inside 3 sigma in all, the
     sigmas not vacuous (scale below 50 %, gravity below 20 deg: the start's knot-spacing term makes the scale
-    sigma several % on the smooth base and 20-30 % hand-held, as the batch's own on these bases)."""
+    sigma several % on the smooth base and 20-30 % hand-held, as the batch's own on these bases).
+    Measured (fails, docs/estimator.md, "Online mode"): smooth 5 of 6 inside, hand-held 2 of 6."""
     model = ExactSpringModel(rig, damping=True)
     rows = []
     for seed in range(1, 7):
