@@ -134,14 +134,19 @@ def information_shares(problem: "SpringProblem", values: gtsam.Values, window_s:
             prior += contrib
     total = win.sum(0) + prior
     s_tot, g_tot = total[0, 0], np.trace(total[1:, 1:])
+
+    def share(part: float, whole: float) -> float:
+        """``part / whole``; NaN (no information at all, e.g. a static camera) without a numpy warning."""
+        return float(part / whole) if whole > 0 else float("nan")
+
     return {
         "window_s": float(window_s),
         "t_start": [t_lo + w * window_s for w in range(n_win)],
         "t_end": [min(t_lo + (w + 1) * window_s, float(problem.t_samples[-1])) for w in range(n_win)],
-        "scale_share": [float(w[0, 0] / s_tot) for w in win],
-        "gravity_share": [float(np.trace(w[1:, 1:]) / g_tot) for w in win],
-        "prior_scale_share": float(prior[0, 0] / s_tot),
-        "prior_gravity_share": float(np.trace(prior[1:, 1:]) / g_tot),
+        "scale_share": [share(w[0, 0], s_tot) for w in win],
+        "gravity_share": [share(np.trace(w[1:, 1:]), g_tot) for w in win],
+        "prior_scale_share": share(prior[0, 0], s_tot),
+        "prior_gravity_share": share(np.trace(prior[1:, 1:]), g_tot),
         "marginal_information": total.tolist(),
         "definition": "share of the marginal information of log-scale and gravity tilt at the solution, per "
                       "window of data factors (docs/estimator.md, 'Information shares')",
