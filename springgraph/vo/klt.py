@@ -12,7 +12,7 @@ returns ``T_w_c``. Times are the container's, in seconds.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -339,6 +339,24 @@ def init_step(trk: KLTTracker, gray: np.ndarray, slot: int, failure: str | None)
     return False, failure
 
 
+def gray_frames(frames: Iterable[VideoFrame], timings: dict[str, float]) -> Iterator[tuple[int, float, np.ndarray, float]]:
+    """``(slot, t, gray, t_start)`` for each frame: its slot (0, 1, ...), stamp [s] and grey image, with the
+    decoding time added to ``timings["decode"]``; ``t_start`` (``perf_counter``) is where the caller's
+    per-frame tracking time starts (after decoding, before the grey conversion)."""
+    it = iter(frames)
+    slot = -1
+    while True:
+        t0 = time.perf_counter()
+        fr = next(it, None)
+        timings["decode"] += time.perf_counter() - t0
+        if fr is None:
+            return
+        t_start = time.perf_counter()
+        slot += 1
+        gray = cv2.cvtColor(fr.image, cv2.COLOR_BGR2GRAY) if fr.image.ndim == 3 else fr.image
+        yield slot, fr.t, gray, t_start
+
+
 def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrinsics, opts: KLTOptions,
             progress: Progress | bool, label: str) -> VOResult:
     """KLT VO over ``frames`` (``total``: expected count for the progress bar); ``settings`` left empty."""
@@ -346,19 +364,10 @@ def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrins
     trk = KLTTracker(intr, opts)
     stamps: list[float] = []
     failure = None
-    it = iter(progress_bar(frames, desc="vo: KLT tracking", total=total, unit="frame", progress=progress))
-    slot = -1
     last_kf = 0
-    while True:
-        t0 = time.perf_counter()
-        fr = next(it, None)
-        timings["decode"] += time.perf_counter() - t0
-        if fr is None:
-            break
-        t0 = time.perf_counter()
-        slot += 1
-        stamps.append(fr.t)
-        gray = cv2.cvtColor(fr.image, cv2.COLOR_BGR2GRAY) if fr.image.ndim == 3 else fr.image
+    bar = progress_bar(frames, desc="vo: KLT tracking", total=total, unit="frame", progress=progress)
+    for slot, t_frame, gray, t0 in gray_frames(bar, timings):
+        stamps.append(t_frame)
         if trk.lost_at is not None:
             timings["tracking"] += time.perf_counter() - t0
             continue  # keep counting frames after a loss
@@ -374,7 +383,7 @@ def run_klt(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntrins
             n_inl = trk.solve_pnp(slot, refine_only=False, prior=prior)
             if n_inl == 0:
                 trk.lost_at = slot
-                failure = f"tracking lost at frame {slot} (t = {fr.t:.3f} s)"
+                failure = f"tracking lost at frame {slot} (t = {t_frame:.3f} s)"
             elif slot - last_kf >= opts.keyframe_every or n_inl < 3 * opts.min_pnp_inliers:
                 last_kf = slot
                 trk.triangulate(trk.ids.tolist(), opts.min_tri_angle_deg)

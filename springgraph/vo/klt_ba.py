@@ -37,7 +37,7 @@ import numpy as np
 from springgraph.formats import CameraIntrinsics
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo import colmap, klt
-from springgraph.vo.klt import KLTOptions, KLTTracker, init_step
+from springgraph.vo.klt import KLTOptions, KLTTracker, gray_frames, init_step
 from springgraph.vo.klt_result import frame_track_stats, klt_result
 from springgraph.vo.result import VOMethod, VOResult
 from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
@@ -180,18 +180,9 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
     keyframes: list[int] = []
     failure = None
     dropped = 0
-    it = iter(progress_bar(frames, desc="vo: KLT + BA tracking", total=total, unit="frame", progress=progress))
-    slot = -1
-    while True:
-        t0 = time.perf_counter()
-        fr = next(it, None)
-        timings["decode"] += time.perf_counter() - t0
-        if fr is None:
-            break
-        t0 = time.perf_counter()
-        slot += 1
-        stamps.append(fr.t)
-        gray = cv2.cvtColor(fr.image, cv2.COLOR_BGR2GRAY) if fr.image.ndim == 3 else fr.image
+    bar = progress_bar(frames, desc="vo: KLT + BA tracking", total=total, unit="frame", progress=progress)
+    for slot, t_frame, gray, t0 in gray_frames(bar, timings):
+        stamps.append(t_frame)
         if trk.lost_at is not None:
             timings["tracking"] += time.perf_counter() - t0
             continue  # keep counting frames after a loss
@@ -209,7 +200,7 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             n_inl = trk.solve_pnp(slot, refine_only=False, prior=trk.T_c_w.get(slot - 1))
             if n_inl == 0:
                 trk.lost_at = slot
-                failure = f"tracking lost at frame {slot} (t = {fr.t:.3f} s)"
+                failure = f"tracking lost at frame {slot} (t = {t_frame:.3f} s)"
             elif slot - keyframes[-1] >= ko.keyframe_every or n_inl < 3 * ko.min_pnp_inliers:
                 keyframes.append(slot)
                 trk.triangulate([i for i in trk.ids.tolist() if i not in trk.X_w], ko.min_tri_angle_deg)
