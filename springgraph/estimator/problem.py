@@ -173,13 +173,20 @@ class SpringProblem:
                                           cs.t0, cs.dt, self.cam_keys, S(0), G(0), k, group, camera_order=cs.order)
             vo_b = vo_batch(self.vo, cs.t0, cs.dt, self.cam_keys, cs.order)
         else:
-            sample = self.camera_spline.evaluate(self.t_samples)
-            physics = physics_batch_two_stage(self.model, self.t_samples, kn.t0, kn.dt, self.base_keys, self.anchors,
-                                              sample, S(0), G(0), k, group, whiten=whitening)
+            physics = self.physics_two_stage(whitening)
         jerk = None
         if cfg.jerk_psd_trans or cfg.jerk_psd_rot:
             jerk = jerk_prior_batch(self.base_keys, self.anchors, S(0), G(0))
         return physics, vo_b, jerk
+
+    def physics_two_stage(self, whitening: np.ndarray | None,
+                          scale_knots: tuple[np.ndarray, float, float] | None = None) -> TorchFactorBatch:
+        """The two-stage physics batch at the problem's samples (``whitening`` per sample, or None);
+        ``scale_knots = (keys, t0, dt)``: with a piecewise-linear log-scale (E18, ``scale_model: drift``)."""
+        cfg, kn = self.config, self.knots
+        return physics_batch_two_stage(self.model, self.t_samples, kn.t0, kn.dt, self.base_keys, self.anchors,
+                                       self.camera_spline.evaluate(self.t_samples), S(0), G(0), cfg.order,
+                                       cfg.factor_grouping.value, whiten=whitening, scale_knots=scale_knots)
 
     def _camera_smoothness(self) -> tuple[TorchFactorBatch | None, tuple[float, float]]:
         """Collocation (joint, camera knots finer than the VO frames): a weak third-difference prior on

@@ -33,8 +33,7 @@ from scipy.stats import chi2
 
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.graph import build_graph
-from springgraph.factors import G, S
-from springgraph.factors.physics import physics_batch_two_stage
+from springgraph.factors import S
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
@@ -64,11 +63,7 @@ def solve_scale_drift(problem: "SpringProblem", values: gtsam.Values, result: So
     t_s = scale_knot_times(problem.t_samples[0], problem.t_samples[-1], cfg.scale_knot_spacing)
     dt_s = float(t_s[1] - t_s[0])
     keys = np.array([S(j) for j in range(len(t_s))])
-    kn = problem.knots
-    sample = problem.camera_spline.evaluate(problem.t_samples)
-    physics = physics_batch_two_stage(problem.model, problem.t_samples, kn.t0, kn.dt, problem.base_keys,
-                                      problem.anchors, sample, S(0), G(0), cfg.order, cfg.factor_grouping.value,
-                                      whiten=problem.spec.whitening, scale_knots=(keys, float(t_s[0]), dt_s))
+    physics = problem.physics_two_stage(problem.spec.whitening, scale_knots=(keys, float(t_s[0]), dt_s))
     sigma_rw = cfg.scale_drift_sigma / np.sqrt(DRIFT_REFERENCE_S)
     rw_noise = gtsam.noiseModel.Isotropic.Sigma(1, float(sigma_rw * np.sqrt(dt_s)))
     walk = tuple(gtsam.BetweenFactorVector(int(keys[j]), int(keys[j + 1]), np.zeros(1), rw_noise)
@@ -89,7 +84,7 @@ def solve_scale_drift(problem: "SpringProblem", values: gtsam.Values, result: So
     systematic = float(np.sqrt(max(rel_total ** 2 - rel_stat ** 2, 0.0)))  # the constant solve's model terms
     log_sig = np.hypot(log_sig_stat, systematic)
     tau = max(infl ** 2, 1.0)
-    cost_const = float(problem.graph.error(values))
+    cost_const = float(result.cost)  # the constant graph's error at ``values`` (the solve's last LM)
     lr = max(0.0, 2.0 * (cost_const - rep.final_error) / tau)
     dof = len(keys) - 1
     problem.timings["scale_drift"] = time.perf_counter() - t0
