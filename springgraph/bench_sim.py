@@ -44,7 +44,7 @@ from springgraph.trajectory import Trajectory, associate
 from springgraph.truth_overlay import TRUTH_T_MAX_DIFF_S
 
 __all__ = ["SEED_TABLE", "NOISE_LEVELS", "OUTLIER_LEVELS", "BenchRow", "BaseKind", "parse_bases", "make_vo",
-           "ground_truth_metrics", "run_case", "case_bound"]
+           "ground_truth_metrics", "vo_frame_truth", "run_case", "case_bound"]
 
 NOISE_LEVELS = (0.0, 3.0, 5.0, 10.0)  # % (outliers 0)
 OUTLIER_LEVELS = (1.0, 3.0, 5.0)  # % at 3 % noise
@@ -186,6 +186,19 @@ def make_vo(camera: Trajectory, swing_rms: tuple[float, float], noise_pct: float
     return Trajectory(camera.t, T, "vo"), truth
 
 
+def vo_frame_truth(vo: Trajectory, gt_camera: Trajectory,
+                   inliers: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+    """True scale [m per VO unit] and gravity direction (unit) in the VO frame: a Sim(3) Umeyama alignment of
+    the VO positions (``inliers`` only, a mask over ``vo``) onto the true camera's, stamps matched within
+    :data:`~springgraph.truth_overlay.TRUTH_T_MAX_DIFF_S`."""
+    i_gt, i_vo = associate(gt_camera, vo, TRUTH_T_MAX_DIFF_S)
+    if inliers is not None:
+        keep = inliers[i_vo]
+        i_gt, i_vo = i_gt[keep], i_vo[keep]
+    R, _, s = umeyama_alignment(vo.positions[i_vo], gt_camera.positions[i_gt], with_scale=True)
+    return float(s), R.T @ np.array([0.0, 0.0, -1.0])
+
+
 def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera: Trajectory,
                          inliers: np.ndarray | None = None) -> dict:
     """err_s, err_G [deg], APE (base, camera; 4-DoF aligned RMSE, m) and coverage for a :class:`SolveResult`.
@@ -193,13 +206,7 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
     The true scale and gravity of the VO frame come from a Sim(3) Umeyama
     alignment of the VO positions (``inliers`` only) onto the true camera.
     """
-    i_gt, i_vo = associate(gt_camera, vo, TRUTH_T_MAX_DIFF_S)
-    if inliers is not None:
-        keep = inliers[i_vo]
-        i_gt, i_vo = i_gt[keep], i_vo[keep]
-    R, t, s = umeyama_alignment(vo.positions[i_vo], gt_camera.positions[i_gt], with_scale=True)
-    s_gt = float(s)
-    g_vo = R.T @ np.array([0.0, 0.0, -1.0])
+    s_gt, g_vo = vo_frame_truth(vo, gt_camera, inliers)
     out = dict(scale_gt=s_gt, err_s=scale_error(s_gt, result.scale),
                err_G_deg=gravity_error_deg(g_vo, result.gravity_vo))
     for name, est, gt in (("base", result.base, gt_base), ("camera", result.camera, gt_camera)):

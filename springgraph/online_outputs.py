@@ -25,21 +25,12 @@ from matplotlib.figure import Figure
 from springgraph.atomic import atomic_output_dir
 from springgraph.estimator.online import OnlineEstimate, Stream
 from springgraph.jsonable import write_json
-from springgraph.metrics import gravity_error_deg, umeyama_alignment
+from springgraph.metrics import gravity_error_deg
 from springgraph.plots import render_pngs_or_warn
-from springgraph.trajectory import Trajectory, associate
 
-__all__ = ["truth_scale_gravity", "online_table", "online_figure", "write_online_outputs"]
+__all__ = ["online_table", "online_figure", "write_online_outputs"]
 
 CSV_HEADER = "t,scale,scale_sigma,gravity_x,gravity_y,gravity_z,gravity_sigma_deg,converged"
-
-
-def truth_scale_gravity(vo: Trajectory, gt_camera: Trajectory) -> tuple[float, np.ndarray]:
-    """True scale [m per VO unit] and gravity direction in the VO frame (unit) from a Sim(3) Umeyama alignment
-    of the VO positions onto the true camera (as :func:`springgraph.bench_sim.ground_truth_metrics`)."""
-    i_gt, i_vo = associate(gt_camera, vo, 0.003)
-    R, _, s = umeyama_alignment(vo.positions[i_vo], gt_camera.positions[i_gt], with_scale=True)
-    return float(s), R.T @ np.array([0.0, 0.0, -1.0])
 
 
 def online_table(history: Sequence[OnlineEstimate], truth: tuple[float, np.ndarray] | None = None) -> str:

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from springgraph.cli.options import add_overwrite_argument, add_rerun_argument
-from springgraph.errors import ConfigError
 from springgraph.outputs import check_output_dir, check_rerun_output
 from springgraph.progress import Progress
 
@@ -86,13 +85,13 @@ def run_online(args: argparse.Namespace) -> int:
     from springgraph.estimator.online import Stream  # lazy import: after the output check (module docstring)
     from springgraph.metrics import gravity_error_deg  # lazy import: after the output check (module docstring)
     from springgraph.formats import read_trajectory  # lazy import: after the output check (module docstring)
-    from springgraph.online_outputs import (  # lazy import: after the output check (module docstring)
-        truth_scale_gravity, write_online_outputs)
+    from springgraph.bench_sim import vo_frame_truth  # lazy import: after the output check (module docstring)
+    from springgraph.online_outputs import write_online_outputs  # lazy import: after the output check (module docstring)
     from springgraph.pipeline import format_sigma  # lazy import: after the output check (module docstring)
 
     cfg = solve_config(args)
     vo = read_trajectory(args.trajectory)
-    truth = truth_scale_gravity(vo, read_trajectory(Path(args.gt) / "camera.tum")) if args.gt else None
+    truth = vo_frame_truth(vo, read_trajectory(Path(args.gt) / "camera.tum")) if args.gt else None
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     progress = Progress.off() if args.quiet else Progress()
     stream = Stream(model, cfg, lag=args.lag, update_every=args.update_every, startup=args.startup, progress=progress)
