@@ -65,3 +65,79 @@ def test_collocation_at_the_truth_of_a_handheld_base_stays_there():
     assert err_s < 0.03 and err_g < 3.0  # the two-stage formulation drifts by tens of % from here
     assert np.isfinite(res.scale_sigma) and np.isfinite(res.gravity_sigma_deg)  # regular information matrix
     assert err_s <= 3 * res.scale_sigma / res.scale and err_g <= 3 * res.gravity_sigma_deg
+
+
+def test_profile_likelihood_is_least_at_the_re_estimated_variance_components():
+    """E19 and the variance-component rules (physics sigmas, solver; jerk PSD, E7b) are one likelihood:
+    with everything else fixed, the profile NLL over a physics sigma or a jerk PSD is least where
+    those rules put it (3 dims per sample per physics channel, 3 per quadruple per jerk channel)."""
+    from scipy.optimize import minimize_scalar
+
+    from springgraph.estimator.collocation import profile_nll
+    from springgraph.factors.physics import compose_controls_np
+
+    rig = load_rig()
+    sim = simulate(rig, "C", seconds=4.0, seed=3, rate_hz=360.0, handheld=1.0)
+    vo, truth = make_vo(sim.camera.subset(np.arange(0, len(sim.camera), 12)), (0.05, 0.005), 3.0, 0.0,
+                        np.random.default_rng(7))
+    cfg = SolveConfig(physics_huber_k=None, base_knot_spacing=0.1, jerk_psd_trans="auto", jerk_psd_rot="auto",
+                      consistency_check=False, knot_systematic=False)
+    prob = SpringProblem(vo, ExactSpringModel(rig, damping=True), cfg)
+    s, R_w_vo = truth["scale"], truth["R_vo_w"].T
+    base_T = compose_controls_np(np.tile(np.eye(4), (prob.knots.count, 1, 1)), prob.anchors, s, R_w_vo)
+    values = prob.values_from(s, R_w_vo, base_T)
+    q_hat = prob.estimate_jerk_psds(values)  # E7b (floored; this base is far above the floor)
+    prob.set_jerk_psds(q_hat)
+    r = prob.physics_residuals(values)
+    rms_lin, sa = float(np.sqrt(np.mean(r[:, :3] ** 2))), float(np.sqrt(np.mean(r[:, 3:] ** 2)))
+
+    def nll_lin(log_sl: float) -> float:
+        prob.set_physics_sigmas((float(np.exp(log_sl)), sa))
+        return profile_nll(prob, prob.graph.error(values))
+
+    best = minimize_scalar(nll_lin, bracket=(np.log(rms_lin) - 1, np.log(rms_lin) + 1), tol=1e-10).x
+    assert abs(np.exp(best) / rms_lin - 1) < 1e-3
+    prob.set_physics_sigmas((rms_lin, sa))
+
+    def nll_q(log_q: float) -> float:
+        prob.set_jerk_psds((float(np.exp(log_q)), q_hat[1]))
+        return profile_nll(prob, prob.graph.error(values))
+
+    best_q = minimize_scalar(nll_q, bracket=(np.log(q_hat[0]) - 1, np.log(q_hat[0]) + 1), tol=1e-10).x
+    assert q_hat[0] > 10 * cfg.jerk_psd_floor[0]
+    assert abs(np.exp(best_q) / q_hat[0] - 1) < 1e-3
+
+
+def test_refine_options_are_checked():
+    from springgraph.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="refine must be one of"):
+        SolveConfig(refine="dense")
+    with pytest.raises(ConfigError, match="refines a two_stage solve"):
+        SolveConfig(refine="collocation", formulation="joint")
+    with pytest.raises(ConfigError, match="refine_psd_ratio"):
+        SolveConfig(refine="collocation", refine_psd_ratio=0.5)
+    assert SolveConfig.from_dict(SolveConfig(refine="collocation").to_dict()).refine == "collocation"
+
+
+@pytest.mark.benchmark
+def test_refine_resolves_the_gravity_flip_of_a_handheld_base():
+    """Noise-free VO of a hand-held base: the two-stage solve flips gravity (flagged), the collocation
+    refinement of both modes finds the right one, within 3 % / 3 deg and inside its 3 sigma (about 2 min
+    idle; docs/BENCH.md, "Collocation refinement", has the bench over seeds and bases)."""
+    torch.set_num_threads(1)
+    rig = load_rig()
+    sim = simulate(rig, "C", seconds=4.0, seed=1, rate_hz=360.0, handheld=1.0)
+    vo, truth = make_vo(sim.camera.subset(np.arange(0, len(sim.camera), 12)), (0.05, 0.005), 0.0, 0.0,
+                        np.random.default_rng(1001))
+    res = SpringProblem(vo, ExactSpringModel(rig, damping=True), SolveConfig(refine="collocation")).solve()
+    ref = res.info["refine"]
+    two_stage_err = gravity_error_deg(truth["gravity_vo"], np.asarray(ref["two_stage"]["gravity_vo"]))
+    err_s = abs(res.scale - truth["scale"]) / truth["scale"]
+    err_g = gravity_error_deg(truth["gravity_vo"], res.gravity_vo)
+    print(f"two-stage err_G {two_stage_err:.1f} deg (reliable {ref['two_stage']['reliable']}); refined err_s "
+          f"{err_s:.4f} (sigma {res.scale_sigma / res.scale:.4f}), err_G {err_g:.2f} (sigma {res.gravity_sigma_deg:.2f})")
+    assert ref["applied"] and not ref["two_stage"]["reliable"]
+    assert two_stage_err > 90  # the flip this refinement exists for
+    assert err_s < 0.03 and err_g < 3.0 and res.reliable
+    assert err_s <= 3 * res.scale_sigma / res.scale and err_g <= 3 * res.gravity_sigma_deg

@@ -71,6 +71,8 @@ def _as_enum(cls: type[StrEnum], value: object, name: str) -> StrEnum:
 
 
 _POS = Range(0.0, None, lo_open=True)
+#: ``refine`` values: none, or the collocation re-solve of the two-stage answer (estimator/collocation.py)
+REFINE_OPTIONS = ("none", "collocation")
 #: allowed ranges of the numeric :class:`SolveConfig` options (``None`` stays allowed where the option takes it)
 SOLVE_RANGES: dict[str, Range] = {
     "order": Range(3, 10), "camera_order": Range(3, 10),
@@ -97,6 +99,7 @@ SOLVE_RANGES: dict[str, Range] = {
     "max_iterations": Range(1, 1e6), "edge_trim": Range(0.0, 100.0, unit="s"),
     "physics_sample_rate": Range(0.0, 1e4, unit="Hz"),  # 0 / None: samples at the VO stamps
     "max_vo_gap": Range(0.0, None, lo_open=True, unit="s"), "min_vo_segment": Range(0.0, None, unit="s"),
+    "refine_base_knot_spacing": Range(0.005, 1.0, unit="s"), "refine_psd_ratio": Range(1.0, 1e6, lo_open=True),
     "scale_rel_warn": _POS, "gravity_warn_deg": Range(0.0, None, lo_open=True, unit="deg"),
 }
 
@@ -168,6 +171,9 @@ class SolveConfig:
     scale_model: ScaleModel = ScaleModel.CONSTANT  # drift: also the log-scale history (estimator/scale_drift.py)
     scale_knot_spacing: float = 10.0  # s, knots of the piecewise-linear log-scale (scale_model: drift)
     scale_drift_sigma: float = 0.01  # random-walk prior: 1 sigma of the log-scale change over 10 s (scale_model: drift)
+    refine: str = "none"  # "collocation": re-solve the answer's gravity modes by collocation (estimator/collocation.py)
+    refine_base_knot_spacing: float = 0.05  # s, the collocation base grid (held by the estimated jerk prior)
+    refine_psd_ratio: float = 10.0  # collocation: re-solve at this x the estimated jerk PSDs; the change is a systematic sigma
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 
@@ -192,6 +198,11 @@ class SolveConfig:
                                   f"got {self.physics_sigma_floor}")
         if len(self.jerk_psd_floor) != 2 or not all(x > 0 for x in self.jerk_psd_floor):
             raise ConfigError(f"jerk_psd_floor must be two numbers > 0 (m^2/s^5, rad^2/s^5), got {self.jerk_psd_floor}")
+        if self.refine not in REFINE_OPTIONS:
+            raise ConfigError(f"refine must be one of {list(REFINE_OPTIONS)}, got {self.refine!r}")
+        if self.refine == "collocation" and (self.formulation is not Formulation.TWO_STAGE
+                                             or self.scale_model is not ScaleModel.CONSTANT):
+            raise ConfigError("refine: collocation refines a two_stage solve with scale_model: constant")
         if isinstance(self.camera_smoothing, str) and self.camera_smoothing != "auto":
             raise ConfigError(f"camera_smoothing must be a number, 'auto' or null, got {self.camera_smoothing!r}")
         if self.max_vo_gap is not None and not (isinstance(self.max_vo_gap, (int, float)) and self.max_vo_gap > 0):

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.stats import chi2, norm
 
+from springgraph.estimator.collocation import ModeStart
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.uncertainty import autocorr_time, set_sigmas, solution_jerk_psds
@@ -68,7 +69,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     ``threshold``.
     """
     cfg = problem.config
-    alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, reweight=False, consistency_check=False,
+    alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False, consistency_check=False,
                       information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
@@ -77,6 +78,8 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     starts = starts_for_up(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt_cfg, up_alt)
     start = starts[0]
     r_alt = alt.solve(alt.values_from(start.scale, start.R_w_vo, start.base_T))
+    problem.alternative_mode = ModeStart("alternative gravity mode", float(r_alt.scale), r_alt.R_w_vo,
+                                         alt.base_spline(alt.solution))  # a start of refine: collocation
     tau = max(result.sigma_inflation ** 2, 1.0)
     lr = 2.0 * (r_alt.cost - result.cost) / tau
     threshold = float(chi2.ppf(1.0 - cfg.consistency_alpha, 2))

@@ -22,6 +22,7 @@ from torch import nn
 from springgraph.errors import EstimationError
 from springgraph.estimator import solver
 from springgraph.estimator.camera_fit import CameraFit, fit_stage_one, spline_from_values, spline_values
+from springgraph.estimator.collocation import ModeStart
 from springgraph.estimator.config import Formulation, SolveConfig, SolveResult
 from springgraph.estimator.graph import GraphSpec, build_graph
 from springgraph.estimator.knots import KnotGrid, choose_base_knot_spacing
@@ -122,6 +123,7 @@ class SpringProblem:
         self.noise_factor = 1.0
         self.user_values = gtsam.Values()
         self.solution: gtsam.Values | None = None  # set by solve(): the solved values of the main LM stage
+        self.alternative_mode: ModeStart | None = None  # set by the consistency check: the other gravity mode's solve
         physics, vo_b, jerk = self._batches(None)
         cam_jerk, cam_jerk_sigmas = self._camera_smoothness()
         self.spec = GraphSpec(config=cfg, physics=physics, vo=vo_b, jerk=jerk,

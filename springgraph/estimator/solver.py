@@ -25,6 +25,7 @@ import numpy as np
 
 from springgraph.errors import EstimationError
 from springgraph.estimator.camera_fit import vo_residuals
+from springgraph.estimator.collocation import ModeStart, refine_by_collocation
 from springgraph.estimator.config import PhysicsNoise, ScaleModel, SolveResult
 from springgraph.estimator.consistency import check_consistency
 from springgraph.estimator.information import information_shares
@@ -134,7 +135,23 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
         check_consistency(problem, result)
     if cfg.scale_model is ScaleModel.DRIFT:  # the log-scale history, with the systematic terms above
         result.info["scale_drift"] = problem.info["scale_drift"] = solve_scale_drift(problem, values, result)
+    if cfg.refine == "collocation":  # an ambiguous answer's gravity modes re-solved without the broadband bias
+        result = _refine_ambiguous(problem, result, values)
     return result
+
+
+def _refine_ambiguous(problem: "SpringProblem", result: SolveResult, values: gtsam.Values) -> SolveResult:
+    """``refine: collocation``: when the gravity-mode check did not reject the other mode, both modes re-solved
+    by collocation (estimator/collocation.py); otherwise ``result`` as is, with the reason in ``info``."""
+    mode = result.info.get("consistency", {}).get("gravity_mode")
+    alt = problem.alternative_mode
+    if mode is None or mode["passed"] or alt is None:
+        why = ("no gravity-mode check ran (consistency_check: false)" if mode is None else
+               "the gravity-mode check rejected the other mode: the two-stage answer stands")
+        result.info["refine"] = dict(applied=False, reason=why)
+        return result
+    starts = [ModeStart("two-stage solution", float(result.scale), result.R_w_vo, problem.base_spline(values)), alt]
+    return refine_by_collocation(problem, result, starts)
 
 
 def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[LMReport],

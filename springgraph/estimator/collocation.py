@@ -1,0 +1,196 @@
+"""Collocation refinement (``refine: collocation``): the two-stage answer re-solved without its broadband bias.
+
+The two-stage formulation differentiates the 30 Hz VO twice and holds the base to a band limit;
+on a broadband base both bias scale and gravity (docs/BENCH.md, "Collocation"). The collocation
+formulation (docs/estimator.md, "Formulations", "Collocation refinement") removes both, but its
+basin is narrow in the base: started from the implied base it flips. This module starts it where
+it converges, from the two-stage solution itself:
+
+1. the starts are the gravity modes the two-stage solve found: its solution and, when the
+   consistency check found a different one, that alternative, each with its *solved* base (a
+   band-limited, hence smooth, base: the start a dense base under a jerk prior needs);
+2. each start is solved by the collocation problem (joint camera spline at three knots per
+   frame, one physics sample per camera knot, a dense base under a white-noise-on-jerk prior
+   whose PSD is estimated with the physics sigmas, E7b);
+3. the solutions are compared by their profile likelihood (E19): the variance components
+   differ between solutions, so the graph cost alone does not compare them;
+4. the lower one is reported; when the other mode is not rejected (the likelihood-ratio test of
+   the consistency check, on E19), their separation enters the sigmas and ``reliable`` is false.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import gtsam
+import numpy as np
+from scipy.stats import chi2
+
+from springgraph.estimator.config import Formulation, ScaleModel, SolveConfig, SolveResult
+from springgraph.estimator.uncertainty import set_sigmas
+from springgraph.metrics import gravity_error_deg
+from springgraph.observability import UNRELIABLE_PREFIX
+from springgraph.spline import SplitPoseSpline
+from springgraph.spline_fit import fit_pose_spline
+from springgraph.trajectory import Trajectory
+
+if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
+    from springgraph.estimator.problem import SpringProblem
+
+__all__ = ["ModeStart", "collocation_config", "profile_nll", "refine_by_collocation"]
+
+KNOTS_PER_FRAME = 3
+"""Camera knots (and physics samples) per VO frame interval of the collocation problem."""
+
+
+@dataclass(frozen=True)
+class ModeStart:
+    """A start of the refinement: ``scale`` [m per VO unit], ``R_w_vo`` (3, 3) and the world base spline ``base``."""
+
+    label: str
+    scale: float
+    R_w_vo: np.ndarray
+    base: SplitPoseSpline
+
+
+def collocation_config(config: SolveConfig, frame_dt: float) -> SolveConfig:
+    """The collocation problem's settings from ``config`` (its VO, spring and robust settings kept) for VO
+    frames ``frame_dt`` [s] apart: docs/estimator.md, "Formulations", "Collocation"."""
+    return replace(config, formulation=Formulation.JOINT, camera_knot_spacing=frame_dt / KNOTS_PER_FRAME,
+                   physics_sample_rate=KNOTS_PER_FRAME / frame_dt, base_knot_spacing=config.refine_base_knot_spacing,
+                   jerk_psd_trans="auto", jerk_psd_rot="auto", reweight=True, reweight_rounds=5,
+                   physics_sigma_floor=config.physics_sigma_floor or (0.01, 0.1), knot_systematic=False,
+                   gravity_profile=False, consistency_check=False, information_shares=False,
+                   scale_model=ScaleModel.CONSTANT, refine="none")
+
+
+def profile_nll(problem: "SpringProblem", cost: float) -> float:
+    """Profile negative log-likelihood of a solution of graph cost ``cost`` under ``problem``'s current noise
+    model, up to a constant common to every solution of ``problem``:
+
+        L = C + sum_g n_g log sigma_g                                                          (E19)
+
+    ``C`` the graph cost (half chi^2, robust), ``g`` over the variance components estimated per
+    solve: the physics sigmas (3 dims per sample each, m/s^2 and rad/s^2) and the jerk prior's
+    sigmas ``sqrt(11/20 q h^5)`` (3 dims per quadruple per channel). The VO and camera-prior
+    sigmas are the same for every solution and drop out. Two solutions with different variance
+    components are compared by ``L`` (the Gaussian normalisation ``log sigma`` per dimension),
+    not by ``C``.
+    """
+    n = len(problem.t_samples)
+    sl, sa = problem.physics_sigmas
+    nll = float(cost) + 3 * n * (np.log(sl) + np.log(sa))
+    if problem.spec.jerk is not None:
+        m = problem.knots.count - 3
+        h5 = 11.0 / 20.0 * problem.knots.dt ** 5
+        for q in problem.spec.jerk_psds:
+            if q:
+                nll += 3 * m * 0.5 * np.log(q * h5)
+    return float(nll)
+
+
+def _base_controls(coll: "SpringProblem", base: SplitPoseSpline) -> np.ndarray:
+    """World base controls (K, 4, 4) on ``coll``'s knot grid fitted to ``base`` sampled at ``coll``'s samples."""
+    t = coll.t_samples
+    T = base.pose(np.clip(t, *base.valid_range()))
+    sp = fit_pose_spline(Trajectory(t, T), coll.knots.dt, coll.knots.order, max_nfev=10)
+    if sp.num_knots != coll.knots.count:
+        raise RuntimeError(f"base start has {sp.num_knots} controls, the grid {coll.knots.count}")
+    return sp.T_ctrl
+
+
+def _psd_systematic(coll: "SpringProblem", best: SolveResult, values: gtsam.Values, ratio: float) -> dict:
+    """Re-solve ``coll`` from its solution ``values`` with the jerk PSDs ``ratio`` x the estimated ones and the
+    solution's physics sigmas (E20): the changes of scale [m per VO unit] and gravity [deg].
+
+    The PSDs are estimated from the solved base (E7b), a posterior mean, which is smoother than the
+    base it estimates: the estimate is biased low (measured 2-5x on the hand-held and recorded bases,
+    docs/BENCH.md), and a prior too stiff pushes the base's misfit into scale and gravity. The change
+    under a prior ``ratio`` x looser is the prior's systematic term, as the knot spacing's is for
+    the two-stage base (E12)."""
+    q = coll.spec.jerk_psds
+    alt_cfg = replace(coll.config, reweight=False, jerk_psd_trans=ratio * q[0], jerk_psd_rot=ratio * q[1],
+                      physics_sigma_lin=best.physics_sigmas[0], physics_sigma_ang=best.physics_sigmas[1])
+    alt = coll.variant(alt_cfg)
+    r = alt.solve(values, yaw_reference=best.R_w_vo)
+    return dict(ratio=float(ratio), jerk_psds=[float(ratio * x) for x in q], scale=float(r.scale),
+                scale_delta=float(abs(r.scale - best.scale)),
+                gravity_delta_deg=float(gravity_error_deg(best.gravity_vo, r.gravity_vo)),
+                converged=bool(r.converged))
+
+
+def refine_by_collocation(problem: "SpringProblem", result: SolveResult, starts: list[ModeStart]) -> SolveResult:
+    """Re-solve ``problem`` (solved, ``result``) by collocation from each of ``starts``; module docstring.
+
+    Returns the collocation result of the lowest profile likelihood (E19), its ``info["refine"]``
+    holding every start's outcome and the two-stage answer, ``reliable`` false (and the sigmas
+    widened by the modes' separation, as :func:`~springgraph.estimator.consistency.widen_for_mode`)
+    when another mode is not rejected; the two-stage result's own reasons for ``reliable: false``
+    are replaced by this test, the stronger one, except a degenerate (singular) solution's.
+    """
+    # lazy import: problem.py imports the solver, which imports this module
+    from springgraph.estimator.problem import SpringProblem
+
+    cfg = problem.config
+    t0 = time.perf_counter()
+    frame_dt = float(np.median(np.diff(problem.vo.t)))
+    ccfg = collocation_config(cfg, frame_dt)
+    with problem.progress.stage("estimator: collocation problem"):
+        coll = SpringProblem(problem.vo, problem.model, replace(ccfg, max_vo_gap=problem.vo_segments.max_gap),
+                             progress=problem.progress)
+    if problem.user_factors:
+        coll.set_spec(replace(coll.spec, extra_factors=problem.user_factors))
+    spec0 = coll.spec
+    outcomes: list[dict] = []
+    solved: list[tuple[float, SolveResult, dict, gtsam.Values, Any]] = []
+    for st in starts:
+        coll.set_spec(spec0)  # every start from the same noise model and PSDs
+        values = coll.values_from(st.scale, st.R_w_vo, _base_controls(coll, st.base))
+        with problem.progress.stage(f"estimator: collocation from the {st.label}"):
+            r = coll.solve(values, yaw_reference=st.R_w_vo)
+        nll = profile_nll(coll, r.cost)
+        o = dict(start=st.label, scale_start=float(st.scale), scale=float(r.scale),
+                 gravity_vo=np.asarray(r.gravity_vo).tolist(), nll=nll, cost=float(r.cost),
+                 physics_sigmas=[float(x) for x in r.physics_sigmas], jerk_psds=r.info.get("jerk_psds"),
+                 converged=bool(r.converged), seconds=float(r.timings.get("total", 0.0)))
+        outcomes.append(o)
+        solved.append((nll, r, o, gtsam.Values(coll.solution), coll.spec))
+    solved.sort(key=lambda x: x[0])
+    nll, best, _, best_values, best_spec = solved[0]
+    coll.set_spec(best_spec)
+    with problem.progress.stage("estimator: collocation, jerk-prior systematic"):
+        psd_sys = _psd_systematic(coll, best, best_values, cfg.refine_psd_ratio)
+    info: dict = dict(applied=True, starts=outcomes, chosen=solved[0][2]["start"],
+                      two_stage=dict(scale=float(result.scale), scale_sigma=float(result.scale_sigma),
+                                     gravity_vo=np.asarray(result.gravity_vo).tolist(),
+                                     gravity_sigma_deg=float(result.gravity_sigma_deg),
+                                     reliable=bool(result.reliable),
+                                     reasons=list(result.info.get("consistency", {}).get("reasons", []))))
+    reasons: list[str] = []
+    if not best.converged:
+        reasons.append("the collocation solve did not converge")
+    tau = max(best.sigma_inflation ** 2, 1.0)
+    threshold = float(chi2.ppf(1.0 - cfg.consistency_alpha, 2))
+    info["psd_systematic"] = psd_sys
+    set_sigmas(coll, best, float(np.hypot(best.scale_sigma, psd_sys["scale_delta"])),
+               float(np.hypot(best.gravity_sigma_deg, psd_sys["gravity_delta_deg"])))
+    for nll_o, r_o, o, _, _ in solved[1:]:
+        angle = gravity_error_deg(best.gravity_vo, r_o.gravity_vo)
+        lr = 2.0 * (nll_o - nll) / tau
+        o.update(angle_deg=float(angle), lr=float(lr), threshold=threshold)
+        if angle >= 30.0 and lr <= threshold:  # another mode the data do not reject: honestly uncertain
+            d_s = abs(r_o.scale - best.scale)
+            set_sigmas(coll, best, float(np.hypot(best.scale_sigma, d_s)), float(np.hypot(best.gravity_sigma_deg, angle)))
+            reasons.append(f"a collocation solution with gravity {angle:.0f} deg away fits nearly as well "
+                           f"(likelihood ratio {lr:.1f}, threshold {threshold:.1f}): gravity ambiguous")
+    degenerate = [w for w in best.warnings if w.startswith(UNRELIABLE_PREFIX)]
+    best.warnings[:0] = [UNRELIABLE_PREFIX + r for r in reasons]
+    best.reliable = best.reliable and not reasons and not degenerate
+    info["reasons"] = reasons
+    best.info["refine"] = info
+    best.timings["two_stage"] = float(result.timings.get("total", 0.0))
+    best.timings["refine"] = time.perf_counter() - t0
+    best.timings["total"] = best.timings["two_stage"] + best.timings["refine"]
+    return best
