@@ -175,6 +175,13 @@ class TorchFactorBatch:
             starts = np.concatenate([[0], 1 + np.nonzero(change)[0]])
         ends = np.concatenate([starts[1:], [self.N]]).astype(int)
         self.factor_ranges = [(int(a), int(b)) for a, b in zip(starts, ends)]
+        # runs of consecutive slots of one kind and tangent size, [a, b): retracted in one call
+        self.slot_runs: list[tuple[int, int]] = []
+        for j, kind in enumerate(self.kinds):
+            if self.slot_runs and self.kinds[j - 1] is kind and self.dims[j - 1] == self.dims[j]:
+                self.slot_runs[-1] = (self.slot_runs[-1][0], j + 1)
+            else:
+                self.slot_runs.append((j, j + 1))
         # cache
         self._snapshot: dict[int, object] | None = None
         self._r: np.ndarray | None = None
@@ -236,8 +243,7 @@ class TorchFactorBatch:
         if jacobians:
             delta = torch.zeros(self.N, int(self.offsets[-1]), dtype=torch.float64, requires_grad=True)
             # first-order retraction: exactly the retraction's value and Jacobian at delta = 0, cheaper
-            X = [retract_first_order(X0[j], delta[:, self.offsets[j]: self.offsets[j + 1]], kind)
-                 for j, kind in enumerate(self.kinds)]
+            X = self._retract_runs(X0, delta)
             r = self.fn(X, self.data)
             eye = torch.eye(self.m, dtype=r.dtype)[:, None, :].expand(self.m, self.N, self.m)
             try:
@@ -257,6 +263,21 @@ class TorchFactorBatch:
         self.eval_seconds += time.perf_counter() - t_start
         self._snapshot, self._r, self._J = snap, np.ascontiguousarray(r_np, dtype=np.float64), J
         return self._r, self._J
+
+    def _retract_runs(self, X0: list[Tensor], delta: Tensor) -> list[Tensor]:
+        """:func:`retract_first_order` of every slot, one call per run of consecutive slots of one kind and
+        tangent size (:attr:`slot_runs`; stacked, then unbound: the same values, fewer torch ops to
+        differentiate through)."""
+        X: list[Tensor] = []
+        sizes = [(b - a) * self.dims[a] for a, b in self.slot_runs]
+        for (a, b), part in zip(self.slot_runs, delta.split(sizes, 1)):
+            kind = self.kinds[a]
+            if b - a == 1:
+                X.append(retract_first_order(X0[a], part, kind))
+            else:
+                Xr = retract_first_order(torch.stack(X0[a:b], 1), part.unflatten(1, (b - a, self.dims[a])), kind)
+                X.extend(Xr.unbind(1))
+        return X
 
     def _valid_for(self, values: gtsam.Values, fkeys: Sequence[int], fkinds: Sequence[VarKind],
                    need_jac: bool) -> bool:

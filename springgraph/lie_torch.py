@@ -8,29 +8,48 @@ zero rotation.
 
 from __future__ import annotations
 
+from functools import lru_cache
 
 import torch
 
 Tensor = torch.Tensor
 
 
+@lru_cache(maxsize=8)
+def _hat_generators(dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor]:
+    """Constant 0/+-1 matrices ``G`` (3, 9) with ``hat(w).flatten() = w @ G`` and ``Gv`` (9, 3) with
+    ``vee(W) = W.flatten() @ Gv`` (one nonzero per output: the products are exact)."""
+    G = torch.zeros(3, 3, 3, dtype=dtype, device=device)
+    for k, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):  # w_k sits at (i, j), -w_k at (j, i)
+        G[k, i, j], G[k, j, i] = 1.0, -1.0
+    Gv = torch.zeros(3, 3, 3, dtype=dtype, device=device)
+    for k, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
+        Gv[i, j, k] = 1.0
+    return G.reshape(3, 9), Gv.reshape(9, 3)
+
+
 def hat(w: Tensor) -> Tensor:
-    """Skew-symmetric matrix of (..., 3) -> (..., 3, 3)."""
-    z = torch.zeros_like(w[..., 0])
-    x, y, zc = w[..., 0], w[..., 1], w[..., 2]
-    return torch.stack(
-        [
-            torch.stack([z, -zc, y], -1),
-            torch.stack([zc, z, -x], -1),
-            torch.stack([-y, x, z], -1),
-        ],
-        -2,
-    )
+    """Skew-symmetric matrix of (..., 3) -> (..., 3, 3).
+
+    One matmul with a constant 0/+-1 generator (exact, the same values as stacking the entries), not a
+    dozen select / neg / stack ops: reverse-mode Jacobians of these small tensors are bound by the op count.
+    """
+    G, _ = _hat_generators(w.dtype, w.device)
+    return (w @ G).unflatten(-1, (3, 3))
+
+
+def hat_sq(w: Tensor) -> Tensor:
+    """``hat(w) @ hat(w) = w w^T - |w|^2 I`` (..., 3, 3) from (..., 3), elementwise: no batched matmul (whose
+    backward dominates reverse-mode Jacobians of these small tensors); equal to the product to rounding."""
+    t2 = (w * w).sum(-1)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device)
+    return w[..., :, None] * w[..., None, :] - t2[..., None, None] * eye
 
 
 def vee(W: Tensor) -> Tensor:
-    """Inverse of :func:`hat`."""
-    return torch.stack([W[..., 2, 1], W[..., 0, 2], W[..., 1, 0]], -1)
+    """Inverse of :func:`hat`: ``[W21, W02, W10]`` (one exact matmul with a constant selector)."""
+    _, Gv = _hat_generators(W.dtype, W.device)
+    return W.flatten(-2) @ Gv
 
 
 def _coeffs(phi: Tensor):
@@ -50,7 +69,7 @@ def so3_exp(phi: Tensor) -> Tensor:
     A, B, _ = _coeffs(phi)
     W = hat(phi)
     eye = torch.eye(3, dtype=phi.dtype, device=phi.device)
-    return eye + A[..., None, None] * W + B[..., None, None] * (W @ W)
+    return eye + A[..., None, None] * W + B[..., None, None] * hat_sq(phi)
 
 
 def so3_log(R: Tensor) -> Tensor:
@@ -79,7 +98,7 @@ def so3_right_jacobian(phi: Tensor) -> Tensor:
     _, B, C = _coeffs(phi)
     W = hat(phi)
     eye = torch.eye(3, dtype=phi.dtype, device=phi.device)
-    return eye - B[..., None, None] * W + C[..., None, None] * (W @ W)
+    return eye - B[..., None, None] * W + C[..., None, None] * hat_sq(phi)
 
 
 def so3_left_jacobian(phi: Tensor) -> Tensor:
@@ -96,7 +115,7 @@ def so3_right_jacobian_inv(phi: Tensor) -> Tensor:
     D = torch.where(small, 1.0 / 12 + t2 / 720, 1 / t2s - (1 + torch.cos(t)) / (2 * t * torch.sin(t)))
     W = hat(phi)
     eye = torch.eye(3, dtype=phi.dtype, device=phi.device)
-    return eye + 0.5 * W + D[..., None, None] * (W @ W)
+    return eye + 0.5 * W + D[..., None, None] * hat_sq(phi)
 
 
 def so3_left_jacobian_inv(phi: Tensor) -> Tensor:
@@ -119,8 +138,18 @@ def inv_T(T: Tensor) -> Tensor:
     return make_T(Rt, -(Rt @ T[..., :3, 3:4])[..., 0])
 
 
-def _se3_Q(omega: Tensor, v: Tensor) -> Tensor:
-    """Barfoot's Q block of the SE(3) left Jacobian (Eq. 7.86)."""
+def se3_Q(omega: Tensor, v: Tensor) -> Tensor:
+    """Barfoot's Q block of the SE(3) left Jacobian (Eq. 7.86).
+
+    ``Q = V/2 + c2 (WV + VW + WVW) + c3 (WWV + VWW - 3 WVW) + c4 (WVWW + WWVW)`` with ``W = [omega]x``,
+    ``V = [v]x``, written with the skew identities ``WV = v omega^T - (omega.v) I``, ``WVW = -(omega.v) W``,
+    ``WWV = (omega x v) omega^T - (omega.v) W`` (``VWW = -(WWV)^T``, ``WVWW = WWVW = -(omega.v) WW``)::
+
+        Q = V/2 + c2 (v w^T + w v^T - 2 (w.v) I - (w.v) W) + c3 ((w x v) w^T - w (w x v)^T + (w.v) W)
+            - 2 c4 (w.v) WW
+
+    elementwise (outer products), no batched matmul; equal to the product form to rounding.
+    """
     t2 = (omega * omega).sum(-1)
     small = t2 < 1e-6
     t2s = torch.where(small, torch.ones_like(t2), t2)
@@ -130,12 +159,17 @@ def _se3_Q(omega: Tensor, v: Tensor) -> Tensor:
     c3 = torch.where(small, 1.0 / 24 - t2 / 720, (t2s + 2 * c - 2) / (2 * t2s * t2s))
     c4 = torch.where(small, 1.0 / 120 - t2 / 2520, (2 * t - 3 * s + t * c) / (2 * t2s * t2s * t))
     Wp, V = hat(omega), hat(v)
+    wv = (omega * v).sum(-1)[..., None, None]
+    wxv = torch.linalg.cross(omega, v, dim=-1)
     c2, c3, c4 = c2[..., None, None], c3[..., None, None], c4[..., None, None]
+    eye = torch.eye(3, dtype=omega.dtype, device=omega.device)
+    vw = v[..., :, None] * omega[..., None, :]
+    xw = wxv[..., :, None] * omega[..., None, :]
     return (
         0.5 * V
-        + c2 * (Wp @ V + V @ Wp + Wp @ V @ Wp)
-        + c3 * (Wp @ Wp @ V + V @ Wp @ Wp - 3 * Wp @ V @ Wp)
-        + c4 * (Wp @ V @ Wp @ Wp + Wp @ Wp @ V @ Wp)
+        + c2 * (vw + vw.transpose(-1, -2) - wv * (2 * eye + Wp))
+        + c3 * (xw - xw.transpose(-1, -2) + wv * Wp)
+        - 2 * c4 * wv * hat_sq(omega)
     )
 
 
@@ -187,7 +221,7 @@ def se3_left_jacobian(xi: Tensor) -> Tensor:
     omega, v = xi[..., :3], xi[..., 3:]
     Jl = so3_left_jacobian(omega)
     Z = torch.zeros_like(Jl)
-    return torch.cat([torch.cat([Jl, Z], -1), torch.cat([_se3_Q(omega, v), Jl], -1)], -2)
+    return torch.cat([torch.cat([Jl, Z], -1), torch.cat([se3_Q(omega, v), Jl], -1)], -2)
 
 
 def se3_right_jacobian(xi: Tensor) -> Tensor:
@@ -199,7 +233,7 @@ def se3_left_jacobian_inv(xi: Tensor) -> Tensor:
     """Inverse SE(3) left Jacobian."""
     omega, v = xi[..., :3], xi[..., 3:]
     Jli = so3_left_jacobian_inv(omega)
-    Q = _se3_Q(omega, v)
+    Q = se3_Q(omega, v)
     Z = torch.zeros_like(Jli)
     return torch.cat([torch.cat([Jli, Z], -1), torch.cat([-Jli @ Q @ Jli, Jli], -1)], -2)
 

@@ -84,24 +84,25 @@ def split_spline_eval(
     if R_ctrl.shape[-3] != k or p_ctrl.shape[-2] != k:
         raise SplineError(f"need {k} controls per sample, got R {tuple(R_ctrl.shape)} p {tuple(p_ctrl.shape)}")
     lam, dlam, ddlam = cumulative_basis(u, k, dt)
-    # SO(3) part: deltas between consecutive controls
+    # SO(3) part: deltas between consecutive controls, and all k-1 factors A_j = Exp(lambda_j d_j) in one
+    # batched call (the recursion below only multiplies them: fewer torch ops for reverse-mode Jacobians)
     d = L.so3_log(R_ctrl[..., :-1, :, :].transpose(-1, -2) @ R_ctrl[..., 1:, :, :])  # (..., k-1, 3)
+    A_all = L.so3_exp(lam[..., 1:, None] * d)  # (..., k-1, 3, 3)
     R = R_ctrl[..., 0, :, :]
     batch = torch.broadcast_shapes(R.shape[:-2], u.shape)
     R = R.expand(batch + (3, 3))
-    omega = torch.zeros(batch + (3,), dtype=R.dtype, device=R.device)
-    alpha = torch.zeros_like(omega)
-    for j in range(1, k):
-        dj = d[..., j - 1, :]
-        A = L.so3_exp(lam[..., j, None] * dj)
+    omega = alpha = None  # zero before the first factor
+    for A, dj, lj1, lj2 in zip(A_all.unbind(-3), d.unbind(-2), dlam[..., 1:].unbind(-1), ddlam[..., 1:].unbind(-1)):
         R = R @ A
         At = A.transpose(-1, -2)
-        omega = (At @ omega[..., None])[..., 0] + dlam[..., j, None] * dj
-        alpha = (
-            (At @ alpha[..., None])[..., 0]
-            + ddlam[..., j, None] * dj
-            + dlam[..., j, None] * torch.linalg.cross(omega, dj.expand_as(omega), dim=-1)
-        )
+        w_inc = lj1[..., None] * dj
+        omega = w_inc if omega is None else (At @ omega[..., None])[..., 0] + w_inc
+        a_inc = lj2[..., None] * dj + lj1[..., None] * torch.linalg.cross(omega, dj.expand_as(omega), dim=-1)
+        alpha = a_inc if alpha is None else (At @ alpha[..., None])[..., 0] + a_inc
+    if omega is None:  # order 1: a constant rotation
+        omega = torch.zeros(batch + (3,), dtype=R.dtype, device=R.device)
+        alpha = torch.zeros_like(omega)
+    omega, alpha = omega.expand(batch + (3,)), alpha.expand(batch + (3,))
     # R^3 part
     dp = p_ctrl[..., 1:, :] - p_ctrl[..., :-1, :]  # (..., k-1, 3)
     p = p_ctrl[..., 0, :] + (lam[..., 1:, None] * dp).sum(-2)

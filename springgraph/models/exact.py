@@ -53,6 +53,8 @@ class ExactSpringModel(nn.Module):
         self.register_buffer("e0", torch.tensor(phys.e0, dtype=dt))
         self.register_buffer("K6", torch.tensor(phys.K6, dtype=dt))
         self.register_buffer("kd", torch.tensor(phys.cubic * np.diag(phys.K6)[:3], dtype=dt))
+        self.register_buffer("kd6", torch.cat([self.kd, torch.zeros(3, dtype=dt)]))  # cubic gain per tangent row
+        self.register_buffer("pre6", torch.tensor([0.0] * 5 + [float(phys.preload)], dtype=dt))  # axial preload [N]
         self.register_buffer("C6", torch.tensor(phys.C6, dtype=dt))
         self.register_buffer("Ad_tip_c", torch.tensor(se3_adjoint(np.linalg.inv(phys.T_k_tip)), dtype=dt))
         self.register_buffer("J", torch.tensor(phys.J, dtype=dt))
@@ -96,19 +98,25 @@ class ExactSpringModel(nn.Module):
             raise ValueError("this damped spring model needs the deformation rate xi_D")
         D = D.to(self.K6.dtype)
         T_rt = self.T_root_b @ D @ self.T_c_tip
-        xi = LT.se3_log(T_rt)
-        e = xi - self.e0
-        g = e @ self.K6.T
-        cubic = torch.cat([self.kd * e[..., :3] ** 3, torch.zeros_like(e[..., 3:])], -1)
-        pre = torch.zeros_like(e)
-        pre[..., 5] = self.preload
-        g = g + cubic - pre
-        Jri = LT.se3_right_jacobian_inv(xi)
+        # xi = Log(T_rt) (lie_torch.se3_log, written out to keep J_l^-1(omega)), e = xi - e0
+        omega = LT.so3_log(T_rt[..., :3, :3])
+        Jli = LT.so3_left_jacobian_inv(omega)  # J_l^-1(omega); J_r^-1(omega) = Jli^T
+        v = (Jli @ T_rt[..., :3, 3:4])[..., 0]
+        e = torch.cat([omega, v], -1) - self.e0
+        g = e @ self.K6.T + self.kd6 * e ** 3 - self.pre6  # elastic dU/de (cubic on the rotation part)
+        # J_r^-1(xi) = [[Jli^T, 0], [-Jli^T Q' Jli^T, Jli^T]], Q' = Q(-omega, -v) (se3_right_jacobian_inv),
+        # applied block-wise to vectors instead of built as a 6x6 matrix (fewer torch ops)
+        Qn = LT.se3_Q(-omega, -v)
+        JliT = Jli.transpose(-1, -2)
         if self.uses_deformation_rate:
             V_rel = xi_D.to(self.K6.dtype) @ self.Ad_tip_c.T
-            e_dot = (Jri @ V_rel[..., None])[..., 0]
+            a = (JliT @ V_rel[..., :3, None])[..., 0]
+            e_dot = torch.cat([a, (JliT @ (V_rel[..., 3:] - (Qn @ a[..., None])[..., 0])[..., None])[..., 0]], -1)
             g = g + e_dot @ self.C6.T
-        W = -(Jri.transpose(-1, -2) @ g[..., None])[..., 0]
+        # W = -J_r^-1(xi)^T g
+        b = (Jli @ g[..., 3:, None])[..., 0]
+        top = (Jli @ (g[..., :3] - (Qn.transpose(-1, -2) @ b[..., None])[..., 0])[..., None])[..., 0]
+        W = -torch.cat([top, b], -1)
         R, p = self.T_c_tip[:3, :3], self.T_c_tip[:3, 3]
         F = W[..., 3:] @ R.T
         tau = W[..., :3] @ R.T + torch.linalg.cross(p.expand_as(F), F, dim=-1)
