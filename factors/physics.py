@@ -49,7 +49,7 @@ from springgraph.lie import inv_T
 from springgraph.models.operations import model_forward, model_jacobian, uses_rate
 from springgraph.models.protocol import SpringModel
 from springgraph.spline import segment_index
-from springgraph.spline_torch import split_spline_eval
+from springgraph.spline_torch import cumulative_basis, split_spline_eval
 
 __all__ = ["compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage",
            "physics_batch_joint", "physics_terms", "deflection_whitening"]
@@ -76,9 +76,21 @@ def relative_controls_np(T_w_bk: np.ndarray, anchors: np.ndarray, scale: float, 
     return inv_T(compose_controls_np(np.tile(np.eye(4), (len(anchors), 1, 1)), anchors, scale, R_w_vo)) @ T_w_bk
 
 
+def _basis(u: np.ndarray, order: int, dt: float) -> torch.Tensor:
+    """The samples' cumulative spline basis and its time derivatives, (N, 3, k) [1, 1/s, 1/s^2]
+    (:func:`springgraph.spline_torch.cumulative_basis`): constant per sample, computed once per batch."""
+    return torch.stack(cumulative_basis(torch.as_tensor(np.asarray(u, float)), order, dt), 1)
+
+
 def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo) -> tuple[torch.Tensor, torch.Tensor]:
-    T = compose_controls(torch.stack(X, -3), anchors, log_s, R_w_vo)  # (N, k, 4, 4)
-    return T[..., :3, :3], T[..., :3, 3]
+    """World control rotations (N, k, 3, 3) and positions (N, k, 3) [m] of :func:`compose_controls`, composed
+    as rotation and translation (``R_A R_B``, ``R_A p_B + p_A``) without the 4x4 matrices: fewer torch ops."""
+    R_B, p_B = torch.stack(X, -3)[..., :3, :].split([3, 1], -1)
+    s = torch.exp(log_s)[..., None, :]  # (N, 1, 1)
+    R = R_w_vo[..., None, :, :]
+    R_A = R @ anchors[..., :3, :3]
+    p_A = s * (R @ anchors[..., :3, 3:])[..., 0]
+    return R_A @ R_B, (R_A @ p_B)[..., 0] + p_A
 
 
 def physics_terms(
@@ -107,13 +119,13 @@ def physics_terms(
             raise ValueError("a damping-aware spring model needs the base and camera velocities")
         omega_b, v_w_b, omega_c, v_vo = rates
         xi_D = deformation_twist(D, R_w_c, omega_b, v_w_b, omega_c, s * (R_w_vo @ v_vo[..., None])[..., 0])
-    y = model_forward(model, D, xi_D)
+    f_c, alpha_model = model_forward(model, D, xi_D).split(3, -1)
     g = torch.tensor(G_W, dtype=torch.float64)
-    a_model = (R_w_c @ y[:, :3, None])[..., 0] + g
+    a_model = (R_w_c @ f_c[..., None])[..., 0] + g
     if drift is not None:
         a_vo = a_vo + drift[0] * drift[1]
     a_vo_w = s * (R_w_vo @ a_vo[..., None])[..., 0]
-    r_ang = (R_w_c @ (y[:, 3:] - alpha_c)[..., None])[..., 0]
+    r_ang = (R_w_c @ (alpha_model - alpha_c)[..., None])[..., 0]
     return torch.cat([a_model - a_vo_w, r_ang], -1)
 
 
@@ -156,8 +168,9 @@ def physics_batch_two_stage(
     keys = np.concatenate([np.asarray(base_keys)[i[:, None] + np.arange(order)],
                            s_keys, np.full((n, 1), rot_key)], 1)
     T = camera_sample.T_w_x
-    data = dict(u=u, R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3], alpha_c=camera_sample.alpha_x,
-                a_vo=camera_sample.a_w, anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
+    data = dict(basis=_basis(u, order, base_dt), R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3],
+                alpha_c=camera_sample.alpha_x, a_vo=camera_sample.a_w,
+                anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
     rate = uses_rate(model)
     if rate or scale_knots is not None:
         data.update(omega_c=camera_sample.omega_x, v_vo=camera_sample.v_w)
@@ -173,7 +186,8 @@ def physics_batch_two_stage(
             log_s = (1.0 - d["s_w"]) * X[order] + d["s_w"] * X[order + 2]
             drift = ((X[order + 2] - X[order]) / s_dt, d["v_vo"])
         R_c, p_c = _controls(X[:order], d["anc"], log_s, X[order + 1])
-        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, d["u"], base_dt, order)
+        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, None, base_dt, order, d["basis"].unbind(1),
+                                                               angular_acceleration=False)
         rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
         r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
                           log_s, X[order + 1], rates, drift)
@@ -238,13 +252,15 @@ def physics_batch_joint(
     def fn(X, d):
         ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
         Rb, pb = _controls(X[:order], d["anc"], X[ns], X[nr])
-        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(Rb, pb, d["ub"], base_dt, order)
-        Tc = torch.stack(X[order: order + kc], -3)
-        Rc, pc = Tc[..., :3, :3], Tc[..., :3, 3]
-        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, kc)
+        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(Rb, pb, None, base_dt, order, d["basis_b"].unbind(1),
+                                                               angular_acceleration=False)
+        Rc, pc = torch.stack(X[order: order + kc], -3)[..., :3, :].split([3, 1], -1)
+        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc[..., 0], None, cam_dt, kc,
+                                                                         d["basis_c"].unbind(1))
         return physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
                              X[ns], X[nr], (omega_b, v_w_b, omega_c, v_vo))
 
     kinds = [VarKind.POSE3] * (order + kc) + [VarKind.VECTOR, VarKind.ROT3]
     anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]
-    return TorchFactorBatch(fn, kinds, keys, dict(ub=ub, uc=uc, anc=anc), 6, group=group)
+    data = dict(basis_b=_basis(ub, order, base_dt), basis_c=_basis(uc, kc, cam_dt), anc=anc)
+    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)

@@ -183,7 +183,8 @@ def se3_exp(xi: Tensor) -> Tensor:
 
 def se3_hat(xi: Tensor) -> Tensor:
     """Twist ``[omega, v]`` (..., 6) -> its (..., 4, 4) matrix ``[[omega]x, v; 0, 0]`` (the Lie algebra element)."""
-    top = torch.cat([hat(xi[..., :3]), xi[..., 3:, None]], -1)
+    omega, v = xi.split(3, -1)
+    top = torch.cat([hat(omega), v[..., None]], -1)
     return torch.cat([top, torch.zeros(xi.shape[:-1] + (1, 4), dtype=xi.dtype, device=xi.device)], -2)
 
 

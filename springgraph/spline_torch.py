@@ -63,8 +63,9 @@ def cumulative_basis(u: Tensor, order: int = 4, dt: float = 1.0) -> tuple[Tensor
 
 
 def split_spline_eval(
-    R_ctrl: Tensor, p_ctrl: Tensor, u: Tensor, dt: float, order: int = 4
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+    R_ctrl: Tensor, p_ctrl: Tensor, u: Tensor, dt: float, order: int = 4,
+    basis: tuple[Tensor, Tensor, Tensor] | None = None, angular_acceleration: bool = True,
+) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor, Tensor]:
     """Evaluate the split SO(3) x R^3 cumulative spline on its k local controls.
 
     Args:
@@ -79,17 +80,21 @@ def split_spline_eval(
         angular velocity [rad/s], ``alpha_x`` (..., 3) body angular acceleration
         [rad/s^2], ``v_w`` (..., 3) [m/s] and ``a_w`` (..., 3) [m/s^2] in the world frame.
         Differentiable w.r.t. ``R_ctrl``, ``p_ctrl`` (and ``u``).
+
+    ``basis``: ``cumulative_basis(u, order, dt)`` when the caller has it already (constant sample times:
+    computed once per factor batch, not per evaluation; ``u`` is then unused). ``angular_acceleration``
+    False: ``alpha_x`` is returned as None and not computed (a caller that needs only the rate).
     """
     k = int(order)
     if R_ctrl.shape[-3] != k or p_ctrl.shape[-2] != k:
         raise SplineError(f"need {k} controls per sample, got R {tuple(R_ctrl.shape)} p {tuple(p_ctrl.shape)}")
-    lam, dlam, ddlam = cumulative_basis(u, k, dt)
+    lam, dlam, ddlam = cumulative_basis(u, k, dt) if basis is None else basis
     # SO(3) part: deltas between consecutive controls, and all k-1 factors A_j = Exp(lambda_j d_j) in one
     # batched call (the recursion below only multiplies them: fewer torch ops for reverse-mode Jacobians)
     d = L.so3_log(R_ctrl[..., :-1, :, :].transpose(-1, -2) @ R_ctrl[..., 1:, :, :])  # (..., k-1, 3)
     A_all = L.so3_exp(lam[..., 1:, None] * d)  # (..., k-1, 3, 3)
     R = R_ctrl[..., 0, :, :]
-    batch = torch.broadcast_shapes(R.shape[:-2], u.shape)
+    batch = torch.broadcast_shapes(R.shape[:-2], lam.shape[:-1])
     R = R.expand(batch + (3, 3))
     omega = alpha = None  # zero before the first factor
     for A, dj, lj1, lj2 in zip(A_all.unbind(-3), d.unbind(-2), dlam[..., 1:].unbind(-1), ddlam[..., 1:].unbind(-1)):
@@ -97,12 +102,14 @@ def split_spline_eval(
         At = A.transpose(-1, -2)
         w_inc = lj1[..., None] * dj
         omega = w_inc if omega is None else (At @ omega[..., None])[..., 0] + w_inc
-        a_inc = lj2[..., None] * dj + lj1[..., None] * torch.linalg.cross(omega, dj.expand_as(omega), dim=-1)
-        alpha = a_inc if alpha is None else (At @ alpha[..., None])[..., 0] + a_inc
+        if angular_acceleration:
+            a_inc = lj2[..., None] * dj + lj1[..., None] * torch.linalg.cross(omega, dj.expand_as(omega), dim=-1)
+            alpha = a_inc if alpha is None else (At @ alpha[..., None])[..., 0] + a_inc
     if omega is None:  # order 1: a constant rotation
         omega = torch.zeros(batch + (3,), dtype=R.dtype, device=R.device)
-        alpha = torch.zeros_like(omega)
-    omega, alpha = omega.expand(batch + (3,)), alpha.expand(batch + (3,))
+        alpha = torch.zeros_like(omega) if angular_acceleration else None
+    omega = omega.expand(batch + (3,))
+    alpha = alpha.expand(batch + (3,)) if angular_acceleration else None
     # R^3 part
     dp = p_ctrl[..., 1:, :] - p_ctrl[..., :-1, :]  # (..., k-1, 3)
     p = p_ctrl[..., 0, :] + (lam[..., 1:, None] * dp).sum(-2)

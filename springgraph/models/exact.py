@@ -98,28 +98,29 @@ class ExactSpringModel(nn.Module):
             raise ValueError("this damped spring model needs the deformation rate xi_D")
         D = D.to(self.K6.dtype)
         T_rt = self.T_root_b @ D @ self.T_c_tip
+        R_rt, p_rt = T_rt[..., :3, :].split([3, 1], -1)  # rotation (..., 3, 3), translation (..., 3, 1)
         # xi = Log(T_rt) (lie_torch.se3_log, written out to keep J_l^-1(omega)), e = xi - e0
-        omega = LT.so3_log(T_rt[..., :3, :3])
+        omega = LT.so3_log(R_rt)
         Jli = LT.so3_left_jacobian_inv(omega)  # J_l^-1(omega); J_r^-1(omega) = Jli^T
-        v = (Jli @ T_rt[..., :3, 3:4])[..., 0]
+        v = (Jli @ p_rt)[..., 0]
         e = torch.cat([omega, v], -1) - self.e0
         g = e @ self.K6.T + self.kd6 * e ** 3 - self.pre6  # elastic dU/de (cubic on the rotation part)
         # J_r^-1(xi) = [[Jli^T, 0], [-Jli^T Q' Jli^T, Jli^T]], Q' = Q(-omega, -v) (se3_right_jacobian_inv),
         # applied block-wise to vectors instead of built as a 6x6 matrix (fewer torch ops)
         Qn = LT.se3_Q(-omega, -v)
-        JliT = Jli.transpose(-1, -2)
         if self.uses_deformation_rate:
-            V_rel = xi_D.to(self.K6.dtype) @ self.Ad_tip_c.T
-            a = (JliT @ V_rel[..., :3, None])[..., 0]
-            e_dot = torch.cat([a, (JliT @ (V_rel[..., 3:] - (Qn @ a[..., None])[..., 0])[..., None])[..., 0]], -1)
+            JliT = Jli.transpose(-1, -2)
+            V_w, V_v = (xi_D.to(self.K6.dtype) @ self.Ad_tip_c.T).split(3, -1)
+            a = (JliT @ V_w[..., None])[..., 0]
+            e_dot = torch.cat([a, (JliT @ (V_v - (Qn @ a[..., None])[..., 0])[..., None])[..., 0]], -1)
             g = g + e_dot @ self.C6.T
-        # W = -J_r^-1(xi)^T g
-        b = (Jli @ g[..., 3:, None])[..., 0]
-        top = (Jli @ (g[..., :3] - (Qn.transpose(-1, -2) @ b[..., None])[..., 0])[..., None])[..., 0]
-        W = -torch.cat([top, b], -1)
+        # wrench at the tip W = [W_ang; W_lin] = -J_r^-1(xi)^T g
+        g_w, g_v = g.split(3, -1)
+        b = (Jli @ g_v[..., None])[..., 0]
+        W_ang = -(Jli @ (g_w - (Qn.transpose(-1, -2) @ b[..., None])[..., 0])[..., None])[..., 0]
         R, p = self.T_c_tip[:3, :3], self.T_c_tip[:3, 3]
-        F = W[..., 3:] @ R.T
-        tau = W[..., :3] @ R.T + torch.linalg.cross(p.expand_as(F), F, dim=-1)
+        F = -b @ R.T
+        tau = W_ang @ R.T + torch.linalg.cross(p.expand_as(F), F, dim=-1)
         if omega_c is not None:
             omega_c = omega_c.to(tau.dtype)
             tau = tau - torch.linalg.cross(omega_c, omega_c @ self.J.T, dim=-1)
