@@ -43,7 +43,7 @@ import torch
 
 from springgraph import lie_torch as LT
 from springgraph.constants import G_W
-from springgraph.deformation import deformation, deformation_twist
+from springgraph.deformation import deformation_rt, deformation_twist_rt
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.lie import inv_T
 from springgraph.models.operations import model_forward, model_jacobian, uses_rate
@@ -111,21 +111,25 @@ def physics_terms(
     """
     s = torch.exp(log_s)  # (N, 1)
     R_w_c = R_w_vo @ R_vo_c
-    p_w_c = s * (R_w_vo @ p_vo_c[..., None])[..., 0]
-    D = deformation(R_w_b, p_w_b, R_w_c, p_w_c)
-    xi_D = None
-    if uses_rate(model):
-        if rates is None:
-            raise ValueError("a damping-aware spring model needs the base and camera velocities")
-        omega_b, v_w_b, omega_c, v_vo = rates
-        xi_D = deformation_twist(D, R_w_c, omega_b, v_w_b, omega_c, s * (R_w_vo @ v_vo[..., None])[..., 0])
-    f_c, alpha_model = model_forward(model, D, xi_D).split(3, -1)
-    g = torch.tensor(G_W, dtype=torch.float64)
-    a_model = (R_w_c @ f_c[..., None])[..., 0] + g
+    rate = uses_rate(model)
+    if rate and rates is None:
+        raise ValueError("a damping-aware spring model needs the base and camera velocities")
     if drift is not None:
         a_vo = a_vo + drift[0] * drift[1]
-    a_vo_w = s * (R_w_vo @ a_vo[..., None])[..., 0]
-    r_ang = (R_w_c @ (alpha_model - alpha_c)[..., None])[..., 0]
+    # VO-frame vectors into the world, scaled, in one product: p_w_c, a_w_c(VO)[, v_w_c]
+    cols = [p_vo_c, a_vo] + ([rates[3]] if rate else [])
+    world = (s[..., None] * (R_w_vo @ torch.stack(cols, -1))).unbind(-1)
+    p_w_c, a_vo_w = world[0], world[1]
+    R_D, t_D = deformation_rt(R_w_b, p_w_b, R_w_c, p_w_c)
+    D = LT.make_T(R_D, t_D)
+    xi_D = None
+    if rate:
+        omega_b, v_w_b, omega_c, _ = rates
+        xi_D = deformation_twist_rt(R_D, t_D, R_w_c, omega_b, v_w_b, omega_c, world[2])
+    f_c, alpha_model = model_forward(model, D, xi_D).split(3, -1)
+    g = torch.tensor(G_W, dtype=torch.float64)
+    a_model, r_ang = (R_w_c @ torch.stack([f_c, alpha_model - alpha_c], -1)).unbind(-1)
+    a_model = a_model + g
     return torch.cat([a_model - a_vo_w, r_ang], -1)
 
 

@@ -23,7 +23,8 @@ import torch
 from springgraph import lie_torch as LT
 from springgraph.lie import inv_T
 
-__all__ = ["deformation", "deformation_twist", "deformation_np", "deformation_twist_np"]
+__all__ = ["deformation", "deformation_rt", "deformation_twist", "deformation_twist_rt", "deformation_np",
+           "deformation_twist_np"]
 
 
 def deformation_np(T_w_b: np.ndarray, T_w_c: np.ndarray) -> np.ndarray:
@@ -44,18 +45,30 @@ def deformation_twist_np(T_w_b: np.ndarray, omega_b: np.ndarray, v_w_b: np.ndarr
     return np.concatenate([w_D, v_D], -1)
 
 
+def deformation_rt(R_w_b: torch.Tensor, p_w_b: torch.Tensor, R_w_c: torch.Tensor,
+                   p_w_c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Torch ``D``'s rotation ``R_D = R_w_b^T R_w_c`` (..., 3, 3) and translation ``t_D = R_w_b^T (p_w_c - p_w_b)``
+    (..., 3) [m] (differentiable), without the 4x4 matrix."""
+    R_b_w = R_w_b.transpose(-1, -2)
+    return R_b_w @ R_w_c, (R_b_w @ (p_w_c - p_w_b)[..., None])[..., 0]
+
+
 def deformation(R_w_b: torch.Tensor, p_w_b: torch.Tensor, R_w_c: torch.Tensor, p_w_c: torch.Tensor) -> torch.Tensor:
     """Torch ``D`` (..., 4, 4) from rotations (..., 3, 3) and positions (..., 3) [m] (differentiable)."""
-    R_b_w = R_w_b.transpose(-1, -2)
-    return LT.make_T(R_b_w @ R_w_c, (R_b_w @ (p_w_c - p_w_b)[..., None])[..., 0])
+    return LT.make_T(*deformation_rt(R_w_b, p_w_b, R_w_c, p_w_c))
+
+
+def deformation_twist_rt(R_D: torch.Tensor, t_D: torch.Tensor, R_w_c: torch.Tensor, omega_b: torch.Tensor,
+                         v_w_b: torch.Tensor, omega_c: torch.Tensor, v_w_c: torch.Tensor) -> torch.Tensor:
+    """:func:`deformation_twist` from ``D``'s rotation (..., 3, 3) and translation (..., 3) [m]; the two
+    products with ``R_D^T`` in one matmul."""
+    Rw, Rv = (R_D.transpose(-1, -2) @ torch.stack([omega_b, torch.linalg.cross(omega_b, t_D, dim=-1)], -1)).unbind(-1)
+    w_D = omega_c - Rw
+    v_D = (R_w_c.transpose(-1, -2) @ (v_w_c - v_w_b)[..., None])[..., 0] - Rv
+    return torch.cat([w_D, v_D], -1)
 
 
 def deformation_twist(D: torch.Tensor, R_w_c: torch.Tensor, omega_b: torch.Tensor, v_w_b: torch.Tensor,
                       omega_c: torch.Tensor, v_w_c: torch.Tensor) -> torch.Tensor:
     """Torch ``xi_D`` (..., 6) from ``D`` (..., 4, 4), ``R_w_c`` and the velocities (module docstring)."""
-    R_Dt = D[..., :3, :3].transpose(-1, -2)
-    t_D = D[..., :3, 3]
-    w_D = omega_c - (R_Dt @ omega_b[..., None])[..., 0]
-    v_D = ((R_w_c.transpose(-1, -2) @ (v_w_c - v_w_b)[..., None])[..., 0]
-           - (R_Dt @ torch.linalg.cross(omega_b, t_D, dim=-1)[..., None])[..., 0])
-    return torch.cat([w_D, v_D], -1)
+    return deformation_twist_rt(D[..., :3, :3], D[..., :3, 3], R_w_c, omega_b, v_w_b, omega_c, v_w_c)
