@@ -117,6 +117,11 @@ def _as_tensor(v: np.ndarray | Tensor) -> Tensor:
 
 
 ResidualFn = Callable[[list[Tensor], dict[str, Tensor]], Tensor]
+JacobianFn = Callable[[list[Tensor], dict[str, Tensor]], tuple[Tensor, list[tuple[Tensor, Tensor]]]]
+"""``jac_fn(X, data) -> (r, [(z, C), ...])``: the residual of ``fn`` (same values), differentiable w.r.t. the
+retracted ``X`` and tangent leaves ``z`` (N, q) it made, each with its analytic Jacobian ``C = dz/d delta``
+(N, q, D); the batch chains ``J = dr/d delta + sum dr/dz C`` (a part of ``fn`` with a cheap closed-form
+derivative kept out of reverse mode)."""
 
 
 class TorchFactorBatch:
@@ -133,6 +138,7 @@ class TorchFactorBatch:
         vec_dims: tangent size of Vector slots, by slot index (default 1).
         group: ``"run"`` (one factor per run of samples with equal keys) or
             ``"sample"`` (one factor per sample).
+        jac_fn: optional :data:`JacobianFn` used for Jacobians instead of differentiating ``fn`` whole.
     """
 
     def __init__(
@@ -144,8 +150,10 @@ class TorchFactorBatch:
         residual_dim: int,
         vec_dims: dict[int, int] | None = None,
         group: str = "run",
+        jac_fn: JacobianFn | None = None,
     ) -> None:
         self.fn = fn
+        self.jac_fn = jac_fn
         self.kinds = list(kinds)
         self.keys = np.asarray(keys, dtype=np.int64).reshape(-1, len(self.kinds))
         self.N = self.keys.shape[0]
@@ -210,7 +218,7 @@ class TorchFactorBatch:
         idx = np.nonzero(mask)[0]
         self._active = idx
         self._sub = TorchFactorBatch(self.fn, self.kinds, self.keys[idx], {k: v[idx] for k, v in self.data.items()},
-                                     self.m, self._vec_dims, self._group)
+                                     self.m, self._vec_dims, self._group, self.jac_fn)
 
     # ------------------------------------------------------------------ evaluation
     def _read_all(self, values: gtsam.Values) -> tuple[dict[int, object], list[Tensor]]:
@@ -244,15 +252,16 @@ class TorchFactorBatch:
             delta = torch.zeros(self.N, int(self.offsets[-1]), dtype=torch.float64, requires_grad=True)
             # first-order retraction: exactly the retraction's value and Jacobian at delta = 0, cheaper
             X = self._retract_runs(X0, delta)
-            r = self.fn(X, self.data)
-            eye = torch.eye(self.m, dtype=r.dtype)[:, None, :].expand(self.m, self.N, self.m)
-            try:
-                (g,) = torch.autograd.grad(r, delta, grad_outputs=eye, is_grads_batched=True)
-            except RuntimeError:  # a model op without a batching rule: one backward per output
-                rows = [torch.autograd.grad(r[:, i].sum(), delta, retain_graph=i < self.m - 1)[0]
-                        for i in range(self.m)]
-                g = torch.stack(rows, 0)
-            J = g.permute(1, 0, 2).detach().numpy()
+            chains: list[tuple[Tensor, Tensor]] = []
+            if self.jac_fn is not None:
+                r, chains = self.jac_fn(X, self.data)
+            else:
+                r = self.fn(X, self.data)
+            g = self._row_gradients(r, [delta] + [z for z, _ in chains])
+            J = g[0]
+            for gz, (_, C) in zip(g[1:], chains):
+                J = J + torch.einsum("mnq,nqd->mnd", gz, C)
+            J = J.permute(1, 0, 2).detach().numpy()
             r_np = r.detach().numpy()
             self.n_linearisations += 1
         else:
@@ -263,6 +272,17 @@ class TorchFactorBatch:
         self.eval_seconds += time.perf_counter() - t_start
         self._snapshot, self._r, self._J = snap, np.ascontiguousarray(r_np, dtype=np.float64), J
         return self._r, self._J
+
+    def _row_gradients(self, r: Tensor, inputs: list[Tensor]) -> list[Tensor]:
+        """``d r[:, i] / d x`` for every residual row i and input x: (m, N, dim x) each, zeros where unused."""
+        eye = torch.eye(self.m, dtype=r.dtype)[:, None, :].expand(self.m, self.N, self.m)
+        try:
+            g = list(torch.autograd.grad(r, inputs, grad_outputs=eye, is_grads_batched=True, allow_unused=True))
+        except RuntimeError:  # a model op without a batching rule: one backward per output
+            rows = [torch.autograd.grad(r[:, i].sum(), inputs, retain_graph=i < self.m - 1, allow_unused=True)
+                    for i in range(self.m)]
+            g = [None if rows[0][j] is None else torch.stack([row[j] for row in rows], 0) for j in range(len(inputs))]
+        return [torch.zeros((self.m,) + x.shape, dtype=x.dtype) if gx is None else gx for gx, x in zip(g, inputs)]
 
     def _retract_runs(self, X0: list[Tensor], delta: Tensor) -> list[Tensor]:
         """:func:`retract_first_order` of every slot, one call per run of consecutive slots of one kind and

@@ -44,6 +44,7 @@ import torch
 from springgraph import lie_torch as LT
 from springgraph.constants import G_W
 from springgraph.deformation import deformation_rt, deformation_twist_rt
+from springgraph.factors.base_chain import base_waist
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.lie import inv_T
 from springgraph.models.operations import model_forward, model_jacobian, uses_rate
@@ -82,15 +83,38 @@ def _basis(u: np.ndarray, order: int, dt: float) -> torch.Tensor:
     return torch.stack(cumulative_basis(torch.as_tensor(np.asarray(u, float)), order, dt), 1)
 
 
-def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo) -> tuple[torch.Tensor, torch.Tensor]:
+def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo,
+              anchor_positions: bool = False) -> tuple[torch.Tensor, ...]:
     """World control rotations (N, k, 3, 3) and positions (N, k, 3) [m] of :func:`compose_controls`, composed
-    as rotation and translation (``R_A R_B``, ``R_A p_B + p_A``) without the 4x4 matrices: fewer torch ops."""
+    as rotation and translation (``R_A R_B``, ``R_A p_B + p_A``) without the 4x4 matrices: fewer torch ops.
+    ``anchor_positions``: also the anchors' world positions ``p_A = s R_w_vo p_vo_a`` (N, k, 3) [m]."""
     R_B, p_B = torch.stack(X, -3)[..., :3, :].split([3, 1], -1)
     s = torch.exp(log_s)[..., None, :]  # (N, 1, 1)
     R = R_w_vo[..., None, :, :]
     R_A = R @ anchors[..., :3, :3]
     p_A = s * (R @ anchors[..., :3, 3:])[..., 0]
-    return R_A @ R_B, (R_A @ p_B)[..., 0] + p_A
+    out = (R_A @ R_B, (R_A @ p_B)[..., 0] + p_A)
+    return out + (p_A,) if anchor_positions else out
+
+
+def _base_spline(X: list[torch.Tensor], anchors: torch.Tensor, basis: torch.Tensor, dt: float, log_s: torch.Tensor,
+                 R_w_vo: torch.Tensor, waist: dict | None) -> tuple[tuple[torch.Tensor, ...], list]:
+    """Base pose, body rate [rad/s] and world velocity [m/s] at the samples from the relative controls ``X``.
+
+    ``waist`` None: differentiable through the spline (autograd). Otherwise the tangent columns
+    (``base_cols``, ``scale_cols``, ``rot_col``, ``D``) for :func:`springgraph.factors.base_chain.base_waist`:
+    the spline's value attached to a tangent leaf, returned with its analytic Jacobian as ``[(z, C)]``.
+    """
+    k = len(X)
+    if waist is None:
+        R_c, p_c = _controls(X, anchors, log_s, R_w_vo)
+        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, None, dt, k, basis.unbind(1),
+                                                               angular_acceleration=False)
+        return (R_w_b, p_w_b, omega_b, v_w_b), []
+    with torch.no_grad():
+        R_c, p_c, p_A = _controls([x.detach() for x in X], anchors, log_s.detach(), R_w_vo.detach(), True)
+    outs, z, C = base_waist(R_c, p_c, p_A, basis, dt, R_w_vo.detach(), **waist)
+    return outs, [(z, C)]
 
 
 def physics_terms(
@@ -184,23 +208,33 @@ def physics_batch_two_stage(
     if whiten is not None:
         data["W"] = np.asarray(whiten, float).reshape(len(t), 6, 6)
 
-    def fn(X, d):
+    D = 6 * order + 4 + (1 if scale_knots is not None else 0)
+
+    def residual(X, d, jac: bool):
         log_s, drift = X[order], None
+        scale_cols: list = [(6 * order, 1.0)]
         if "s_w" in d:  # E18: piecewise-linear log-scale between S(j) and S(j+1)
             log_s = (1.0 - d["s_w"]) * X[order] + d["s_w"] * X[order + 2]
             drift = ((X[order + 2] - X[order]) / s_dt, d["v_vo"])
-        R_c, p_c = _controls(X[:order], d["anc"], log_s, X[order + 1])
-        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, None, base_dt, order, d["basis"].unbind(1),
-                                                               angular_acceleration=False)
+            scale_cols = [(6 * order, 1.0 - d["s_w"]), (6 * order + 4, d["s_w"])]
+        waist = dict(base_cols=[6 * i for i in range(order)], scale_cols=scale_cols, rot_col=6 * order + 1, D=D)
+        (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis"], base_dt, log_s,
+                                                              X[order + 1], waist if jac else None)
         rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
         r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
                           log_s, X[order + 1], rates, drift)
         if "W" in d:
             r = (d["W"] @ r[..., None])[..., 0]
-        return r
+        return r, chains
+
+    def fn(X, d):
+        return residual(X, d, False)[0]
+
+    def jac_fn(X, d):
+        return residual(X, d, True)
 
     kinds = [VarKind.POSE3] * order + [VarKind.VECTOR, VarKind.ROT3] + ([VarKind.VECTOR] if scale_knots is not None else [])
-    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
+    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group, jac_fn=jac_fn)
 
 
 def deflection_whitening(model: SpringModel, D: np.ndarray, R_w_c: np.ndarray, sigma_D: tuple[float, float],
@@ -253,18 +287,26 @@ def physics_batch_joint(
                            np.asarray(cam_keys)[ic[:, None] + np.arange(kc)],
                            np.full((n, 1), scale_key), np.full((n, 1), rot_key)], 1)
 
-    def fn(X, d):
-        ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
-        Rb, pb = _controls(X[:order], d["anc"], X[ns], X[nr])
-        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(Rb, pb, None, base_dt, order, d["basis_b"].unbind(1),
-                                                               angular_acceleration=False)
+    ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
+    waist = dict(base_cols=[6 * i for i in range(order)], scale_cols=[(6 * ns, 1.0)], rot_col=6 * ns + 1, D=6 * ns + 4)
+
+    def residual(X, d, jac: bool):
+        (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis_b"], base_dt, X[ns], X[nr],
+                                                              waist if jac else None)
         Rc, pc = torch.stack(X[order: order + kc], -3)[..., :3, :].split([3, 1], -1)
         R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc[..., 0], None, cam_dt, kc,
                                                                          d["basis_c"].unbind(1))
-        return physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
-                             X[ns], X[nr], (omega_b, v_w_b, omega_c, v_vo))
+        r = physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
+                          X[ns], X[nr], (omega_b, v_w_b, omega_c, v_vo))
+        return r, chains
+
+    def fn(X, d):
+        return residual(X, d, False)[0]
+
+    def jac_fn(X, d):
+        return residual(X, d, True)
 
     kinds = [VarKind.POSE3] * (order + kc) + [VarKind.VECTOR, VarKind.ROT3]
     anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]
     data = dict(basis_b=_basis(ub, order, base_dt), basis_c=_basis(uc, kc, cam_dt), anc=anc)
-    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
+    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group, jac_fn=jac_fn)

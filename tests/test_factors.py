@@ -244,3 +244,34 @@ def test_physics_joint_jacobians_mixed_orders(setup):
     assert len(factors[0].keys()) == 5 + 4 + 2
     for f in factors:
         check_jacobians(f, values)
+
+
+@pytest.mark.parametrize("variant", ["two_stage", "drift", "joint"])
+def test_physics_base_waist_matches_autograd(setup, variant):
+    """The physics batches' Jacobians through the base spline's analytic waist (``jac_fn``,
+    factors/base_chain.py) equal reverse mode through the whole residual (``jac_fn`` off) to rounding,
+    for every input kind of spring model; the residuals are bitwise the same."""
+    rng, values, Kb, Kc = setup
+    t = np.linspace(0.0, 0.3 * 0.999, 9)
+    base_keys = np.array([B(k) for k in range(Kb)])
+    anchors = np.stack([random_pose(rng, 0.3) for _ in range(Kb)])
+    for j in (1, 2):
+        values.insert(S(j), np.array([np.log(0.7) + 0.05 * j]))
+    for inputs in sorted(MODELS):
+        model = MODELS[inputs]()
+        if variant == "joint":
+            batch = physics_batch_joint(model, t, 0.0, 0.1, base_keys, anchors, 0.0, 0.05,
+                                        np.array([C(j) for j in range(Kc)]), S(0), G(0))
+        else:
+            Tc = np.stack([values.atPose3(C(j)).matrix() for j in range(Kc)])
+            sample = SplitPoseSpline(0.0, 0.1, Tc[:, :3, :3], Tc[:, :3, 3]).evaluate(t)
+            knots = (np.array([S(j) for j in range(3)]), 0.0, 0.15) if variant == "drift" else None
+            batch = physics_batch_two_stage(model, t, 0.0, 0.1, base_keys, anchors, sample, S(0), G(0),
+                                            whiten=np.tile(np.diag([1.0, 2, 3, 4, 5, 6]), (len(t), 1, 1)),
+                                            scale_knots=knots)
+        assert batch.jac_fn is not None
+        r, J = batch.evaluate(values)
+        plain = TorchFactorBatch(batch.fn, batch.kinds, batch.keys, batch.data, batch.m)
+        r0, J0 = plain.evaluate(values)
+        np.testing.assert_array_equal(r, r0)
+        np.testing.assert_allclose(J, J0, rtol=0, atol=1e-11 * np.abs(J0).max())

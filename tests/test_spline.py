@@ -12,6 +12,7 @@ from springgraph import lie_torch as LT
 from springgraph import spline_torch as ST
 from springgraph.spline import R3Spline, SE3Spline, SO3Spline, SplineError, SplitPoseSpline, cumulative_basis, cumulative_blending_matrix, segment_index
 from springgraph.spline_fit import fit_pose_spline
+from springgraph.spline_jacobian import position_weights, rotation_spline_jacobians
 from springgraph.trajectory import Trajectory
 
 torch.set_num_threads(1)
@@ -381,3 +382,31 @@ def test_fit_covers_time_range_and_smoothness() -> None:
     acc = np.abs(fit.evaluate(t).a_w).mean()
     acc_smooth = np.abs(smooth.evaluate(t).a_w).mean()
     assert acc_smooth < acc
+
+
+def test_rotation_spline_jacobians_match_autograd():
+    """springgraph.spline_jacobian: d R(t) (right tangent), d omega(t) w.r.t. the controls' right tangents and the
+    position weights, against autograd through split_spline_eval with first-order perturbed controls."""
+    g = torch.Generator().manual_seed(3)
+    for k in (2, 4, 6):
+        N, dt = 20, 0.1
+        R = LT.so3_exp(torch.randn(N, k, 3, dtype=torch.float64, generator=g) * 0.7)
+        p = torch.randn(N, k, 3, dtype=torch.float64, generator=g)
+        u = torch.rand(N, dtype=torch.float64, generator=g)
+        lam, dlam, _ = ST.cumulative_basis(u, k, dt)
+        delta = torch.zeros(N, k, 6, dtype=torch.float64, requires_grad=True)
+        Rt, pt, om, _, v, _ = ST.split_spline_eval(R + R @ LT.hat(delta[..., :3]), p + (R @ delta[..., 3:, None])[..., 0],
+                                                u, dt, k)
+        rho = LT.vee(Rt.detach().transpose(-1, -2) @ Rt)  # right tangent to first order (R^T dR is skew)
+        J_rho, J_om = rotation_spline_jacobians(R, lam, dlam)
+        b, db = position_weights(lam), position_weights(dlam)
+        for out, J_rot, w in ((rho, J_rho, None), (om, J_om, None), (pt, None, b), (v, None, db)):
+            rows = [torch.autograd.grad(out[:, i].sum(), delta, retain_graph=True)[0] for i in range(3)]
+            ad = torch.stack(rows, 1)  # (N, 3, k, 6)
+            if J_rot is not None:
+                np.testing.assert_allclose(ad[..., :3].numpy(), J_rot.reshape(N, 3, k, 3).numpy(), atol=1e-12)
+                np.testing.assert_allclose(ad[..., 3:].numpy(), 0.0, atol=1e-15)
+            else:
+                np.testing.assert_allclose(ad[..., 3:].numpy(), (w[:, :, None, None] * R).permute(0, 2, 1, 3).numpy(),
+                                           atol=1e-12)
+                np.testing.assert_allclose(ad[..., :3].numpy(), 0.0, atol=1e-15)
