@@ -29,7 +29,7 @@ import torch
 
 from springgraph import lie_torch as LT
 from springgraph.spline_jacobian import position_weights, rotation_spline_jacobians
-from springgraph.spline_torch import split_spline_eval
+from springgraph.spline_torch import spline_positions
 
 __all__ = ["base_waist"]
 
@@ -37,18 +37,18 @@ Tensor = torch.Tensor
 
 
 def base_waist(
-    R_c: Tensor, p_c: Tensor, p_A: Tensor, basis: Tensor, dt: float, R_w_vo: Tensor,
-    base_cols: list[int], scale_cols: list[tuple[int, Tensor | float]], rot_col: int, D: int,
+    R_c: Tensor, p_c: Tensor, p_A: Tensor, basis: Tensor, R_w_vo: Tensor,
+    scale_cols: list[tuple[int, Tensor | float]], rot_col: int, D: int,
 ) -> tuple[tuple[Tensor, Tensor, Tensor, Tensor], Tensor, Tensor]:
     """The base spline at the samples, attached to a tangent leaf, and the leaf's Jacobian.
+
+    The k base controls' slots are the tangent's first ``6 k`` columns (``[w, v]`` each, in order).
 
     Args:
         R_c, p_c: (N, k, 3, 3), (N, k, 3) [m] world control rotations and positions (values, no graph).
         p_A: (N, k, 3) [m] the controls' anchor world positions ``s R_w_vo p_vo_a`` (``d p_c / d log s``).
         basis: (N, 3, k) cumulative basis and its first two time derivatives [1, 1/s, 1/s^2].
-        dt: base knot spacing [s].
         R_w_vo: (N, 3, 3) the alignment's value.
-        base_cols: first tangent column of each control's slot (``[w, v]``, 6 columns each).
         scale_cols: ``(column, weight)`` of each log-scale slot (``d log s / d slot``, (N, 1) or a number).
         rot_col: first column of the ``R_w_vo`` slot (3 columns).
         D: total tangent size.
@@ -57,19 +57,18 @@ def base_waist(
         ``(R_w_b, p_w_b, omega_b, v_w_b)`` (differentiable w.r.t. the leaf), the leaf ``z`` (N, 12) and
         ``dz / d delta`` (N, 12, D).
     """
-    k = R_c.shape[-3]
-    lam, dlam, ddlam = basis.unbind(1)
+    lam, dlam, _ = basis.unbind(1)
     with torch.no_grad():
-        R, p, omega, _, v, _ = split_spline_eval(R_c, p_c, None, dt, k, (lam, dlam, ddlam), angular_acceleration=False)
-        J_rho, J_om = rotation_spline_jacobians(R_c, lam, dlam)  # (N, 3, 3k)
+        R, omega, J_rho, J_om = rotation_spline_jacobians(R_c, lam, dlam)  # J: (N, 3, 3k)
+        p, v, _ = spline_positions(p_c, lam, dlam)
         b, db = position_weights(lam), position_weights(dlam)  # (N, k)
-        N = R.shape[0]
+        N, k = R_c.shape[:2]
         C = torch.zeros(N, 12, D, dtype=R.dtype)
-        for i, c in enumerate(base_cols):
-            C[:, 0:3, c: c + 3] = J_rho[:, :, 3 * i: 3 * i + 3]
-            C[:, 6:9, c: c + 3] = J_om[:, :, 3 * i: 3 * i + 3]
-            C[:, 3:6, c + 3: c + 6] = b[:, i, None, None] * R_c[:, i]
-            C[:, 9:12, c + 3: c + 6] = db[:, i, None, None] * R_c[:, i]
+        Cb = C[:, :, : 6 * k].unflatten(-1, (k, 6))  # (N, 12, k, [w, v]): a view of the base controls' columns
+        Cb[:, 0:3, :, 0:3] = J_rho.unflatten(-1, (k, 3))
+        Cb[:, 6:9, :, 0:3] = J_om.unflatten(-1, (k, 3))
+        Cb[:, 3:6, :, 3:6] = (b[:, :, None, None] * R_c).transpose(1, 2)
+        Cb[:, 9:12, :, 3:6] = (db[:, :, None, None] * R_c).transpose(1, 2)
         dp_ds = (b[..., None] * p_A).sum(1)  # (N, 3)
         dv_ds = (db[..., None] * p_A).sum(1)
         for c, w in scale_cols:

@@ -102,7 +102,7 @@ def _base_spline(X: list[torch.Tensor], anchors: torch.Tensor, basis: torch.Tens
     """Base pose, body rate [rad/s] and world velocity [m/s] at the samples from the relative controls ``X``.
 
     ``waist`` None: differentiable through the spline (autograd). Otherwise the tangent columns
-    (``base_cols``, ``scale_cols``, ``rot_col``, ``D``) for :func:`springgraph.factors.base_chain.base_waist`:
+    (``scale_cols``, ``rot_col``, ``D``; the base slots first) for :func:`springgraph.factors.base_chain.base_waist`:
     the spline's value attached to a tangent leaf, returned with its analytic Jacobian as ``[(z, C)]``.
     """
     k = len(X)
@@ -113,7 +113,7 @@ def _base_spline(X: list[torch.Tensor], anchors: torch.Tensor, basis: torch.Tens
         return (R_w_b, p_w_b, omega_b, v_w_b), []
     with torch.no_grad():
         R_c, p_c, p_A = _controls([x.detach() for x in X], anchors, log_s.detach(), R_w_vo.detach(), True)
-    outs, z, C = base_waist(R_c, p_c, p_A, basis, dt, R_w_vo.detach(), **waist)
+    outs, z, C = base_waist(R_c, p_c, p_A, basis, R_w_vo.detach(), **waist)
     return outs, [(z, C)]
 
 
@@ -217,7 +217,7 @@ def physics_batch_two_stage(
             log_s = (1.0 - d["s_w"]) * X[order] + d["s_w"] * X[order + 2]
             drift = ((X[order + 2] - X[order]) / s_dt, d["v_vo"])
             scale_cols = [(6 * order, 1.0 - d["s_w"]), (6 * order + 4, d["s_w"])]
-        waist = dict(base_cols=[6 * i for i in range(order)], scale_cols=scale_cols, rot_col=6 * order + 1, D=D)
+        waist = dict(scale_cols=scale_cols, rot_col=6 * order + 1, D=D)
         (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis"], base_dt, log_s,
                                                               X[order + 1], waist if jac else None)
         rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
@@ -288,7 +288,7 @@ def physics_batch_joint(
                            np.full((n, 1), scale_key), np.full((n, 1), rot_key)], 1)
 
     ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
-    waist = dict(base_cols=[6 * i for i in range(order)], scale_cols=[(6 * ns, 1.0)], rot_col=6 * ns + 1, D=6 * ns + 4)
+    waist = dict(scale_cols=[(6 * ns, 1.0)], rot_col=6 * ns + 1, D=6 * ns + 4)
 
     def residual(X, d, jac: bool):
         (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis_b"], base_dt, X[ns], X[nr],

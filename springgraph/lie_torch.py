@@ -93,6 +93,15 @@ def so3_log(R: Tensor) -> Tensor:
     return factor[..., None] * w
 
 
+def so3_exp_and_right_jacobian(phi: Tensor) -> tuple[Tensor, Tensor]:
+    """``(so3_exp(phi), so3_right_jacobian(phi))`` (..., 3, 3) each, sharing the coefficients (the same values)."""
+    A, B, C = _coeffs(phi)
+    W, W2 = hat(phi), hat_sq(phi)
+    eye = torch.eye(3, dtype=phi.dtype, device=phi.device)
+    return (eye + A[..., None, None] * W + B[..., None, None] * W2,
+            eye - B[..., None, None] * W + C[..., None, None] * W2)
+
+
 def so3_right_jacobian(phi: Tensor) -> Tensor:
     """``J_r(phi) = I - B [phi]x + C [phi]x^2``."""
     _, B, C = _coeffs(phi)

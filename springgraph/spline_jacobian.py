@@ -31,37 +31,57 @@ Tensor = torch.Tensor
 __all__ = ["rotation_spline_jacobians", "position_weights"]
 
 
-def rotation_spline_jacobians(R_ctrl: Tensor, lam: Tensor, dlam: Tensor) -> tuple[Tensor, Tensor]:
-    """Jacobians of ``R(t)`` (right tangent) and of the body rate ``omega(t)`` w.r.t. the control rotations'
-    right tangents ``[w_0, .., w_{k-1}]``: two (N, 3, 3k) tensors [rad/rad; rad/s per rad].
+def rotation_spline_jacobians(R_ctrl: Tensor, lam: Tensor, dlam: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The rotation spline ``R(t)`` (N, 3, 3), its body rate ``omega(t)`` (N, 3) [rad/s] and their Jacobians
+    w.r.t. the control rotations' right tangents ``[w_0, .., w_{k-1}]`` (``R(t)``'s right tangent): two
+    (N, 3, 3k) tensors [rad/rad; rad/s per rad].
 
     ``R_ctrl`` (N, k, 3, 3) world control rotations; ``lam``, ``dlam`` (N, k) the cumulative basis and its
-    time derivative [1/s] (:func:`springgraph.spline_torch.cumulative_basis`). No autograd graph is built.
+    time derivative [1/s] (:func:`springgraph.spline_torch.cumulative_basis`). ``R(t)`` and ``omega(t)`` are
+    computed by the same operations as :func:`springgraph.spline_torch.split_spline_eval` (the same values).
+    No autograd graph is built.
+
+    The recursion of the module docstring unrolled with the suffix products ``P_j = A_{j+1} .. A_{k-1}``
+    (``P_{k-1} = I``): ``rho = P_0^T w_0 + sum_j P_j^T a_j`` and ``delta om = sum_j P_j^T (E_j a_j + lambda'_j
+    delta d_j)`` with ``E_j = [A_j^T om_{j-1}]x``; ``a_j`` and ``delta d_j`` touch only ``w_{j-1}, w_j``, so
+    each control's block is two batched products over j. ``J_l^-1(d) = J_r^-1(d)^T``.
     """
     with torch.no_grad():
         N, k = R_ctrl.shape[0], R_ctrl.shape[-3]
-        d = L.so3_log(R_ctrl[:, :-1].transpose(-1, -2) @ R_ctrl[:, 1:])  # (N, k-1, 3)
-        ld = lam[:, 1:, None] * d
-        A = L.so3_exp(ld)  # (N, k-1, 3, 3)
-        Jr_ld = L.so3_right_jacobian(ld)
-        Jri_d = L.so3_right_jacobian_inv(d)
-        Jli_d = L.so3_left_jacobian_inv(d)
         dtype = R_ctrl.dtype
-        rho = torch.zeros(N, 3, 3 * k, dtype=dtype)
-        rho[:, :, :3] = torch.eye(3, dtype=dtype)
-        dom = torch.zeros(N, 3, 3 * k, dtype=dtype)
-        om = torch.zeros(N, 3, dtype=dtype)
+        eye = torch.eye(3, dtype=dtype).expand(N, 3, 3)
+        if k == 1:
+            return R_ctrl[:, 0], torch.zeros(N, 3, dtype=dtype), eye.clone(), torch.zeros(N, 3, 3, dtype=dtype)
+        d = L.so3_log(R_ctrl[:, :-1].transpose(-1, -2) @ R_ctrl[:, 1:])  # (N, k-1, 3), d_1 .. d_{k-1}
+        ld = lam[:, 1:, None] * d
+        A, Jr = L.so3_exp_and_right_jacobian(ld)  # A_1 .. A_{k-1}
+        At = A.transpose(-1, -2)
+        lJr = lam[:, 1:, None, None] * Jr
+        Jri = L.so3_right_jacobian_inv(d)
+        Jli = Jri.transpose(-1, -2)
+        M1, M2 = lJr @ Jri, -(lJr @ Jli)  # a_j = M1_j w_j + M2_j w_{j-1}
+        # R(t) and the rates om_j after each factor (split_spline_eval's recursion)
+        R = R_ctrl[:, 0]
+        om = []
         for j in range(1, k):
-            Jd = torch.zeros(N, 3, 3 * k, dtype=dtype)
-            Jd[:, :, 3 * j: 3 * j + 3] = Jri_d[:, j - 1]
-            Jd[:, :, 3 * j - 3: 3 * j] = -Jli_d[:, j - 1]
-            a = lam[:, j, None, None] * (Jr_ld[:, j - 1] @ Jd)
-            At = A[:, j - 1].transpose(-1, -2)
-            rho = At @ rho + a
-            Atom = (At @ om[..., None])[..., 0]
-            dom = L.hat(Atom) @ a + At @ dom + dlam[:, j, None, None] * Jd
-            om = Atom + dlam[:, j, None] * d[:, j - 1]
-    return rho, dom
+            R = R @ A[:, j - 1]
+            w_inc = dlam[:, j, None] * d[:, j - 1]
+            om.append(w_inc if j == 1 else (At[:, j - 1] @ om[-1][..., None])[..., 0] + w_inc)
+        # P_j^T for j = 0 .. k-1
+        PT = [eye]
+        for j in range(k - 1, 0, -1):
+            PT.append(PT[-1] @ At[:, j - 1])  # P_{j-1}^T = P_j^T A_j^T
+        PT = torch.stack(PT[::-1], 1)  # (N, k, 3, 3): P_0^T .. P_{k-1}^T
+        om_before = torch.stack([torch.zeros(N, 3, dtype=dtype)] + om[:-1], 1)  # om_{j-1}, j = 1 .. k-1
+        E = L.hat((At @ om_before[..., None])[..., 0])  # (N, k-1, 3, 3): [A_j^T om_{j-1}]x
+        dl = dlam[:, 1:, None, None]
+        PTj = PT[:, 1:]
+        zero = torch.zeros(N, 1, 3, 3, dtype=dtype)
+        rho_blocks = torch.cat([PT[:, :1], PTj @ M1], 1) + torch.cat([PTj @ M2, zero], 1)
+        om_blocks = (torch.cat([zero, PTj @ (E @ M1 + dl * Jri)], 1)
+                     + torch.cat([PTj @ (E @ M2 - dl * Jli), zero], 1))
+    return (R, om[-1], rho_blocks.permute(0, 2, 1, 3).reshape(N, 3, 3 * k),
+            om_blocks.permute(0, 2, 1, 3).reshape(N, 3, 3 * k))
 
 
 def position_weights(lam: Tensor) -> Tensor:

@@ -31,7 +31,7 @@ from springgraph.spline import SplineError, cumulative_blending_matrix
 
 Tensor = torch.Tensor
 
-__all__ = ["cumulative_basis", "split_spline_eval", "split_spline_eval_at", "segment_index"]
+__all__ = ["cumulative_basis", "split_spline_eval", "spline_positions", "split_spline_eval_at", "segment_index"]
 
 
 @lru_cache(maxsize=16)
@@ -110,12 +110,19 @@ def split_spline_eval(
         alpha = torch.zeros_like(omega) if angular_acceleration else None
     omega = omega.expand(batch + (3,))
     alpha = alpha.expand(batch + (3,)) if angular_acceleration else None
-    # R^3 part
+    p, v, a = spline_positions(p_ctrl, lam, dlam, ddlam)
+    return R, p, omega, alpha, v, a
+
+
+def spline_positions(p_ctrl: Tensor, lam: Tensor, dlam: Tensor, ddlam: Tensor | None = None
+                     ) -> tuple[Tensor, Tensor, Tensor | None]:
+    """The R^3 part of :func:`split_spline_eval`: position [m], velocity [m/s] and (with ``ddlam``)
+    acceleration [m/s^2] (..., 3) from the k local controls ``p_ctrl`` (..., k, 3) and the basis (..., k)."""
     dp = p_ctrl[..., 1:, :] - p_ctrl[..., :-1, :]  # (..., k-1, 3)
     p = p_ctrl[..., 0, :] + (lam[..., 1:, None] * dp).sum(-2)
     v = (dlam[..., 1:, None] * dp).sum(-2)
-    a = (ddlam[..., 1:, None] * dp).sum(-2)
-    return R, p, omega, alpha, v, a
+    a = None if ddlam is None else (ddlam[..., 1:, None] * dp).sum(-2)
+    return p, v, a
 
 
 def segment_index(t: Tensor, t0: float, dt: float, num_knots: int, order: int = 4) -> tuple[Tensor, Tensor]:

@@ -398,7 +398,9 @@ def test_rotation_spline_jacobians_match_autograd():
         Rt, pt, om, _, v, _ = ST.split_spline_eval(R + R @ LT.hat(delta[..., :3]), p + (R @ delta[..., 3:, None])[..., 0],
                                                 u, dt, k)
         rho = LT.vee(Rt.detach().transpose(-1, -2) @ Rt)  # right tangent to first order (R^T dR is skew)
-        J_rho, J_om = rotation_spline_jacobians(R, lam, dlam)
+        R_t, om_t, J_rho, J_om = rotation_spline_jacobians(R, lam, dlam)
+        np.testing.assert_array_equal(R_t.numpy(), Rt.detach().numpy())
+        np.testing.assert_array_equal(om_t.numpy(), om.detach().numpy())
         b, db = position_weights(lam), position_weights(dlam)
         for out, J_rot, w in ((rho, J_rho, None), (om, J_om, None), (pt, None, b), (v, None, db)):
             rows = [torch.autograd.grad(out[:, i].sum(), delta, retain_graph=True)[0] for i in range(3)]
