@@ -18,6 +18,9 @@ so ``J = d r(X(delta)) / d delta |_0`` is what ``factor.linearize`` must hold. O
 derivative at zero is needed, so the graph is differentiated through the first-order form
 ``X (I + delta^)`` (:func:`retract_first_order`), which has the same value and the same first
 derivative at 0 with a fraction of the torch ops (reverse mode runs once per residual row).
+A batch may also hold a ``jac_fn`` (:data:`JacobianFn`): the same residual with a part of it
+(the physics factor's base spline) on tangent leaves with closed-form Jacobians, which the batch
+chains with reverse mode through the rest.
 
 Cache: the first factor of a linearisation (or ``graph.error``) that finds the
 cache not matching *its own* input values recomputes the whole batch at the

@@ -34,6 +34,12 @@ take ``N(D, xi_D)`` with the deformation rate ``xi_D = vee(D^-1 dD/dt)``
 (:mod:`springgraph.deformation`) from the base spline's body rate and world
 velocity and the camera spline's, ``v_w_c = s R_w_vo v_vo``; it is part of
 the same torch function, so its Jacobians come from autograd as well.
+
+Jacobians: the base spline is not differentiated by autograd. Its pose, rate and velocity at the
+samples are a waist of the residual with closed-form derivatives (:mod:`springgraph.factors.base_chain`,
+:mod:`springgraph.spline_jacobian`); reverse mode runs through the rest (deformation, spring model,
+camera terms) and the batch chains the two (``TorchFactorBatch(jac_fn=...)``). The residual values are
+those of the plain function ``fn``.
 """
 
 from __future__ import annotations
