@@ -1,0 +1,41 @@
+"""The exact spring model's forward pass against the textbook formulation it was rewritten from
+(``xi = se3_log``, ``J_r^-1(xi)`` as a 6x6 matrix; the model applies it block-wise, issue #14)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from springgraph import lie_torch as LT
+from springgraph.lie import se3_exp
+from springgraph.models.exact import ExactSpringModel
+from springgraph.rig import load_rig
+
+
+def _reference(m: ExactSpringModel, D: torch.Tensor, xi_D: torch.Tensor | None) -> torch.Tensor:
+    T_rt = m.T_root_b @ D @ m.T_c_tip
+    xi = LT.se3_log(T_rt)
+    e = xi - m.e0
+    g = e @ m.K6.T + torch.cat([m.kd * e[..., :3] ** 3, torch.zeros_like(e[..., 3:])], -1)
+    g[..., 5] = g[..., 5] - m.preload
+    Jri = LT.se3_right_jacobian_inv(xi)
+    if m.uses_deformation_rate:
+        g = g + (Jri @ (xi_D @ m.Ad_tip_c.T)[..., None])[..., 0] @ m.C6.T
+    W = -(Jri.transpose(-1, -2) @ g[..., None])[..., 0]
+    R, p = m.T_c_tip[:3, :3], m.T_c_tip[:3, 3]
+    F = W[..., 3:] @ R.T
+    tau = W[..., :3] @ R.T + torch.linalg.cross(p.expand_as(F), F, dim=-1)
+    return torch.cat([F / m.mass, tau @ m.J_inv.T], -1)
+
+
+@pytest.mark.parametrize("damping", [False, True])
+def test_exact_forward_matches_textbook_form(damping):
+    m = ExactSpringModel(load_rig(), damping=damping)
+    rng = np.random.default_rng(4)
+    D0 = m.nominal_deflection()
+    D = torch.tensor(np.stack([D0 @ se3_exp(rng.normal(size=6) * np.array([0.05] * 3 + [0.01] * 3)) for _ in range(50)]))
+    xi_D = torch.tensor(rng.normal(size=(50, 6)))
+    y = m(D, xi_D if m.uses_deformation_rate else None)
+    y_ref = _reference(m, D, xi_D)
+    np.testing.assert_allclose(y.numpy(), y_ref.numpy(), rtol=1e-12, atol=1e-12 * float(y_ref.abs().max()))
