@@ -34,6 +34,12 @@ take ``N(D, xi_D)`` with the deformation rate ``xi_D = vee(D^-1 dD/dt)``
 (:mod:`springgraph.deformation`) from the base spline's body rate and world
 velocity and the camera spline's, ``v_w_c = s R_w_vo v_vo``; it is part of
 the same torch function, so its Jacobians come from autograd as well.
+
+Jacobians: the base spline is not differentiated by autograd. Its pose, rate and velocity at the
+samples are a waist of the residual with closed-form derivatives (:mod:`springgraph.factors.base_chain`,
+:mod:`springgraph.spline_jacobian`); reverse mode runs through the rest (deformation, spring model,
+camera terms) and the batch chains the two (``TorchFactorBatch(jac_fn=...)``). The residual values are
+those of the plain function ``fn``.
 """
 
 from __future__ import annotations
@@ -43,13 +49,14 @@ import torch
 
 from springgraph import lie_torch as LT
 from springgraph.constants import G_W
-from springgraph.deformation import deformation, deformation_twist
+from springgraph.deformation import deformation_rt, deformation_twist_rt
+from springgraph.factors.base_chain import base_waist
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.lie import inv_T
 from springgraph.models.operations import model_forward, model_jacobian, uses_rate
 from springgraph.models.protocol import SpringModel
 from springgraph.spline import segment_index
-from springgraph.spline_torch import split_spline_eval
+from springgraph.spline_torch import cumulative_basis, split_spline_eval
 
 __all__ = ["compose_controls", "compose_controls_np", "relative_controls_np", "physics_batch_two_stage",
            "physics_batch_joint", "physics_terms", "deflection_whitening"]
@@ -76,9 +83,44 @@ def relative_controls_np(T_w_bk: np.ndarray, anchors: np.ndarray, scale: float, 
     return inv_T(compose_controls_np(np.tile(np.eye(4), (len(anchors), 1, 1)), anchors, scale, R_w_vo)) @ T_w_bk
 
 
-def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo) -> tuple[torch.Tensor, torch.Tensor]:
-    T = compose_controls(torch.stack(X, -3), anchors, log_s, R_w_vo)  # (N, k, 4, 4)
-    return T[..., :3, :3], T[..., :3, 3]
+def _basis(u: np.ndarray, order: int, dt: float) -> torch.Tensor:
+    """The samples' cumulative spline basis and its time derivatives, (N, 3, k) [1, 1/s, 1/s^2]
+    (:func:`springgraph.spline_torch.cumulative_basis`): constant per sample, computed once per batch."""
+    return torch.stack(cumulative_basis(torch.as_tensor(np.asarray(u, float)), order, dt), 1)
+
+
+def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo,
+              anchor_positions: bool = False) -> tuple[torch.Tensor, ...]:
+    """World control rotations (N, k, 3, 3) and positions (N, k, 3) [m] of :func:`compose_controls`, composed
+    as rotation and translation (``R_A R_B``, ``R_A p_B + p_A``) without the 4x4 matrices: fewer torch ops.
+    ``anchor_positions``: also the anchors' world positions ``p_A = s R_w_vo p_vo_a`` (N, k, 3) [m]."""
+    R_B, p_B = torch.stack(X, -3)[..., :3, :].split([3, 1], -1)
+    s = torch.exp(log_s)[..., None, :]  # (N, 1, 1)
+    R = R_w_vo[..., None, :, :]
+    R_A = R @ anchors[..., :3, :3]
+    p_A = s * (R @ anchors[..., :3, 3:])[..., 0]
+    out = (R_A @ R_B, (R_A @ p_B)[..., 0] + p_A)
+    return out + (p_A,) if anchor_positions else out
+
+
+def _base_spline(X: list[torch.Tensor], anchors: torch.Tensor, basis: torch.Tensor, dt: float, log_s: torch.Tensor,
+                 R_w_vo: torch.Tensor, waist: dict | None) -> tuple[tuple[torch.Tensor, ...], list]:
+    """Base pose, body rate [rad/s] and world velocity [m/s] at the samples from the relative controls ``X``.
+
+    ``waist`` None: differentiable through the spline (autograd). Otherwise the tangent columns
+    (``scale_cols``, ``rot_col``, ``D``; the base slots first) for :func:`springgraph.factors.base_chain.base_waist`:
+    the spline's value attached to a tangent leaf, returned with its analytic Jacobian as ``[(z, C)]``.
+    """
+    k = len(X)
+    if waist is None:
+        R_c, p_c = _controls(X, anchors, log_s, R_w_vo)
+        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, None, dt, k, basis.unbind(1),
+                                                               angular_acceleration=False)
+        return (R_w_b, p_w_b, omega_b, v_w_b), []
+    with torch.no_grad():
+        R_c, p_c, p_A = _controls([x.detach() for x in X], anchors, log_s.detach(), R_w_vo.detach(), True)
+    outs, z, C = base_waist(R_c, p_c, p_A, basis, R_w_vo.detach(), **waist)
+    return outs, [(z, C)]
 
 
 def physics_terms(
@@ -99,21 +141,25 @@ def physics_terms(
     """
     s = torch.exp(log_s)  # (N, 1)
     R_w_c = R_w_vo @ R_vo_c
-    p_w_c = s * (R_w_vo @ p_vo_c[..., None])[..., 0]
-    D = deformation(R_w_b, p_w_b, R_w_c, p_w_c)
-    xi_D = None
-    if uses_rate(model):
-        if rates is None:
-            raise ValueError("a damping-aware spring model needs the base and camera velocities")
-        omega_b, v_w_b, omega_c, v_vo = rates
-        xi_D = deformation_twist(D, R_w_c, omega_b, v_w_b, omega_c, s * (R_w_vo @ v_vo[..., None])[..., 0])
-    y = model_forward(model, D, xi_D)
-    g = torch.tensor(G_W, dtype=torch.float64)
-    a_model = (R_w_c @ y[:, :3, None])[..., 0] + g
+    rate = uses_rate(model)
+    if rate and rates is None:
+        raise ValueError("a damping-aware spring model needs the base and camera velocities")
     if drift is not None:
         a_vo = a_vo + drift[0] * drift[1]
-    a_vo_w = s * (R_w_vo @ a_vo[..., None])[..., 0]
-    r_ang = (R_w_c @ (y[:, 3:] - alpha_c)[..., None])[..., 0]
+    # VO-frame vectors into the world, scaled, in one product: p_w_c, a_w_c(VO)[, v_w_c]
+    cols = [p_vo_c, a_vo] + ([rates[3]] if rate else [])
+    world = (s[..., None] * (R_w_vo @ torch.stack(cols, -1))).unbind(-1)
+    p_w_c, a_vo_w = world[0], world[1]
+    R_D, t_D = deformation_rt(R_w_b, p_w_b, R_w_c, p_w_c)
+    D = LT.make_T(R_D, t_D)
+    xi_D = None
+    if rate:
+        omega_b, v_w_b, omega_c, _ = rates
+        xi_D = deformation_twist_rt(R_D, t_D, R_w_c, omega_b, v_w_b, omega_c, world[2])
+    f_c, alpha_model = model_forward(model, D, xi_D).split(3, -1)
+    g = torch.tensor(G_W, dtype=torch.float64)
+    a_model, r_ang = (R_w_c @ torch.stack([f_c, alpha_model - alpha_c], -1)).unbind(-1)
+    a_model = a_model + g
     return torch.cat([a_model - a_vo_w, r_ang], -1)
 
 
@@ -156,8 +202,9 @@ def physics_batch_two_stage(
     keys = np.concatenate([np.asarray(base_keys)[i[:, None] + np.arange(order)],
                            s_keys, np.full((n, 1), rot_key)], 1)
     T = camera_sample.T_w_x
-    data = dict(u=u, R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3], alpha_c=camera_sample.alpha_x,
-                a_vo=camera_sample.a_w, anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
+    data = dict(basis=_basis(u, order, base_dt), R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3],
+                alpha_c=camera_sample.alpha_x, a_vo=camera_sample.a_w,
+                anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
     rate = uses_rate(model)
     if rate or scale_knots is not None:
         data.update(omega_c=camera_sample.omega_x, v_vo=camera_sample.v_w)
@@ -167,22 +214,33 @@ def physics_batch_two_stage(
     if whiten is not None:
         data["W"] = np.asarray(whiten, float).reshape(len(t), 6, 6)
 
-    def fn(X, d):
+    D = 6 * order + 4 + (1 if scale_knots is not None else 0)
+
+    def residual(X, d, jac: bool):
         log_s, drift = X[order], None
+        scale_cols: list = [(6 * order, 1.0)]
         if "s_w" in d:  # E18: piecewise-linear log-scale between S(j) and S(j+1)
             log_s = (1.0 - d["s_w"]) * X[order] + d["s_w"] * X[order + 2]
             drift = ((X[order + 2] - X[order]) / s_dt, d["v_vo"])
-        R_c, p_c = _controls(X[:order], d["anc"], log_s, X[order + 1])
-        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, d["u"], base_dt, order)
+            scale_cols = [(6 * order, 1.0 - d["s_w"]), (6 * order + 4, d["s_w"])]
+        waist = dict(scale_cols=scale_cols, rot_col=6 * order + 1, D=D)
+        (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis"], base_dt, log_s,
+                                                              X[order + 1], waist if jac else None)
         rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
         r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
                           log_s, X[order + 1], rates, drift)
         if "W" in d:
             r = (d["W"] @ r[..., None])[..., 0]
-        return r
+        return r, chains
+
+    def fn(X, d):
+        return residual(X, d, False)[0]
+
+    def jac_fn(X, d):
+        return residual(X, d, True)
 
     kinds = [VarKind.POSE3] * order + [VarKind.VECTOR, VarKind.ROT3] + ([VarKind.VECTOR] if scale_knots is not None else [])
-    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group)
+    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group, jac_fn=jac_fn)
 
 
 def deflection_whitening(model: SpringModel, D: np.ndarray, R_w_c: np.ndarray, sigma_D: tuple[float, float],
@@ -235,16 +293,26 @@ def physics_batch_joint(
                            np.asarray(cam_keys)[ic[:, None] + np.arange(kc)],
                            np.full((n, 1), scale_key), np.full((n, 1), rot_key)], 1)
 
+    ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
+    waist = dict(scale_cols=[(6 * ns, 1.0)], rot_col=6 * ns + 1, D=6 * ns + 4)
+
+    def residual(X, d, jac: bool):
+        (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis_b"], base_dt, X[ns], X[nr],
+                                                              waist if jac else None)
+        Rc, pc = torch.stack(X[order: order + kc], -3)[..., :3, :].split([3, 1], -1)
+        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc[..., 0], None, cam_dt, kc,
+                                                                         d["basis_c"].unbind(1))
+        r = physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
+                          X[ns], X[nr], (omega_b, v_w_b, omega_c, v_vo))
+        return r, chains
+
     def fn(X, d):
-        ns, nr = order + kc, order + kc + 1  # slots of S(0), G(0)
-        Rb, pb = _controls(X[:order], d["anc"], X[ns], X[nr])
-        R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(Rb, pb, d["ub"], base_dt, order)
-        Tc = torch.stack(X[order: order + kc], -3)
-        Rc, pc = Tc[..., :3, :3], Tc[..., :3, 3]
-        R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc, d["uc"], cam_dt, kc)
-        return physics_terms(model, R_w_b, p_w_b, R_vo_c, p_vo_c, alpha_c, a_vo,
-                             X[ns], X[nr], (omega_b, v_w_b, omega_c, v_vo))
+        return residual(X, d, False)[0]
+
+    def jac_fn(X, d):
+        return residual(X, d, True)
 
     kinds = [VarKind.POSE3] * (order + kc) + [VarKind.VECTOR, VarKind.ROT3]
     anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]
-    return TorchFactorBatch(fn, kinds, keys, dict(ub=ub, uc=uc, anc=anc), 6, group=group)
+    data = dict(basis_b=_basis(ub, order, base_dt), basis_c=_basis(uc, kc, cam_dt), anc=anc)
+    return TorchFactorBatch(fn, kinds, keys, data, 6, group=group, jac_fn=jac_fn)

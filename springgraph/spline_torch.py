@@ -31,7 +31,7 @@ from springgraph.spline import SplineError, cumulative_blending_matrix
 
 Tensor = torch.Tensor
 
-__all__ = ["cumulative_basis", "split_spline_eval", "split_spline_eval_at", "segment_index"]
+__all__ = ["cumulative_basis", "split_spline_eval", "spline_positions", "split_spline_eval_at", "segment_index"]
 
 
 @lru_cache(maxsize=16)
@@ -63,8 +63,9 @@ def cumulative_basis(u: Tensor, order: int = 4, dt: float = 1.0) -> tuple[Tensor
 
 
 def split_spline_eval(
-    R_ctrl: Tensor, p_ctrl: Tensor, u: Tensor, dt: float, order: int = 4
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+    R_ctrl: Tensor, p_ctrl: Tensor, u: Tensor, dt: float, order: int = 4,
+    basis: tuple[Tensor, Tensor, Tensor] | None = None, angular_acceleration: bool = True,
+) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor, Tensor]:
     """Evaluate the split SO(3) x R^3 cumulative spline on its k local controls.
 
     Args:
@@ -79,35 +80,49 @@ def split_spline_eval(
         angular velocity [rad/s], ``alpha_x`` (..., 3) body angular acceleration
         [rad/s^2], ``v_w`` (..., 3) [m/s] and ``a_w`` (..., 3) [m/s^2] in the world frame.
         Differentiable w.r.t. ``R_ctrl``, ``p_ctrl`` (and ``u``).
+
+    ``basis``: ``cumulative_basis(u, order, dt)`` when the caller has it already (constant sample times:
+    computed once per factor batch, not per evaluation; ``u`` is then unused). ``angular_acceleration``
+    False: ``alpha_x`` is returned as None and not computed (a caller that needs only the rate).
     """
     k = int(order)
     if R_ctrl.shape[-3] != k or p_ctrl.shape[-2] != k:
         raise SplineError(f"need {k} controls per sample, got R {tuple(R_ctrl.shape)} p {tuple(p_ctrl.shape)}")
-    lam, dlam, ddlam = cumulative_basis(u, k, dt)
-    # SO(3) part: deltas between consecutive controls
+    lam, dlam, ddlam = cumulative_basis(u, k, dt) if basis is None else basis
+    # SO(3) part: deltas between consecutive controls, and all k-1 factors A_j = Exp(lambda_j d_j) in one
+    # batched call (the recursion below only multiplies them: fewer torch ops for reverse-mode Jacobians)
     d = L.so3_log(R_ctrl[..., :-1, :, :].transpose(-1, -2) @ R_ctrl[..., 1:, :, :])  # (..., k-1, 3)
+    A_all = L.so3_exp(lam[..., 1:, None] * d)  # (..., k-1, 3, 3)
     R = R_ctrl[..., 0, :, :]
-    batch = torch.broadcast_shapes(R.shape[:-2], u.shape)
+    batch = torch.broadcast_shapes(R.shape[:-2], lam.shape[:-1])
     R = R.expand(batch + (3, 3))
-    omega = torch.zeros(batch + (3,), dtype=R.dtype, device=R.device)
-    alpha = torch.zeros_like(omega)
-    for j in range(1, k):
-        dj = d[..., j - 1, :]
-        A = L.so3_exp(lam[..., j, None] * dj)
+    omega = alpha = None  # zero before the first factor
+    for A, dj, lj1, lj2 in zip(A_all.unbind(-3), d.unbind(-2), dlam[..., 1:].unbind(-1), ddlam[..., 1:].unbind(-1)):
         R = R @ A
         At = A.transpose(-1, -2)
-        omega = (At @ omega[..., None])[..., 0] + dlam[..., j, None] * dj
-        alpha = (
-            (At @ alpha[..., None])[..., 0]
-            + ddlam[..., j, None] * dj
-            + dlam[..., j, None] * torch.linalg.cross(omega, dj.expand_as(omega), dim=-1)
-        )
-    # R^3 part
+        w_inc = lj1[..., None] * dj
+        omega = w_inc if omega is None else (At @ omega[..., None])[..., 0] + w_inc
+        if angular_acceleration:
+            a_inc = lj2[..., None] * dj + lj1[..., None] * torch.linalg.cross(omega, dj.expand_as(omega), dim=-1)
+            alpha = a_inc if alpha is None else (At @ alpha[..., None])[..., 0] + a_inc
+    if omega is None:  # order 1: a constant rotation
+        omega = torch.zeros(batch + (3,), dtype=R.dtype, device=R.device)
+        alpha = torch.zeros_like(omega) if angular_acceleration else None
+    omega = omega.expand(batch + (3,))
+    alpha = alpha.expand(batch + (3,)) if angular_acceleration else None
+    p, v, a = spline_positions(p_ctrl, lam, dlam, ddlam)
+    return R, p, omega, alpha, v, a
+
+
+def spline_positions(p_ctrl: Tensor, lam: Tensor, dlam: Tensor, ddlam: Tensor | None = None
+                     ) -> tuple[Tensor, Tensor, Tensor | None]:
+    """The R^3 part of :func:`split_spline_eval`: position [m], velocity [m/s] and (with ``ddlam``)
+    acceleration [m/s^2] (..., 3) from the k local controls ``p_ctrl`` (..., k, 3) and the basis (..., k)."""
     dp = p_ctrl[..., 1:, :] - p_ctrl[..., :-1, :]  # (..., k-1, 3)
     p = p_ctrl[..., 0, :] + (lam[..., 1:, None] * dp).sum(-2)
     v = (dlam[..., 1:, None] * dp).sum(-2)
-    a = (ddlam[..., 1:, None] * dp).sum(-2)
-    return R, p, omega, alpha, v, a
+    a = None if ddlam is None else (ddlam[..., 1:, None] * dp).sum(-2)
+    return p, v, a
 
 
 def segment_index(t: Tensor, t0: float, dt: float, num_knots: int, order: int = 4) -> tuple[Tensor, Tensor]:
