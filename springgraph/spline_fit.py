@@ -12,8 +12,10 @@ from scipy.optimize import least_squares
 from scipy.sparse.linalg import splu
 from scipy.spatial.transform import Rotation, Slerp
 
-from springgraph.lie import so3_exp, so3_log
-from springgraph.spline import SplineError, SplitPoseSpline, cumulative_basis, segment_index, so3_kernel
+from springgraph.huber_gn import huber_gauss_newton
+from springgraph.lie import so3_exp
+from springgraph.spline import SplineError, SplitPoseSpline, cumulative_basis, segment_index
+from springgraph.spline_rotation_fit import RotationFitResiduals
 from springgraph.trajectory import Trajectory
 
 __all__ = ["fit_pose_spline", "basis_matrix", "second_difference", "huber_weights", "fit_positions"]
@@ -120,48 +122,12 @@ def fit_pose_spline(
     # -- rotations: slerp initial values at control centre times, then least squares
     t_c = np.clip(t0 + (np.arange(K) + 1 - k / 2) * dt, t[0], t[-1])
     R_init = Slerp(t, Rotation.from_matrix(R_meas))(t_c).as_matrix()
-    idx = i[:, None] + np.arange(k - 1)[None, :]
     sw = np.sqrt(smoothness) if smoothness > 0 and K > 2 else 0.0
-    R_meas_T = np.swapaxes(R_meas, -1, -2)
-
-    def residuals(x: np.ndarray) -> np.ndarray:
-        R_c = R_init @ so3_exp(x.reshape(K, 3))
-        d = so3_log(np.swapaxes(R_c[:-1], -1, -2) @ R_c[1:])
-        R = so3_kernel(R_c[i], d[idx], lam, lam, lam, derivatives=False)[0]
-        r = rot_weight * so3_log(R_meas_T @ R).ravel()
-        return np.concatenate([r, sw * np.diff(d, axis=0).ravel()]) if sw > 0 else r
-
-    # sparsity: pose n -> controls i_n .. i_n + k - 1; smoothness row j -> controls j .. j + 2
-    r = 3 * np.arange(N)[:, None, None, None] + np.arange(3)[None, :, None, None]
-    c = 3 * (i[:, None] + np.arange(k))[:, None, :, None] + np.arange(3)
-    r, c = np.broadcast_arrays(r, c)
-    rows, cols = [r.ravel()], [c.ravel()]
-    n_res = 3 * N
-    if sw > 0:
-        m = K - 2
-        r = n_res + 3 * np.arange(m)[:, None, None, None] + np.arange(3)[None, :, None, None]
-        c = 3 * (np.arange(m)[:, None] + np.arange(3))[:, None, :, None] + np.arange(3)
-        r, c = np.broadcast_arrays(r, c)
-        rows.append(r.ravel())
-        cols.append(c.ravel())
-        n_res += 3 * m
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    sparsity = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n_res, 3 * K))
-    sparsity.data[:] = 1
-    # Huber by IRLS around least_squares (scipy's own loss='huber' converged slowly here):
-    # residuals scaled by sqrt(w), weights refreshed from the current solution
-    sqrt_w = np.ones(n_res)
-    x = np.zeros(3 * K)
-    for it in range(1 if huber is None else 30):
-        sol = least_squares(
-            lambda z: sqrt_w * residuals(z), x, jac_sparsity=sparsity, method="trf", tr_solver="lsmr",
-            max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol,
-        )
-        step = np.max(np.abs(sol.x - x))
-        x = sol.x
-        if huber is None or (it > 0 and step < 100 * tol):
-            break
-        r = residuals(x)
-        sqrt_w[: 3 * N] = np.sqrt(huber_weights(r[: 3 * N], huber))
+    prob = RotationFitResiduals(R_init, R_meas, i, lam, rot_weight, sw)
+    sol = least_squares(prob.residuals, np.zeros(3 * K), jac=prob.jacobian, method="trf", tr_solver="lsmr",
+                        max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
+    x = sol.x
+    if huber is not None:  # from the plain fit: Gauss-Newton on the Huber objective (springgraph.huber_gn)
+        x = huber_gauss_newton(prob.residuals, prob.jacobian, x, 3 * N, huber, 100 * tol)[0]
     R_ctrl = R_init @ so3_exp(x.reshape(K, 3))
     return SplitPoseSpline(t0, dt, R_ctrl, p_ctrl, k)
