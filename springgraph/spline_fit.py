@@ -45,25 +45,25 @@ def huber_weights(r: np.ndarray, c: float | None) -> np.ndarray:
 def fit_positions(
     B: sp.csr_matrix, p_meas: np.ndarray, w: float, smooth: float, huber: float | None, K: int
 ) -> np.ndarray:
-    """Control positions (K, 3): argmin sum rho(w (B P - p_meas)) + smooth |D2 P|^2 (IRLS, exact for linear)."""
+    """Control positions (K, 3): argmin sum rho(w (B P - p_meas)) + smooth |D2 P|^2, per channel.
+
+    Plain: the normal equations. Huber (threshold ``huber`` in weighted units, per component):
+    from the plain solution, :func:`springgraph.huber_gn.huber_gauss_newton` on the (linear)
+    residuals ``[w (B P - p); sqrt(smooth) D2 P]``, to a step below ``1e-12 max(1, |P|)``.
+    """
     D2 = second_difference(K) if K > 2 else sp.csr_matrix((0, K))
     # a tiny second-difference prior keeps controls with little support (range ends) defined
     reg = smooth + 1e-10 * w * w * B.shape[0] / K
-    R_reg = reg * (D2.T @ D2)
-    P = None
-    for _ in range(1 if huber is None else 50):
-        if P is None:
-            W = np.ones_like(p_meas)
-        else:
-            W = huber_weights(w * (B @ P - p_meas), huber)
-        P_new = np.empty((K, 3))
-        for c in range(3):
-            Wc = sp.diags(w * w * W[:, c])
-            P_new[:, c] = splu((B.T @ Wc @ B + R_reg).tocsc()).solve(B.T @ (Wc @ p_meas[:, c]))
-        if P is not None and np.max(np.abs(P_new - P)) < 1e-12 * max(1.0, np.max(np.abs(P_new))):
-            P = P_new
-            break
-        P = P_new
+    lu = splu((w * w * (B.T @ B) + reg * (D2.T @ D2)).tocsc())
+    P = np.stack([lu.solve(w * w * (B.T @ p_meas[:, c])) for c in range(3)], 1)
+    if huber is None:
+        return P
+    J = sp.vstack([w * B, np.sqrt(reg) * D2]).tocsr()
+    xtol = 1e-12 * max(1.0, float(np.max(np.abs(P))))
+    N = B.shape[0]
+    for c in range(3):
+        y = np.concatenate([w * p_meas[:, c], np.zeros(D2.shape[0])])
+        P[:, c] = huber_gauss_newton(lambda z: J @ z - y, lambda z: J, P[:, c], N, huber, xtol)[0]
     return P
 
 
