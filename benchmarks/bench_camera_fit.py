@@ -1,10 +1,10 @@
 """Stage one (the camera spline fit, ``fit_stage_one``) on simulated 30 Hz VO: time and agreement (benchmark).
 
-    python benchmarks/bench_camera_fit.py [--seconds 10 30] [--repeat 2] [--noise 3] [--save DIR] [--compare DIR]
+    python benchmarks/bench_camera_fit.py [--seconds 10 30] [--repeat 2] [--noise 3] [--outliers 0] [--save DIR] [--compare DIR]
 
 Simulates the default rig (pattern C, smooth base, seed 1, ``handheld=0``), takes the camera
-truth at 30 Hz, adds VO noise (``noise`` % of the swing, :func:`springgraph.bench_sim.make_vo`),
-and times :func:`springgraph.estimator.camera_fit.fit_stage_one` under the default
+truth at 30 Hz, adds VO noise (``noise`` % of the swing) and outliers (``outliers`` % of the
+poses; :func:`springgraph.bench_sim.make_vo`), and times :func:`springgraph.estimator.camera_fit.fit_stage_one` under the default
 :class:`SolveConfig` (GCV smoothing per channel, Huber). The simulated VO is cached under
 ``--cache``. ``--save DIR`` writes each fit's controls; ``--compare DIR`` reports, against a saved
 fit, the largest rotation [rad] and position [VO units] difference at the VO stamps and the largest
@@ -31,15 +31,16 @@ from springgraph.spline import SplitPoseSpline
 from springgraph.trajectory import Trajectory
 
 
-def simulated_vo(seconds: float, noise_pct: float, cache: Path, seed: int = 1) -> Trajectory:
+def simulated_vo(seconds: float, noise_pct: float, cache: Path, seed: int = 1, outlier_pct: float = 0.0) -> Trajectory:
     """30 Hz VO (VO frame and units) of the simulated rig, cached as ``.npz`` under ``cache``."""
-    f = cache / f"vo_{seconds:g}s_noise{noise_pct:g}_seed{seed}.npz"
+    tag = f"_out{outlier_pct:g}" if outlier_pct else ""
+    f = cache / f"vo_{seconds:g}s_noise{noise_pct:g}{tag}_seed{seed}.npz"
     if f.exists():
         z = np.load(f)
         return Trajectory(z["t"], z["T"], "vo")
     sim = simulate(load_rig(), "C", seconds=seconds, seed=seed, handheld=0.0)
     idx = np.arange(0, len(sim.camera), int(round(360.0 / 30.0)))
-    vo, _ = make_vo(sim.camera.subset(idx), swing_rms(sim.arrays["e"]), noise_pct, 0.0,
+    vo, _ = make_vo(sim.camera.subset(idx), swing_rms(sim.arrays["e"]), noise_pct, outlier_pct,
                     np.random.default_rng(1000 + seed))
     cache.mkdir(parents=True, exist_ok=True)
     np.savez(f, t=vo.t, T=vo.T)
@@ -61,6 +62,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, nargs="+", default=[10.0, 30.0])
     ap.add_argument("--noise", type=float, default=3.0, help="VO noise, %% of the swing")
+    ap.add_argument("--outliers", type=float, default=0.0, help="VO outliers, %% of the poses")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_camera_fit"))
     ap.add_argument("--save", type=Path, default=None)
@@ -68,7 +70,7 @@ def main() -> None:
     args = ap.parse_args()
     cfg = SolveConfig()
     for seconds in args.seconds:
-        vo = simulated_vo(seconds, args.noise, args.cache)
+        vo = simulated_vo(seconds, args.noise, args.cache, outlier_pct=args.outliers)
         dt = float(np.median(np.diff(vo.t)))
         times = []
         for _ in range(args.repeat):
@@ -79,7 +81,7 @@ def main() -> None:
         print(f"{seconds:g} s ({len(vo)} poses): fit_stage_one {' '.join(f'{x:.2f}' for x in times)} s "
               f"(min {min(times):.2f}); sigmas {s_rot:.3g} rad, {s_tr:.3g}; "
               f"lambda {fit.info.get('camera_fit', {}).get('smoothness')}")
-        name = f"fit_{seconds:g}s_noise{args.noise:g}.npz"
+        name = f"fit_{seconds:g}s_noise{args.noise:g}_out{args.outliers:g}.npz"
         sp = fit.spline
         if args.save:
             args.save.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import gtsam
 import numpy as np
+from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from springgraph.estimator.config import SolveConfig
 from springgraph.factors import C
@@ -130,6 +131,18 @@ def _unwrapped_rotvec(R: np.ndarray) -> np.ndarray:
     return np.concatenate([np.zeros((1, 3)), np.cumsum(inc, 0)], 0)
 
 
+def _banded_spd_solve(M: np.ndarray, rhs: np.ndarray, bw: int) -> np.ndarray:
+    """``M^-1 rhs`` for a symmetric positive definite ``M`` (K, K) of half-bandwidth ``bw`` (banded Cholesky).
+
+    Raises ``numpy.linalg.LinAlgError`` when ``M`` is not positive definite.
+    """
+    K = len(M)
+    ab = np.zeros((bw + 1, K))  # LAPACK upper band storage: ab[bw + i - j, j] = M[i, j]
+    for q in range(bw + 1):
+        ab[bw - q, q:] = np.diagonal(M, q)
+    return cho_solve_banded((cholesky_banded(ab), False), rhs)
+
+
 def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.ndarray | None = None,
                             max_samples: int = 600) -> tuple[float, dict]:
     """Smoothing weight ``lambda`` of the camera spline by generalized cross-validation (GCV).
@@ -161,25 +174,24 @@ def choose_camera_smoothing(vo: Trajectory, dt: float, order: int = 4, grid: np.
     K = max(1, int(np.ceil((t[-1] - t0) / dt - 1e-9))) + order - 1
     i, u = segment_index(t, t0, dt, K, order)
     lam_b = cumulative_basis(u, order, dt)[0]
-    B = basis_matrix(i, lam_b, K).toarray()
-    D2 = second_difference(K).toarray()
-    BtB, DtD = B.T @ B, D2.T @ D2
+    B = basis_matrix(i, lam_b, K)
+    Bt = B.T.toarray()  # (K, N)
+    D2 = second_difference(K)
+    BtB, DtD = (B.T @ B).toarray(), (D2.T @ D2).toarray()
     N = len(t)
     ys = dict(pos=v.positions - v.positions.mean(0), rot=_unwrapped_rotvec(v.rotations))
+    ys = {key: y - y.mean(0) for key, y in ys.items()}
     scores = {k: np.full(len(grid), np.inf) for k in ys}
     for g, lam in enumerate(grid):
-        M = BtB + lam * DtD + 1e-10 * np.eye(K)
         try:
-            S = np.linalg.solve(M, B.T)  # (K, N)
+            S = _banded_spd_solve(BtB + lam * DtD + 1e-10 * np.eye(K), Bt, max(order - 1, 2))  # (K, N)
         except np.linalg.LinAlgError:
             continue
-        H = B @ S
-        edf = float(np.trace(H))
+        edf = float(np.sum(Bt * S))  # tr H, H = B S
         if N - edf < 1.0:
             continue
         for key, y in ys.items():
-            y = y - y.mean(0)
-            rss = float(np.sum((y - H @ y) ** 2))
+            rss = float(np.sum((y - B @ (S @ y)) ** 2))
             scores[key][g] = N * rss / (N - edf) ** 2
     total = np.zeros(len(grid))
     for key in ys:
