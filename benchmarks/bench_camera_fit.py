@@ -1,15 +1,17 @@
 """Stage one (the camera spline fit, ``fit_stage_one``) on simulated 30 Hz VO: time and agreement (benchmark).
 
-    python benchmarks/bench_camera_fit.py [--seconds 10 30] [--repeat 2] [--noise 3] [--outliers 0] [--save DIR] [--compare DIR]
+    python benchmarks/bench_camera_fit.py [--seconds 10 30] [--repeat 2] [--noise 3] [--outliers 0]
+        [--vo A.npz ..] [--save DIR] [--compare DIR]
 
 Simulates the default rig (pattern C, smooth base, seed 1, ``handheld=0``), takes the camera
 truth at 30 Hz, adds VO noise (``noise`` % of the swing) and outliers (``outliers`` % of the
-poses; :func:`springgraph.bench_sim.make_vo`), and times :func:`springgraph.estimator.camera_fit.fit_stage_one` under the default
-:class:`SolveConfig` (GCV smoothing per channel, Huber). The simulated VO is cached under
-``--cache``. ``--save DIR`` writes each fit's controls; ``--compare DIR`` reports, against a saved
-fit, the largest rotation [rad] and position [VO units] difference at the VO stamps and the largest
-difference in the spline's acceleration (body ``alpha`` [rad/s^2], world ``a`` [VO units/s^2]),
-each also as a fraction of the fit's VO sigma.
+poses; :func:`springgraph.bench_sim.make_vo`), and times
+:func:`springgraph.estimator.camera_fit.fit_stage_one` under the default :class:`SolveConfig`
+(GCV smoothing per channel, Huber). The simulated VO is cached under ``--cache``; ``--vo``
+times saved VO trajectories instead. ``--save DIR`` writes each fit's controls; ``--compare
+DIR`` reports, against a saved fit, the largest rotation [rad] and position [VO units]
+difference at the VO stamps and the largest difference in the spline's acceleration (body
+``alpha`` [rad/s^2], world ``a`` [VO units/s^2]), each also as a fraction of the fit's VO sigma.
 """
 
 from __future__ import annotations
@@ -63,14 +65,22 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, nargs="+", default=[10.0, 30.0])
     ap.add_argument("--noise", type=float, default=3.0, help="VO noise, %% of the swing")
     ap.add_argument("--outliers", type=float, default=0.0, help="VO outliers, %% of the poses")
+    ap.add_argument("--vo", type=Path, nargs="+", default=None,
+                    help="saved VO (.npz of t (N,) [s] and T (N, 4, 4)) instead of the simulated VO")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--cache", type=Path, default=Path("/tmp/bench_camera_fit"))
     ap.add_argument("--save", type=Path, default=None)
     ap.add_argument("--compare", type=Path, default=None)
     args = ap.parse_args()
     cfg = SolveConfig()
-    for seconds in args.seconds:
-        vo = simulated_vo(seconds, args.noise, args.cache, outlier_pct=args.outliers)
+    cases = [(f"{s:g} s", s) for s in args.seconds] if args.vo is None else [(p.stem, p) for p in args.vo]
+    for label, case in cases:
+        if args.vo is None:
+            vo = simulated_vo(case, args.noise, args.cache, outlier_pct=args.outliers)
+            name = f"fit_{case:g}s_noise{args.noise:g}_out{args.outliers:g}.npz"
+        else:
+            z = np.load(case)
+            vo, name = Trajectory(z["t"], z["T"], "vo"), f"fit_{case.stem}.npz"
         dt = float(np.median(np.diff(vo.t)))
         times = []
         for _ in range(args.repeat):
@@ -78,10 +88,9 @@ def main() -> None:
             fit = fit_stage_one(vo, cfg, dt)
             times.append(time.perf_counter() - t0)
         s_rot, s_tr = fit.vo_sigmas
-        print(f"{seconds:g} s ({len(vo)} poses): fit_stage_one {' '.join(f'{x:.2f}' for x in times)} s "
+        print(f"{label} ({len(vo)} poses): fit_stage_one {' '.join(f'{x:.2f}' for x in times)} s "
               f"(min {min(times):.2f}); sigmas {s_rot:.3g} rad, {s_tr:.3g}; "
               f"lambda {fit.info.get('camera_fit', {}).get('smoothness')}")
-        name = f"fit_{seconds:g}s_noise{args.noise:g}_out{args.outliers:g}.npz"
         sp = fit.spline
         if args.save:
             args.save.mkdir(parents=True, exist_ok=True)

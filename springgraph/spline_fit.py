@@ -1,7 +1,8 @@
 """Least-squares fitting of :class:`~springgraph.spline.SplitPoseSpline` to timestamped poses.
 
-Positions are a sparse linear (IRLS when robust) problem; rotations are refined by
-``scipy.optimize.least_squares`` with a banded Jacobian sparsity (docs/conventions.md, "Splines").
+Positions are a sparse linear problem; rotations are refined by ``scipy.optimize.least_squares``
+with the closed-form sparse Jacobian of :mod:`springgraph.spline_rotation_fit` (docs/conventions.md,
+"Splines"). A Huber fit continues from the plain one by :func:`springgraph.huber_gn.huber_gauss_newton`.
 """
 
 from __future__ import annotations
@@ -91,12 +92,14 @@ def fit_pose_spline(
     ``f_scale=huber``).
 
     The split spline's rotation and position residuals are decoupled: positions
-    are solved exactly as a sparse linear (IRLS when robust) problem; rotations
+    are solved exactly as a sparse linear problem (:func:`fit_positions`); rotations
     start from a slerp of the measurements at each control's centre time and are
-    refined by ``scipy.optimize.least_squares`` (trf, lsmr) with a banded
-    ``jac_sparsity`` (each pose touches k controls), to ``tol`` (scipy's ``xtol``, ``ftol``,
-    ``gtol``; the Huber IRLS stops at a step below ``100 tol`` rad). ``positions=False``: rotations
-    only, the control positions left at zero (for a caller that fits them itself).
+    refined by ``scipy.optimize.least_squares`` (trf, lsmr) with the closed-form sparse
+    Jacobian (:class:`springgraph.spline_rotation_fit.RotationFitResiduals`; each pose touches
+    k controls), to ``tol`` (scipy's ``xtol``, ``ftol``, ``gtol``). With ``huber``, Gauss-Newton on
+    the Huber objective (:func:`springgraph.huber_gn.huber_gauss_newton`) continues from that plain
+    fit to a step below ``100 tol`` rad. ``positions=False``: rotations only, the control positions
+    left at zero (for a caller that fits them itself).
     """
     k = int(order)
     dt = float(dt)
