@@ -59,7 +59,8 @@ class RotationFitResiduals:
         a3 = np.arange(3)
         r = 3 * np.arange(self.N)[:, None, None, None] + a3[None, :, None, None]
         c = 3 * (self.i[:, None] + np.arange(self.k))[:, None, :, None] + a3
-        rows, cols = [np.broadcast_to(r, (self.N, 3, self.k, 3)).ravel()], [np.broadcast_to(c, (self.N, 3, self.k, 3)).ravel()]
+        shape = (self.N, 3, self.k, 3)
+        rows, cols = [np.broadcast_to(r, shape).ravel()], [np.broadcast_to(c, shape).ravel()]
         if self.M:
             m = np.arange(self.M)
             r = 3 * self.N + 3 * m[:, None, None, None] + a3[None, :, None, None]

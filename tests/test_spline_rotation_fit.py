@@ -62,3 +62,24 @@ def test_huber_gauss_newton_is_the_irls_fixed_point() -> None:
     assert np.abs(x - x_irls).max() < 1e-9
     assert info["iterations"] < 20
     assert info["cost"] == pytest.approx(huber_objective(A @ x - y, 200, c))
+
+
+def test_huber_gauss_newton_where_only_outliers_hold_a_direction() -> None:
+    """A parameter seen by gross outliers only (Newton's curvature there ~ 0): no worse than long IRLS."""
+    rng = np.random.default_rng(4)
+    A = np.zeros((120, 4))
+    A[:100, :3] = rng.normal(size=(100, 3))
+    A[100:, 3] = 1.0 + rng.uniform(size=20)
+    A[100:, :3] = 0.1 * rng.normal(size=(20, 3))
+    y = A @ np.array([1.0, -2.0, 0.5, 3.0]) + 0.1 * rng.normal(size=120)
+    y[100:] += rng.choice([-1.0, 1.0], 20) * rng.uniform(5.0, 50.0, 20)  # column 3: only outliers
+    c = 0.2
+    x, _ = huber_gauss_newton(lambda z: A @ z - y, lambda z: sp.csr_matrix(A), np.zeros(4), 120, c, 1e-12)
+    x_irls = np.linalg.lstsq(A, y, rcond=None)[0]
+    for _ in range(5000):
+        w = huber_weights(A @ x_irls - y, c)
+        x_irls = np.linalg.solve(A.T @ (w[:, None] * A), A.T @ (w * y))
+    F, F_irls = huber_objective(A @ x - y, 120, c), huber_objective(A @ x_irls - y, 120, c)
+    assert F <= F_irls + 1e-9 * F_irls
+    g = A.T @ np.clip(A @ x - y, -c, c)
+    assert np.abs(g).max() < 1e-6
