@@ -1,7 +1,8 @@
 """Least-squares fitting of :class:`~springgraph.spline.SplitPoseSpline` to timestamped poses.
 
-Positions are a sparse linear (IRLS when robust) problem; rotations are refined by
-``scipy.optimize.least_squares`` with a banded Jacobian sparsity (docs/conventions.md, "Splines").
+Positions are a sparse linear problem; rotations are refined by ``scipy.optimize.least_squares``
+with the closed-form sparse Jacobian of :mod:`springgraph.spline_rotation_fit` (docs/conventions.md,
+"Splines"). A Huber fit continues from the plain one by :func:`springgraph.huber_gn.huber_gauss_newton`.
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ from scipy.optimize import least_squares
 from scipy.sparse.linalg import splu
 from scipy.spatial.transform import Rotation, Slerp
 
-from springgraph.lie import so3_exp, so3_log
-from springgraph.spline import SplineError, SplitPoseSpline, cumulative_basis, segment_index, so3_kernel
+from springgraph.huber_gn import huber_gauss_newton
+from springgraph.lie import so3_exp
+from springgraph.spline import SplineError, SplitPoseSpline, cumulative_basis, segment_index
+from springgraph.spline_rotation_fit import RotationFitResiduals
 from springgraph.trajectory import Trajectory
 
 __all__ = ["fit_pose_spline", "basis_matrix", "second_difference", "huber_weights", "fit_positions"]
@@ -43,25 +46,25 @@ def huber_weights(r: np.ndarray, c: float | None) -> np.ndarray:
 def fit_positions(
     B: sp.csr_matrix, p_meas: np.ndarray, w: float, smooth: float, huber: float | None, K: int
 ) -> np.ndarray:
-    """Control positions (K, 3): argmin sum rho(w (B P - p_meas)) + smooth |D2 P|^2 (IRLS, exact for linear)."""
+    """Control positions (K, 3): argmin sum rho(w (B P - p_meas)) + smooth |D2 P|^2, per channel.
+
+    Plain: the normal equations. Huber (threshold ``huber`` in weighted units, per component):
+    from the plain solution, :func:`springgraph.huber_gn.huber_gauss_newton` on the (linear)
+    residuals ``[w (B P - p); sqrt(smooth) D2 P]``, to a step below ``1e-12 max(1, |P|)``.
+    """
     D2 = second_difference(K) if K > 2 else sp.csr_matrix((0, K))
     # a tiny second-difference prior keeps controls with little support (range ends) defined
     reg = smooth + 1e-10 * w * w * B.shape[0] / K
-    R_reg = reg * (D2.T @ D2)
-    P = None
-    for _ in range(1 if huber is None else 50):
-        if P is None:
-            W = np.ones_like(p_meas)
-        else:
-            W = huber_weights(w * (B @ P - p_meas), huber)
-        P_new = np.empty((K, 3))
-        for c in range(3):
-            Wc = sp.diags(w * w * W[:, c])
-            P_new[:, c] = splu((B.T @ Wc @ B + R_reg).tocsc()).solve(B.T @ (Wc @ p_meas[:, c]))
-        if P is not None and np.max(np.abs(P_new - P)) < 1e-12 * max(1.0, np.max(np.abs(P_new))):
-            P = P_new
-            break
-        P = P_new
+    lu = splu((w * w * (B.T @ B) + reg * (D2.T @ D2)).tocsc())
+    P = np.stack([lu.solve(w * w * (B.T @ p_meas[:, c])) for c in range(3)], 1)
+    if huber is None:
+        return P
+    J = sp.vstack([w * B, np.sqrt(reg) * D2]).tocsr()
+    xtol = 1e-12 * max(1.0, float(np.max(np.abs(P))))
+    N = B.shape[0]
+    for c in range(3):
+        y = np.concatenate([w * p_meas[:, c], np.zeros(D2.shape[0])])
+        P[:, c] = huber_gauss_newton(lambda z: J @ z - y, lambda z: J, P[:, c], N, huber, xtol)[0]
     return P
 
 
@@ -89,12 +92,14 @@ def fit_pose_spline(
     ``f_scale=huber``).
 
     The split spline's rotation and position residuals are decoupled: positions
-    are solved exactly as a sparse linear (IRLS when robust) problem; rotations
+    are solved exactly as a sparse linear problem (:func:`fit_positions`); rotations
     start from a slerp of the measurements at each control's centre time and are
-    refined by ``scipy.optimize.least_squares`` (trf, lsmr) with a banded
-    ``jac_sparsity`` (each pose touches k controls), to ``tol`` (scipy's ``xtol``, ``ftol``,
-    ``gtol``; the Huber IRLS stops at a step below ``100 tol`` rad). ``positions=False``: rotations
-    only, the control positions left at zero (for a caller that fits them itself).
+    refined by ``scipy.optimize.least_squares`` (trf, lsmr) with the closed-form sparse
+    Jacobian (:class:`springgraph.spline_rotation_fit.RotationFitResiduals`; each pose touches
+    k controls), to ``tol`` (scipy's ``xtol``, ``ftol``, ``gtol``). With ``huber``, Gauss-Newton on
+    the Huber objective (:func:`springgraph.huber_gn.huber_gauss_newton`) continues from that plain
+    fit to a step below ``100 tol`` rad. ``positions=False``: rotations only, the control positions
+    left at zero (for a caller that fits them itself).
     """
     k = int(order)
     dt = float(dt)
@@ -120,48 +125,12 @@ def fit_pose_spline(
     # -- rotations: slerp initial values at control centre times, then least squares
     t_c = np.clip(t0 + (np.arange(K) + 1 - k / 2) * dt, t[0], t[-1])
     R_init = Slerp(t, Rotation.from_matrix(R_meas))(t_c).as_matrix()
-    idx = i[:, None] + np.arange(k - 1)[None, :]
     sw = np.sqrt(smoothness) if smoothness > 0 and K > 2 else 0.0
-    R_meas_T = np.swapaxes(R_meas, -1, -2)
-
-    def residuals(x: np.ndarray) -> np.ndarray:
-        R_c = R_init @ so3_exp(x.reshape(K, 3))
-        d = so3_log(np.swapaxes(R_c[:-1], -1, -2) @ R_c[1:])
-        R = so3_kernel(R_c[i], d[idx], lam, lam, lam, derivatives=False)[0]
-        r = rot_weight * so3_log(R_meas_T @ R).ravel()
-        return np.concatenate([r, sw * np.diff(d, axis=0).ravel()]) if sw > 0 else r
-
-    # sparsity: pose n -> controls i_n .. i_n + k - 1; smoothness row j -> controls j .. j + 2
-    r = 3 * np.arange(N)[:, None, None, None] + np.arange(3)[None, :, None, None]
-    c = 3 * (i[:, None] + np.arange(k))[:, None, :, None] + np.arange(3)
-    r, c = np.broadcast_arrays(r, c)
-    rows, cols = [r.ravel()], [c.ravel()]
-    n_res = 3 * N
-    if sw > 0:
-        m = K - 2
-        r = n_res + 3 * np.arange(m)[:, None, None, None] + np.arange(3)[None, :, None, None]
-        c = 3 * (np.arange(m)[:, None] + np.arange(3))[:, None, :, None] + np.arange(3)
-        r, c = np.broadcast_arrays(r, c)
-        rows.append(r.ravel())
-        cols.append(c.ravel())
-        n_res += 3 * m
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    sparsity = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n_res, 3 * K))
-    sparsity.data[:] = 1
-    # Huber by IRLS around least_squares (scipy's own loss='huber' converged slowly here):
-    # residuals scaled by sqrt(w), weights refreshed from the current solution
-    sqrt_w = np.ones(n_res)
-    x = np.zeros(3 * K)
-    for it in range(1 if huber is None else 30):
-        sol = least_squares(
-            lambda z: sqrt_w * residuals(z), x, jac_sparsity=sparsity, method="trf", tr_solver="lsmr",
-            max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol,
-        )
-        step = np.max(np.abs(sol.x - x))
-        x = sol.x
-        if huber is None or (it > 0 and step < 100 * tol):
-            break
-        r = residuals(x)
-        sqrt_w[: 3 * N] = np.sqrt(huber_weights(r[: 3 * N], huber))
+    prob = RotationFitResiduals(R_init, R_meas, i, lam, rot_weight, sw)
+    sol = least_squares(prob.residuals, np.zeros(3 * K), jac=prob.jacobian, method="trf", tr_solver="lsmr",
+                        max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
+    x = sol.x
+    if huber is not None:  # from the plain fit: Gauss-Newton on the Huber objective (springgraph.huber_gn)
+        x = huber_gauss_newton(prob.residuals, prob.jacobian, x, 3 * N, huber, 100 * tol)[0]
     R_ctrl = R_init @ so3_exp(x.reshape(K, 3))
     return SplitPoseSpline(t0, dt, R_ctrl, p_ctrl, k)
