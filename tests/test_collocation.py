@@ -141,3 +141,21 @@ def test_refine_resolves_the_gravity_flip_of_a_handheld_base():
     assert two_stage_err > 90  # the flip this refinement exists for
     assert err_s < 0.03 and err_g < 3.0 and res.reliable
     assert err_s <= 3 * res.scale_sigma / res.scale and err_g <= 3 * res.gravity_sigma_deg
+
+
+def test_solve_refine_flag_reaches_the_config_and_is_refused_online(tmp_path):
+    import argparse
+
+    from springgraph.cli.cmd_solve import solve_config
+    from springgraph.cli.main import main
+    from springgraph.rig import DEFAULT_RIG_PATH
+
+    cfg = solve_config(argparse.Namespace(config=None, max_vo_gap=None, refine="collocation"))
+    assert cfg.refine == "collocation"
+    assert solve_config(argparse.Namespace(config=None, max_vo_gap=None, refine=None)).refine == "none"
+    vo = tmp_path / "vo.tum"
+    vo.write_text("".join(f"{0.033 * i:.3f} {0.01 * i} 0 0 0 0 0 1\n" for i in range(40)))
+    out = tmp_path / "out"
+    assert main(["solve", "--trajectory", str(vo), "--exact-rig", str(DEFAULT_RIG_PATH), "--out", str(out),
+                 "--online", "--refine", "collocation"]) == 2
+    assert not out.exists()

@@ -47,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-vo-gap", type=float, default=None, metavar="S",
                         help="split the VO at steps between stamps longer than S seconds and solve the longest "
                              "segment (default: config max_vo_gap, else max(0.25 s, 5 frame intervals))")
+    parser.add_argument("--refine", choices=["none", "collocation"], default=None,
+                        help="collocation: re-solve a flagged (ambiguous) gravity by collocation from both modes "
+                             "(experimental, minutes per 10 s; docs/estimator.md, \"Collocation refinement\"; "
+                             "default: config refine, else none)")
     parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
                         help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     parser.add_argument("--strict", action="store_true",
@@ -115,12 +119,14 @@ def run_online(args: argparse.Namespace) -> int:
 
 
 def solve_config(args: argparse.Namespace) -> SolveConfig:
-    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap`` on top."""
+    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap`` and ``--refine`` on top."""
     from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
 
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     if args.max_vo_gap is not None:
         cfg = SolveConfig.from_dict({**cfg.to_dict(), "max_vo_gap": args.max_vo_gap}, "--max-vo-gap")
+    if getattr(args, "refine", None) is not None:
+        cfg = SolveConfig.from_dict({**cfg.to_dict(), "refine": args.refine}, "--refine")
     return cfg
 
 
@@ -241,6 +247,8 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--online takes --trajectory (VO poses), not --video")
         if args.rerun:
             raise ConfigError("--rerun records a batch solve; with --online, online.csv and online.png hold the history")
+        if args.refine == "collocation":
+            raise ConfigError("--refine collocation re-solves a batch answer (minutes); it does not apply to --online")
         return run_online(args)
     if args.video:
         return run_video(args)
