@@ -21,7 +21,7 @@ it converges, from the two-stage solution itself:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import gtsam
@@ -29,6 +29,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from springgraph.estimator.config import Formulation, ScaleModel, SolveConfig, SolveResult
+from springgraph.estimator.consistency import SAME_MODE_DEG, ModeStart
 from springgraph.estimator.uncertainty import set_sigmas
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
@@ -39,20 +40,10 @@ from springgraph.trajectory import Trajectory
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["ModeStart", "collocation_config", "profile_nll", "refine_by_collocation"]
+__all__ = ["collocation_config", "profile_nll", "refine_by_collocation"]
 
 KNOTS_PER_FRAME = 3
 """Camera knots (and physics samples) per VO frame interval of the collocation problem."""
-
-
-@dataclass(frozen=True)
-class ModeStart:
-    """A start of the refinement: ``scale`` [m per VO unit], ``R_w_vo`` (3, 3) and the world base spline ``base``."""
-
-    label: str
-    scale: float
-    R_w_vo: np.ndarray
-    base: SplitPoseSpline
 
 
 def collocation_config(config: SolveConfig, frame_dt: float) -> SolveConfig:
@@ -180,14 +171,15 @@ def refine_by_collocation(problem: "SpringProblem", result: SolveResult, starts:
         angle = gravity_error_deg(best.gravity_vo, r_o.gravity_vo)
         lr = 2.0 * (nll_o - nll) / tau
         o.update(angle_deg=float(angle), lr=float(lr), threshold=threshold)
-        if angle >= 30.0 and lr <= threshold:  # another mode the data do not reject: honestly uncertain
+        if angle >= SAME_MODE_DEG and lr <= threshold:  # another mode the data do not reject: honestly uncertain
             d_s = abs(r_o.scale - best.scale)
             set_sigmas(coll, best, float(np.hypot(best.scale_sigma, d_s)), float(np.hypot(best.gravity_sigma_deg, angle)))
             reasons.append(f"a collocation solution with gravity {angle:.0f} deg away fits nearly as well "
                            f"(likelihood ratio {lr:.1f}, threshold {threshold:.1f}): gravity ambiguous")
-    degenerate = [w for w in best.warnings if w.startswith(UNRELIABLE_PREFIX)]
     best.warnings[:0] = [UNRELIABLE_PREFIX + r for r in reasons]
-    best.reliable = best.reliable and not reasons and not degenerate
+    best.warnings += problem.vo_segments.warnings  # VO gaps: what the solved segment left out
+    best.segments = list(result.segments)
+    best.reliable = best.reliable and not reasons  # a degenerate (singular) solution is unreliable already
     info["reasons"] = reasons
     best.info["refine"] = info
     best.timings["two_stage"] = float(result.timings.get("total", 0.0))

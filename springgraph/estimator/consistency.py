@@ -39,26 +39,37 @@ Each check's numbers are in ``result.info["consistency"]``.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import chi2, norm
 
-from springgraph.estimator.collocation import ModeStart
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.uncertainty import autocorr_time, set_sigmas, solution_jerk_psds
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
+from springgraph.spline import SplitPoseSpline
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["UNRELIABLE_PREFIX", "check_consistency", "gravity_mode_check", "vuong_z"]
+__all__ = ["UNRELIABLE_PREFIX", "ModeStart", "check_consistency", "gravity_mode_check", "vuong_z"]
 
 SAME_MODE_DEG = 30.0
 """An alternative solve that ends within this angle [deg] of the solution found the same mode."""
+
+
+@dataclass(frozen=True)
+class ModeStart:
+    """A gravity mode as a start (``refine: collocation``): ``scale`` [m per VO unit], ``R_w_vo`` (3, 3) and
+    the world base spline ``base`` of its solve."""
+
+    label: str
+    scale: float
+    R_w_vo: np.ndarray
+    base: SplitPoseSpline
 
 
 def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
@@ -69,8 +80,8 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     ``threshold``.
     """
     cfg = problem.config
-    alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False, consistency_check=False,
-                      information_shares=False, scale_model=ScaleModel.CONSTANT,
+    alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False,
+                      consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)

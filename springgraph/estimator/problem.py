@@ -22,7 +22,7 @@ from torch import nn
 from springgraph.errors import EstimationError
 from springgraph.estimator import solver
 from springgraph.estimator.camera_fit import CameraFit, fit_stage_one, spline_from_values, spline_values
-from springgraph.estimator.collocation import ModeStart
+from springgraph.estimator.consistency import ModeStart
 from springgraph.estimator.config import Formulation, SolveConfig, SolveResult
 from springgraph.estimator.graph import GraphSpec, build_graph
 from springgraph.estimator.knots import KnotGrid, choose_base_knot_spacing

@@ -25,9 +25,9 @@ import numpy as np
 
 from springgraph.errors import EstimationError
 from springgraph.estimator.camera_fit import vo_residuals
-from springgraph.estimator.collocation import ModeStart, refine_by_collocation
+from springgraph.estimator.collocation import refine_by_collocation
 from springgraph.estimator.config import PhysicsNoise, ScaleModel, SolveResult
-from springgraph.estimator.consistency import check_consistency
+from springgraph.estimator.consistency import ModeStart, check_consistency
 from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.scale_drift import solve_scale_drift

@@ -130,8 +130,8 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
     """:func:`add_gravity_profile`'s work; ``bar`` counts the profile points."""
     cfg = problem.config
     t0 = time.perf_counter()
-    cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False, consistency_check=False,
-                        information_shares=False, scale_model=ScaleModel.CONSTANT,
+    cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False,
+                        consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                         physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                         **solution_jerk_psds(problem))
     alt = problem.variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
@@ -223,8 +223,8 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     """Re-solve at base knot spacing ``dt_alt`` [s] from ``result`` with its noise model; the changes."""
     cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
-    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, refine="none", reweight=False, consistency_check=False,
-                      information_shares=False, scale_model=ScaleModel.CONSTANT,
+    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, refine="none", reweight=False,
+                      consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
     alt = problem.variant(alt_cfg)
