@@ -121,18 +121,12 @@ def refine_by_collocation(problem: "SpringProblem", result: SolveResult, starts:
     when another mode is not rejected; the two-stage result's own reasons for ``reliable: false``
     are replaced by this test, the stronger one, except a degenerate (singular) solution's.
     """
-    # lazy import: problem.py imports the solver, which imports this module
-    from springgraph.estimator.problem import SpringProblem
-
     cfg = problem.config
     t0 = time.perf_counter()
     frame_dt = float(np.median(np.diff(problem.vo.t)))
     ccfg = collocation_config(cfg, frame_dt)
-    with problem.progress.stage("estimator: collocation problem"):
-        coll = SpringProblem(problem.vo, problem.model, replace(ccfg, max_vo_gap=problem.vo_segments.max_gap),
-                             progress=problem.progress)
-    if problem.user_factors:
-        coll.set_spec(replace(coll.spec, extra_factors=problem.user_factors))
+    with problem.progress.stage("estimator: collocation problem"):  # its own camera fit: 3 knots per frame
+        coll = problem.variant(ccfg, reuse_camera_fit=False)
     spec0 = coll.spec
     outcomes: list[dict] = []
     solved: list[tuple[float, SolveResult, dict, gtsam.Values, Any]] = []
