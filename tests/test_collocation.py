@@ -120,10 +120,10 @@ def test_refine_options_are_checked():
     assert SolveConfig.from_dict(SolveConfig(refine="collocation").to_dict()).refine == "collocation"
 
 
-@pytest.mark.benchmark
+@pytest.mark.slow
 def test_refine_resolves_the_gravity_flip_of_a_handheld_base():
     """Noise-free VO of a hand-held base: the two-stage solve flips gravity (flagged), the collocation
-    refinement of both modes finds the right one, within 3 % / 3 deg and inside its 3 sigma (about 2 min
+    refinement of both modes finds the right one, within 3 % / 3 deg and inside its 3 sigma (about 40 s
     idle; docs/BENCH.md, "Collocation refinement", has the bench over seeds and bases)."""
     torch.set_num_threads(1)
     rig = load_rig()
