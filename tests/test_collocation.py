@@ -123,7 +123,8 @@ def test_refine_options_are_checked():
 @pytest.mark.slow
 def test_refine_resolves_the_gravity_flip_of_a_handheld_base():
     """Noise-free VO of a hand-held base: the two-stage solve flips gravity (flagged), the collocation
-    refinement of both modes finds the right one, within 3 % / 3 deg and inside its 3 sigma (about 40 s
+    refinement of both modes finds the right one, within 3 % / 3 deg and inside its 3 sigma, and keeps the
+    other mode in its sigmas (reliable: false) when a start ended there (about 40 s
     idle; docs/BENCH.md, "Collocation refinement", has the bench over seeds and bases)."""
     torch.set_num_threads(1)
     rig = load_rig()
@@ -139,8 +140,13 @@ def test_refine_resolves_the_gravity_flip_of_a_handheld_base():
           f"{err_s:.4f} (sigma {res.scale_sigma / res.scale:.4f}), err_G {err_g:.2f} (sigma {res.gravity_sigma_deg:.2f})")
     assert ref["applied"] and not ref["two_stage"]["reliable"]
     assert two_stage_err > 90  # the flip this refinement exists for
-    assert err_s < 0.03 and err_g < 3.0 and res.reliable
+    assert err_s < 0.03 and err_g < 3.0  # the refined answer is the right mode
     assert err_s <= 3 * res.scale_sigma / res.scale and err_g <= 3 * res.gravity_sigma_deg
+    other_mode = [o for o in ref["starts"] if o.get("angle_deg", 0.0) >= 30.0]
+    if other_mode:  # a start ended in the other mode: it stays in the sigmas, the result is not reliable
+        assert not res.reliable and res.gravity_sigma_deg >= other_mode[0]["angle_deg"]
+    else:
+        assert res.reliable
 
 
 def test_solve_refine_flag_reaches_the_config_and_is_refused_online(tmp_path):

@@ -14,8 +14,12 @@ it converges, from the two-stage solution itself:
    whose PSD is estimated with the physics sigmas, E7b);
 3. the solutions are compared by their profile likelihood (E19): the variance components
    differ between solutions, so the graph cost alone does not compare them;
-4. the lower one is reported; when the other mode is not rejected (the likelihood-ratio test of
-   the consistency check, on E19), their separation enters the sigmas and ``reliable`` is false.
+4. the lower one is reported, and the other mode's separation stays in the sigmas with ``reliable``
+   false whenever the two solutions end in different modes, whatever their likelihood ratio: on
+   18 s recorded windows the profile likelihood chose the wrong mode by large ratios, so a refined
+   choice between modes is not trusted yet (docs/BENCH.md, "Collocation refinement"); the distance
+   to the two-stage answer (another base model's) then enters the sigmas too. A refined result is
+   reliable only when both starts reach the same mode.
 """
 
 from __future__ import annotations
@@ -118,8 +122,8 @@ def refine_by_collocation(problem: "SpringProblem", result: SolveResult, starts:
     Returns the collocation result of the lowest profile likelihood (E19), its ``info["refine"]``
     holding every start's outcome and the two-stage answer, ``reliable`` false (and the sigmas
     widened by the modes' separation, as :func:`~springgraph.estimator.consistency.widen_for_mode`)
-    when another mode is not rejected; the two-stage result's own reasons for ``reliable: false``
-    are replaced by this test, the stronger one, except a degenerate (singular) solution's.
+    when another start ends in another mode; the two-stage result's own reasons for ``reliable:
+    false`` are replaced by this test, except a degenerate (singular) solution's.
     """
     cfg = problem.config
     t0 = time.perf_counter()
@@ -161,15 +165,24 @@ def refine_by_collocation(problem: "SpringProblem", result: SolveResult, starts:
     info["psd_systematic"] = psd_sys
     set_sigmas(coll, best, float(np.hypot(best.scale_sigma, psd_sys["scale_delta"])),
                float(np.hypot(best.gravity_sigma_deg, psd_sys["gravity_delta_deg"])))
+    d_s, d_g = 0.0, 0.0  # the largest distance to another mode (scale [m per VO unit], gravity [deg])
     for nll_o, r_o, o, _, _ in solved[1:]:
         angle = gravity_error_deg(best.gravity_vo, r_o.gravity_vo)
         lr = 2.0 * (nll_o - nll) / tau
         o.update(angle_deg=float(angle), lr=float(lr), threshold=threshold)
-        if angle >= SAME_MODE_DEG and lr <= threshold:  # another mode the data do not reject: honestly uncertain
-            d_s = abs(r_o.scale - best.scale)
-            set_sigmas(coll, best, float(np.hypot(best.scale_sigma, d_s)), float(np.hypot(best.gravity_sigma_deg, angle)))
-            reasons.append(f"a collocation solution with gravity {angle:.0f} deg away fits nearly as well "
-                           f"(likelihood ratio {lr:.1f}, threshold {threshold:.1f}): gravity ambiguous")
+        if angle < SAME_MODE_DEG:
+            continue
+        # the other mode stays in the sigmas whatever its likelihood ratio: on 18 s recorded windows the
+        # profile likelihood chose the wrong mode with LRs far above the threshold (docs/BENCH.md,
+        # "Collocation refinement"), so a refined choice between modes is not trusted yet
+        d_s, d_g = max(d_s, abs(r_o.scale - best.scale)), max(d_g, angle)
+        verdict = "fits nearly as well" if lr <= threshold else "fits worse, but a refined choice is not validated"
+        reasons.append(f"a collocation solution with gravity {angle:.0f} deg away {verdict} (likelihood ratio "
+                       f"{lr:.1f}, threshold {threshold:.1f}): gravity ambiguous")
+    if reasons:  # not reliable: the two-stage answer, another base model's, counts as another mode too
+        d_s = max(d_s, abs(result.scale - best.scale))
+        d_g = max(d_g, gravity_error_deg(best.gravity_vo, result.gravity_vo))
+        set_sigmas(coll, best, float(np.hypot(best.scale_sigma, d_s)), float(np.hypot(best.gravity_sigma_deg, d_g)))
     best.warnings[:0] = [UNRELIABLE_PREFIX + r for r in reasons]
     best.warnings += problem.vo_segments.warnings  # VO gaps: what the solved segment left out
     best.segments = list(result.segments)
