@@ -47,6 +47,15 @@ def test_residuals_are_the_spline_at_the_samples() -> None:
     assert np.allclose(prob.residuals(x), r, atol=1e-12)
 
 
+def _irls(A: np.ndarray, y: np.ndarray, c: float, rounds: int) -> np.ndarray:
+    """Linear Huber regression ``A x ~ y`` (threshold ``c``) by ``rounds`` IRLS rounds from least squares: the reference."""
+    x = np.linalg.lstsq(A, y, rcond=None)[0]
+    for _ in range(rounds):
+        w = huber_weights(A @ x - y, c)
+        x = np.linalg.solve(A.T @ (w[:, None] * A), A.T @ (w * y))
+    return x
+
+
 def test_huber_gauss_newton_is_the_irls_fixed_point() -> None:
     """Linear Huber regression with gross outliers: the stationary point of F, as IRLS run to convergence."""
     rng = np.random.default_rng(3)
@@ -55,10 +64,7 @@ def test_huber_gauss_newton_is_the_irls_fixed_point() -> None:
     y[::10] += 20.0
     c = 0.4
     x, info = huber_gauss_newton(lambda z: A @ z - y, lambda z: sp.csr_matrix(A), np.zeros(5), 200, c, 1e-12)
-    x_irls = np.linalg.lstsq(A, y, rcond=None)[0]
-    for _ in range(2000):
-        w = huber_weights(A @ x_irls - y, c)
-        x_irls = np.linalg.solve(A.T @ (w[:, None] * A), A.T @ (w * y))
+    x_irls = _irls(A, y, c, 2000)
     assert np.abs(x - x_irls).max() < 1e-9
     assert info["iterations"] < 20
     assert info["cost"] == pytest.approx(huber_objective(A @ x - y, 200, c))
@@ -75,10 +81,7 @@ def test_huber_gauss_newton_where_only_outliers_hold_a_direction() -> None:
     y[100:] += rng.choice([-1.0, 1.0], 20) * rng.uniform(5.0, 50.0, 20)  # column 3: only outliers
     c = 0.2
     x, _ = huber_gauss_newton(lambda z: A @ z - y, lambda z: sp.csr_matrix(A), np.zeros(4), 120, c, 1e-12)
-    x_irls = np.linalg.lstsq(A, y, rcond=None)[0]
-    for _ in range(5000):
-        w = huber_weights(A @ x_irls - y, c)
-        x_irls = np.linalg.solve(A.T @ (w[:, None] * A), A.T @ (w * y))
+    x_irls = _irls(A, y, c, 5000)
     F, F_irls = huber_objective(A @ x - y, 120, c), huber_objective(A @ x_irls - y, 120, c)
     assert F <= F_irls + 1e-9 * F_irls
     g = A.T @ np.clip(A @ x - y, -c, c)
