@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
@@ -34,6 +34,8 @@ from scipy.stats import chi2
 
 from springgraph.estimator.config import Formulation, ScaleModel, SolveConfig, SolveResult
 from springgraph.estimator.consistency import SAME_MODE_DEG, ModeStart
+from springgraph.estimator.graph import GraphSpec
+from springgraph.factors.priors import jerk_sigma
 from springgraph.estimator.uncertainty import set_sigmas
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
@@ -74,15 +76,11 @@ def profile_nll(problem: "SpringProblem", cost: float) -> float:
     components are compared by ``L`` (the Gaussian normalisation ``log sigma`` per dimension),
     not by ``C``.
     """
-    n = len(problem.t_samples)
     sl, sa = problem.physics_sigmas
-    nll = float(cost) + 3 * n * (np.log(sl) + np.log(sa))
-    if problem.spec.jerk is not None:
-        m = problem.knots.count - 3
-        h5 = 11.0 / 20.0 * problem.knots.dt ** 5
-        for q in problem.spec.jerk_psds:
-            if q:
-                nll += 3 * m * 0.5 * np.log(q * h5)
+    nll = float(cost) + 3 * len(problem.t_samples) * (np.log(sl) + np.log(sa))
+    jerk = problem.spec.jerk
+    if jerk is not None:  # one row per quadruple; a channel without a PSD has a fixed sigma, common to all
+        nll += sum(3 * jerk.N * np.log(jerk_sigma(q, problem.knots.dt)) for q in problem.spec.jerk_psds if q)
     return float(nll)
 
 
@@ -133,7 +131,7 @@ def refine_by_collocation(problem: "SpringProblem", result: SolveResult, starts:
         coll = problem.variant(ccfg, reuse_camera_fit=False)
     spec0 = coll.spec
     outcomes: list[dict] = []
-    solved: list[tuple[float, SolveResult, dict, gtsam.Values, Any]] = []
+    solved: list[tuple[float, SolveResult, dict, gtsam.Values, GraphSpec]] = []
     for st in starts:
         coll.set_spec(spec0)  # every start from the same noise model and PSDs
         values = coll.values_from(st.scale, st.R_w_vo, _base_controls(coll, st.base))
