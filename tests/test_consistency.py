@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from springgraph.cli.main import main
-from springgraph.estimator.consistency import vuong_z
+from springgraph.estimator.consistency import group_mean_t, vuong_z
 from springgraph.formats import write_tum
 from springgraph.resources import config_path
 from springgraph.rig import load_rig
@@ -58,6 +58,12 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
         assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
         if err_G > 90.0:  # the flip's error is inside the widened sigma
             assert err_G <= 3 * result["gravity_sigma_deg"]
+    spacing = result["info"]["consistency"]["spacing_mode"]  # check 4: clean VO, so it ran, 1.5x coarser from scratch
+    assert spacing is not None and spacing["knot_spacing"] == pytest.approx(result["knot_spacing"] * 0.45 / 0.30, rel=1e-6)
+    spacing_reason = [w for w in result["warnings"] if "the base model decides the gravity mode" in w]
+    assert bool(spacing_reason) == (spacing["angle_deg"] >= 30.0)
+    if spacing_reason:  # the other spacing's mode is folded into the sigmas (E16)
+        assert result["gravity_sigma_deg"] >= spacing["angle_deg"] and result["reliable"] is False
     if result["reliable"]:  # never confidently wrong
         assert err_G <= 3 * result["gravity_sigma_deg"]
         assert err_s <= 3 * result["scale_sigma"] / result["scale"]
@@ -79,3 +85,23 @@ def test_vuong_z_needs_a_consistent_difference_not_a_few_samples():
     corr = np.convolve(white, np.ones(20) / np.sqrt(20), mode="same")
     assert vuong_z(base + 0.2 + corr, base) < vuong_z(base + 0.2 + white, base)
     assert vuong_z(base - 0.5, base) < -20  # the alternative fits better: strongly negative
+
+
+def test_group_mean_t_rejects_only_an_alternative_worse_in_every_stretch():
+    """E15b: the alternative worse in every stretch of the recording gives a large t; worse on average but
+    better in a third of it (a misfit that favours each mode somewhere) does not clear the Student-t
+    threshold; the group count is capped by N."""
+    from scipy.stats import t as student_t  # lazy import: only this test needs the quantile
+    rng = np.random.default_rng(1)
+    n, q = 540, 16
+    base = rng.normal(size=n)
+    steady = base + 0.3 + 0.5 * rng.normal(size=n)
+    t_steady, groups = group_mean_t(steady, base, q)
+    threshold = student_t.ppf(1 - 1e-3, groups - 1)
+    assert groups == q and t_steady > 2 * threshold, (t_steady, threshold)
+    # the same mean advantage, but the sign alternates in long stretches: 2/3 worse by 0.9, 1/3 better by 0.9
+    stretch = np.repeat(np.where(np.arange(9) % 3 == 2, -0.9, 0.9), n // 9)
+    t_mixed, _ = group_mean_t(base + stretch + 0.5 * rng.normal(size=n), base, q)
+    assert 0 < t_mixed < threshold, (t_mixed, threshold)
+    assert group_mean_t(base - 0.5, base, q)[0] == float("-inf")  # constant advantage of the alternative
+    assert group_mean_t(base[:5] + 1.0 + rng.normal(size=5), base[:5], q)[1] == 5

@@ -21,7 +21,15 @@ reasons first in ``result.warnings``:
      ``d_i = rho(|w_alt,i|) - rho(|w_i|)`` the per-sample robust cost differences of the
      whitened physics residuals, ``z = sum d_i / sqrt(n var(d) tau_d) > Phi^-1(1 - alpha)``
      (``tau_d`` the integrated autocorrelation time of ``d``): the alternative must be
-     worse consistently over the recording, not by a few samples.
+     worse consistently over the recording, not by a few samples. ``z`` treats its variance
+     (one autocorrelation time of a misfit that can favour different modes in different
+     parts of the recording) as known; the decision uses the same comparison in the form that
+     assumes nothing about the dependence within a stretch of the recording and carries the
+     variance's own uncertainty (the group-mean t-test of Ibragimov and Mueller 2010,
+     "t-statistic based correlation and heterogeneity robust inference", J. Business &
+     Economic Statistics 28): ``d`` split into ``q = consistency_groups`` consecutive groups
+     with means ``m_j``, ``t = mean(m) / (std(m) / sqrt(q)) > t_{q-1}(1 - alpha)`` (3.73 for
+     16 groups at 1e-3, against z's 3.09). ``z`` is recorded beside it.
 
    A lower alternative cost means the solve missed the better mode. Either way the
    reported gravity is not reliable, and the two modes' separation enters the sigmas as a
@@ -32,6 +40,13 @@ reasons first in ``result.warnings``:
    or gravity when the base knot spacing is made coarser, in units of the
    statistical sigma, above ``consistency_knot_z``: the base model, not the data,
    decides the answer.
+4. **Gravity mode under the base spacing** (``consistency_spacing_mode``; clean VO only, whose
+   base knots come from ``base_knot_factor``): the problem solved again from scratch
+   (initialisation included, not warm-started) at the spacing of ``base_knot_factor_noisy``.
+   A gravity more than 30 deg away means the base model picks the mode: unreliable, and the
+   distance enters the sigmas as in check 1. On broadband bases with noise-free VO the finer
+   spacing can follow part of the spring's own motion and lands in the flipped mode where the
+   coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing").
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -44,6 +59,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import chi2, norm
+from scipy.stats import t as student_t
 
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
@@ -55,7 +71,8 @@ from springgraph.spline import SplitPoseSpline
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["UNRELIABLE_PREFIX", "ModeStart", "check_consistency", "gravity_mode_check", "vuong_z"]
+__all__ = ["UNRELIABLE_PREFIX", "ModeStart", "check_consistency", "gravity_mode_check", "group_mean_t", "spacing_mode_check",
+           "vuong_z"]
 
 SAME_MODE_DEG = 30.0
 """An alternative solve that ends within this angle [deg] of the solution found the same mode."""
@@ -94,15 +111,19 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     tau = max(result.sigma_inflation ** 2, 1.0)
     lr = 2.0 * (r_alt.cost - result.cost) / tau
     threshold = float(chi2.ppf(1.0 - cfg.consistency_alpha, 2))
-    z = vuong_z(_sample_costs(r_alt, result.physics_sigmas, cfg.physics_huber_k),
-                _sample_costs(result, result.physics_sigmas, cfg.physics_huber_k))
+    cost_alt = _sample_costs(r_alt, result.physics_sigmas, cfg.physics_huber_k)
+    cost_sol = _sample_costs(result, result.physics_sigmas, cfg.physics_huber_k)
+    z = vuong_z(cost_alt, cost_sol)
     z_threshold = float(norm.ppf(1.0 - cfg.consistency_alpha))
+    t_groups, groups = group_mean_t(cost_alt, cost_sol, cfg.consistency_groups)
+    t_threshold = float(student_t.ppf(1.0 - cfg.consistency_alpha, groups - 1)) if groups >= 2 else float("inf")
     angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
     same_mode = angle < SAME_MODE_DEG
-    return dict(passed=bool(same_mode or (lr > threshold and z > z_threshold)), same_mode=bool(same_mode),
+    return dict(passed=bool(same_mode or (lr > threshold and t_groups > t_threshold)), same_mode=bool(same_mode),
                 angle_deg=angle, gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
                 cost=float(r_alt.cost), cost_solution=float(result.cost), tau=float(tau), lr=float(lr),
-                threshold=threshold, z=float(z), z_threshold=z_threshold, converged=bool(r_alt.converged))
+                threshold=threshold, t=float(t_groups), t_threshold=t_threshold, groups=int(groups), z=float(z),
+                z_threshold=z_threshold, converged=bool(r_alt.converged))
 
 
 def _sample_costs(result: SolveResult, sigmas: tuple[float, float], huber_k: float | None) -> np.ndarray:
@@ -126,6 +147,46 @@ def vuong_z(cost_alt: np.ndarray, cost: np.ndarray) -> float:
         return float("inf") if d.sum() > 0 else float("-inf")
     tau_d = max(autocorr_time(d[:, None]), 1.0)
     return float(d.sum() / np.sqrt(n * var * tau_d))
+
+
+def group_mean_t(cost_alt: np.ndarray, cost: np.ndarray, groups: int) -> tuple[float, int]:
+    """Group-mean t statistic of ``d = cost_alt - cost`` (N,) and the groups used (E15b).
+
+    ``d`` is split into ``q = min(groups, N)`` consecutive groups with means ``m_j``;
+    ``t = mean(m) / (std(m, ddof=1) / sqrt(q))``, Student-t with ``q - 1`` degrees of freedom when
+    the group means are roughly independent, whatever the dependence inside a group (Ibragimov and
+    Mueller 2010). ``+-inf`` when the group means do not vary; ``(nan, q)`` with ``q < 2``.
+    """
+    d = np.asarray(cost_alt, float) - np.asarray(cost, float)
+    q = int(min(groups, len(d)))
+    if q < 2:
+        return float("nan"), q
+    m = np.array([part.mean() for part in np.array_split(d, q)])
+    sd = float(np.std(m, ddof=1))
+    if sd <= 0:
+        return (float("inf") if m.mean() > 0 else float("-inf")), q
+    return float(m.mean() / (sd / np.sqrt(q))), q
+
+
+def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | None:
+    """Cold re-solve at ``base_knot_factor_noisy``'s spacing (module docstring, check 4); ``None`` where it does
+    not apply (noisy VO, a spacing set in the config, or equal factors).
+
+    Returns ``passed``, the ``knot_spacing`` [s] of the re-solve, its ``gravity_vo``, ``scale`` and ``angle_deg``
+    to the solution, and ``converged``.
+    """
+    cfg = problem.config
+    clean = problem.camera_smoothing <= 0
+    if cfg.base_knot_spacing is not None or not clean or cfg.base_knot_factor_noisy == cfg.base_knot_factor:
+        return None
+    alt_cfg = replace(cfg, base_knot_factor=cfg.base_knot_factor_noisy, knot_systematic=False, gravity_profile=False,
+                      refine="none", consistency_check=False, information_shares=False)
+    alt = problem.variant(alt_cfg)
+    r_alt = alt.solve()
+    angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
+    return dict(passed=bool(angle < SAME_MODE_DEG), knot_spacing=float(alt.knots.dt), angle_deg=angle,
+                gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
+                converged=bool(r_alt.converged))
 
 
 def widen_for_mode(problem: "SpringProblem", result: SolveResult, mode: dict) -> None:
@@ -161,8 +222,20 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
                            f"(likelihood ratio {mode['lr']:.1f}): gravity ambiguous")
         else:
             reasons.append(f"a solution with gravity {mode['angle_deg']:.0f} deg away fits nearly as well "
-                           f"(likelihood ratio {mode['lr']:.1f}, threshold {mode['threshold']:.1f}; robust z "
-                           f"{mode['z']:.1f}, threshold {mode['z_threshold']:.1f}): gravity ambiguous")
+                           f"(likelihood ratio {mode['lr']:.1f}, threshold {mode['threshold']:.1f}; over "
+                           f"{mode['groups']} stretches of the recording t {mode['t']:.1f}, threshold "
+                           f"{mode['t_threshold']:.1f}): gravity ambiguous")
+    if cfg.consistency_spacing_mode:
+        with problem.progress.stage("estimator: consistency re-solve (coarser base, from scratch)") as bar:
+            spacing = spacing_mode_check(problem, result)
+            if spacing is not None:
+                bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
+        info["spacing_mode"] = spacing
+        if spacing is not None and not spacing["passed"]:
+            widen_for_mode(problem, result, spacing)
+            reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
+                           f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
+                           f"the base model decides the gravity mode")
     knot = result.info.get("knot_systematic", {})
     if "scale_delta" in knot:
         z_s = knot["scale_delta"] / max(knot["scale_sigma_stat"], 1e-300)
