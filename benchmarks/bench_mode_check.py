@@ -39,8 +39,8 @@ FLIP_DEG = 90.0
 
 HEADER = ("| base | s | seed | noise % (mm / deg) | err_s | err_G [deg] | alternative err_G [deg] | LR / threshold "
           "| z (E15) | t (E15b) / threshold | verdict E15 | verdict E15b | coarser base from scratch [deg away] "
-          "| reliable | s/solve |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| its err_s / err_G [deg] | reliable | s/solve |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def run_case(rig, model, kind, seed: int, noise: float, seconds: float) -> dict:
@@ -66,6 +66,9 @@ def run_case(rig, model, kind, seed: int, noise: float, seconds: float) -> dict:
                 passed_z=bool(m["same_mode"] or (lr_ok and m["z"] > m["z_threshold"])),
                 passed_t=bool(m["same_mode"] or (lr_ok and m["t"] > m["t_threshold"])),
                 spacing_angle_deg=None if spacing is None else spacing["angle_deg"],
+                spacing_err_s=None if spacing is None else scale_error(truth["scale"], spacing["scale"]),
+                spacing_err_G=None if spacing is None else gravity_error_deg(truth["gravity_vo"],
+                                                                            np.asarray(spacing["gravity_vo"])),
                 sigma_s=res.scale_sigma / res.scale, sigma_G=res.gravity_sigma_deg)
 
 
@@ -77,7 +80,15 @@ def markdown_row(r: dict) -> str:
             f"{r['lr_threshold']:.1f} | {r['z']:.2f} | {r['t']:.2f} / {r['t_threshold']:.2f} | "
             f"{verdict(r['passed_z'])} | {verdict(r['passed_t'])} | "
             f"{'-' if r['spacing_angle_deg'] is None else format(r['spacing_angle_deg'], '.1f')} | "
+            f"{_coarse_cell(r)} | "
             f"{'yes' if r['reliable'] else 'no'} | {r['wall_s']:.0f} |")
+
+
+def _coarse_cell(r: dict) -> str:
+    """The coarser-base re-solve's errors (check 4), ``-`` where it did not run."""
+    if r["spacing_err_s"] is None:
+        return "-"
+    return f"{r['spacing_err_s']:.1%} / {r['spacing_err_G']:.1f}"
 
 
 def summary(rows: list[dict]) -> list[str]:

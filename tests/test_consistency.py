@@ -53,17 +53,27 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
         assert result["reliable"] is False
         assert result["warnings"][0].startswith("unreliable: ") and "gravity ambiguous" in result["warnings"][0]
         assert printed[0].startswith("UNRELIABLE RESULT (reliable: false)")
-    if not mode["passed"]:  # an unrejected mode is folded into the sigmas (E16): honestly uncertain
+    spacing = result["info"]["consistency"]["spacing_mode"]  # check 4: clean VO, so it ran, 1.5x coarser from scratch
+    adopted = spacing is not None and spacing.get("reported") == "coarser base"
+    if not mode["passed"] and not adopted:  # an unrejected mode is folded into the sigmas (E16): honestly uncertain
         assert result["gravity_sigma_deg"] >= mode["angle_deg"] > mode["gravity_sigma_before_deg"]
         assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
         if err_G > 90.0:  # the flip's error is inside the widened sigma
             assert err_G <= 3 * result["gravity_sigma_deg"]
-    spacing = result["info"]["consistency"]["spacing_mode"]  # check 4: clean VO, so it ran, 1.5x coarser from scratch
-    assert spacing is not None and spacing["knot_spacing"] == pytest.approx(result["knot_spacing"] * 0.45 / 0.30, rel=1e-6)
+    assert spacing is not None
     spacing_reason = [w for w in result["warnings"] if "the base model decides the gravity mode" in w]
     assert bool(spacing_reason) == (spacing["angle_deg"] >= 30.0)
-    if spacing_reason:  # the other spacing's mode is folded into the sigmas (E16)
-        assert result["gravity_sigma_deg"] >= spacing["angle_deg"] and result["reliable"] is False
+    if spacing_reason:  # the coarser base's answer reported, the finer one's distance in the sigmas (E16)
+        finer = spacing["finer_solution"]
+        assert spacing["reported"] == "coarser base" and result["knot_spacing"] == pytest.approx(spacing["knot_spacing"])
+        assert spacing["knot_spacing"] == pytest.approx(finer["knot_spacing"] * 0.45 / 0.30, rel=1e-6)
+        assert result["scale"] == pytest.approx(spacing["scale"]) and result["reliable"] is False
+        assert result["gravity_sigma_deg"] >= spacing["angle_deg"]
+        assert result["scale_sigma"] >= abs(finer["scale"] - result["scale"])
+        if not mode["passed"]:  # check 1's other mode of the finer answer is covered too
+            assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
+    else:
+        assert spacing["knot_spacing"] == pytest.approx(result["knot_spacing"] * 0.45 / 0.30, rel=1e-6)
     if result["reliable"]:  # never confidently wrong
         assert err_G <= 3 * result["gravity_sigma_deg"]
         assert err_s <= 3 * result["scale_sigma"] / result["scale"]

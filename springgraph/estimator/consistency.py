@@ -43,10 +43,12 @@ reasons first in ``result.warnings``:
 4. **Gravity mode under the base spacing** (``consistency_spacing_mode``; clean VO only, whose
    base knots come from ``base_knot_factor``): the problem solved again from scratch
    (initialisation included, not warm-started) at the spacing of ``base_knot_factor_noisy``.
-   A gravity more than 30 deg away means the base model picks the mode: unreliable, and the
-   distance enters the sigmas as in check 1. On broadband bases with noise-free VO the finer
-   spacing can follow part of the spring's own motion and lands in the flipped mode where the
-   coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing").
+   A gravity 30 deg or more away means the base model picks the mode: unreliable, the coarser
+   base's answer is the one reported (the base that cannot follow the spring's ringing, E8's own
+   rule), and the distance to the finer base's answer enters the sigmas as in check 1. On
+   broadband bases with noise-free VO the finer spacing can follow part of the spring's own
+   motion and lands in the flipped mode where the coarser one does not (docs/BENCH.md, "Gravity
+   mode under the base spacing").
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -183,10 +185,39 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | 
                       refine="none", consistency_check=False, information_shares=False)
     alt = problem.variant(alt_cfg)
     r_alt = alt.solve()
+    problem.spacing_alternative = r_alt  # reported instead when the check fails (adopt_coarser_solution)
     angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
     return dict(passed=bool(angle < SAME_MODE_DEG), knot_spacing=float(alt.knots.dt), angle_deg=angle,
                 gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
                 converged=bool(r_alt.converged))
+
+
+SOLUTION_FIELDS = ("base", "camera", "scale", "scale_sigma", "R_w_vo", "gravity_vo", "gravity_sigma_deg", "cost",
+                   "iterations", "converged", "knot_spacing", "sigma_inflation", "physics_sigmas", "vo_sigmas",
+                   "residual_t", "physics_residuals", "vo_residuals")
+"""The :class:`SolveResult` fields that make up one answer (check 4 swaps them; warnings, info, timings stay)."""
+
+
+def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacing: dict,
+                           mode: dict | None = None) -> None:
+    """Report the coarser base's answer of check 4 in ``result`` (in place), its largest distance to the finer
+    base's answer and, when check 1 did not reject it (``mode``), to that answer's other gravity mode folded
+    into the sigmas (E16); the finer answer is kept in ``spacing["finer_solution"]``."""
+    coarse = problem.spacing_alternative
+    spacing["finer_solution"] = dict(scale=float(result.scale), scale_sigma=float(result.scale_sigma),
+                                     gravity_vo=np.asarray(result.gravity_vo).tolist(),
+                                     gravity_sigma_deg=float(result.gravity_sigma_deg),
+                                     knot_spacing=float(result.knot_spacing), cost=float(result.cost))
+    others = [(float(result.scale), np.asarray(result.gravity_vo, float))]
+    if mode is not None and not mode["passed"]:  # check 1's unrejected mode stays in the sigmas too
+        others.append((float(mode["scale"]), np.asarray(mode["gravity_vo"], float)))
+    for name in SOLUTION_FIELDS:
+        setattr(result, name, getattr(coarse, name))
+    spacing.update(reported="coarser base", scale_sigma_before=float(result.scale_sigma),
+                   gravity_sigma_before_deg=float(result.gravity_sigma_deg))
+    d_s = max(abs(s_other - float(result.scale)) for s_other, _ in others)
+    d_g = max(gravity_error_deg(result.gravity_vo, g_other) for _, g_other in others)
+    set_sigmas(problem, result, float(np.hypot(result.scale_sigma, d_s)), float(np.hypot(result.gravity_sigma_deg, d_g)))
 
 
 def widen_for_mode(problem: "SpringProblem", result: SolveResult, mode: dict) -> None:
@@ -232,10 +263,14 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
                 bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
         info["spacing_mode"] = spacing
         if spacing is not None and not spacing["passed"]:
-            widen_for_mode(problem, result, spacing)
             reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
                            f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
                            f"the base model decides the gravity mode")
+            if cfg.scale_model is ScaleModel.CONSTANT and cfg.refine == "none":
+                adopt_coarser_solution(problem, result, spacing, mode)
+            else:  # the post-solve steps after this one start from the finer base's values: keep its answer
+                widen_for_mode(problem, result, spacing)
+                spacing["reported"] = "finer base (scale_model drift or refine: the steps after use its values)"
     knot = result.info.get("knot_systematic", {})
     if "scale_delta" in knot:
         z_s = knot["scale_delta"] / max(knot["scale_sigma_stat"], 1e-300)
