@@ -170,6 +170,13 @@ def group_mean_t(cost_alt: np.ndarray, cost: np.ndarray, groups: int) -> tuple[f
     return float(m.mean() / (sd / np.sqrt(q))), q
 
 
+def spacing_mode_applies(problem: "SpringProblem") -> bool:
+    """Check 4 runs on clean VO (base knots from ``base_knot_factor``) when the noisy-VO factor differs."""
+    cfg = problem.config
+    clean = problem.camera_smoothing <= 0
+    return cfg.base_knot_spacing is None and clean and cfg.base_knot_factor_noisy != cfg.base_knot_factor
+
+
 def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | None:
     """Cold re-solve at ``base_knot_factor_noisy``'s spacing (module docstring, check 4); ``None`` where it does
     not apply (noisy VO, a spacing set in the config, or equal factors).
@@ -178,8 +185,7 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | 
     to the solution, and ``converged``.
     """
     cfg = problem.config
-    clean = problem.camera_smoothing <= 0
-    if cfg.base_knot_spacing is not None or not clean or cfg.base_knot_factor_noisy == cfg.base_knot_factor:
+    if not spacing_mode_applies(problem):
         return None
     alt_cfg = replace(cfg, base_knot_factor=cfg.base_knot_factor_noisy, knot_systematic=False, gravity_profile=False,
                       refine="none", consistency_check=False, information_shares=False)
@@ -256,12 +262,12 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
                            f"(likelihood ratio {mode['lr']:.1f}, threshold {mode['threshold']:.1f}; over "
                            f"{mode['groups']} stretches of the recording t {mode['t']:.1f}, threshold "
                            f"{mode['t_threshold']:.1f}): gravity ambiguous")
-    if cfg.consistency_spacing_mode:
+    spacing = None
+    if cfg.consistency_spacing_mode and spacing_mode_applies(problem):
         with problem.progress.stage("estimator: consistency re-solve (coarser base, from scratch)") as bar:
             spacing = spacing_mode_check(problem, result)
-            if spacing is not None:
-                bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
-        info["spacing_mode"] = spacing
+            bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
+    info["spacing_mode"] = spacing
         if spacing is not None and not spacing["passed"]:
             reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
                            f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
