@@ -268,15 +268,15 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
             spacing = spacing_mode_check(problem, result)
             bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
     info["spacing_mode"] = spacing
-        if spacing is not None and not spacing["passed"]:
-            reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
-                           f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
-                           f"the base model decides the gravity mode")
-            if cfg.scale_model is ScaleModel.CONSTANT and cfg.refine == "none":
-                adopt_coarser_solution(problem, result, spacing, mode)
-            else:  # the post-solve steps after this one start from the finer base's values: keep its answer
-                widen_for_mode(problem, result, spacing)
-                spacing["reported"] = "finer base (scale_model drift or refine: the steps after use its values)"
+    if spacing is not None and not spacing["passed"]:
+        reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
+                       f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
+                       f"the base model decides the gravity mode")
+        if cfg.scale_model is ScaleModel.CONSTANT and cfg.refine == "none":
+            adopt_coarser_solution(problem, result, spacing, mode)
+        else:  # the post-solve steps after this one start from the finer base's values: keep its answer
+            widen_for_mode(problem, result, spacing)
+            spacing["reported"] = "finer base (scale_model drift or refine: the steps after use its values)"
     knot = result.info.get("knot_systematic", {})
     if "scale_delta" in knot:
         z_s = knot["scale_delta"] / max(knot["scale_sigma_stat"], 1e-300)
