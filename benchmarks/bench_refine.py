@@ -22,15 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from springgraph.bench_sim import make_vo, parse_bases
+from springgraph.bench_sim import parse_bases, simulate_vo_case
 from springgraph.estimator import SolveConfig, SpringProblem
 from springgraph.metrics import gravity_error_deg, scale_error
 from springgraph.models.exact import ExactSpringModel
-from springgraph.motion import make_base_motion
-from springgraph.pose_jitter import swing_rms
 from springgraph.progress import progress_bar
 from springgraph.rig import load_rig
-from springgraph.simulator import simulate
 
 HEADER = ("| base | seed | noise % (mm / deg) | two-stage err_s / sigma | two-stage err_G / sigma [deg] | reliable "
           "| refined | refined err_s / sigma | refined err_G / sigma [deg] | reliable | s/solve |\n"
@@ -39,12 +36,8 @@ HEADER = ("| base | seed | noise % (mm / deg) | two-stage err_s / sigma | two-st
 
 def run_case(rig, model, kind, seed: int, noise: float, seconds: float) -> dict:
     """Simulate, make VO, solve with ``refine: collocation``; both answers against the truth."""
-    hh = kind.handheld
-    motion = kind.motion(seconds, seed) or make_base_motion("C", seconds, seed, handheld=hh)
-    sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=hh, base_motion=motion)
-    idx = np.arange(0, len(sim.camera), 12)  # 30 Hz VO
-    vo, truth = make_vo(sim.camera.subset(idx), swing_rms(sim.arrays["e"]), noise, 0.0,
-                        np.random.default_rng(1000 + seed))
+    _, vo, truth, _ = simulate_vo_case(rig, seed, seconds, noise, handheld=kind.handheld,
+                                       base_motion=kind.motion(seconds, seed))  # 30 Hz VO
     t0 = time.perf_counter()
     res = SpringProblem(vo, model, SolveConfig(refine="collocation")).solve()
     wall = time.perf_counter() - t0

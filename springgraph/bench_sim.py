@@ -222,19 +222,30 @@ def ground_truth_metrics(result, vo: Trajectory, gt_base: Trajectory, gt_camera:
     return out
 
 
-def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, seconds: float = 30.0,
-             config=None, vo_rate_hz: float = 30.0, handheld: float = 0.0,
-             effects: dict | None = None, base_motion=None) -> tuple[BenchRow, dict]:
-    """Simulate (seeded; ``handheld`` footfall knob, rig ``effects``; ``base_motion``, e.g. a
-    recorded window, replaces the pattern), make VO, solve, score one case."""
+def simulate_vo_case(rig, seed: int, seconds: float, noise_pct: float, outlier_pct: float = 0.0,
+                     vo_rate_hz: float = 30.0, handheld: float = 0.0, effects: dict | None = None,
+                     base_motion=None) -> tuple:
+    """One bench case's data: the seeded simulation (pattern C, 360 Hz; ``base_motion``, e.g. a recorded
+    window, replaces the pattern) and its VO at ``vo_rate_hz`` with the bench's noise and outliers
+    (:func:`make_vo`, ``default_rng(1000 + seed)``). Returns ``(sim, vo, truth, motion)``."""
     motion = base_motion if base_motion is not None else make_base_motion("C", seconds, seed, handheld=handheld)
     sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=handheld, effects=effects,
                    base_motion=motion)
     step = int(round(360.0 / vo_rate_hz))
     idx = np.arange(0, len(sim.camera), step)
+    vo, truth = make_vo(sim.camera.subset(idx), swing_rms(sim.arrays["e"]), noise_pct, outlier_pct,
+                        np.random.default_rng(1000 + seed))
+    return sim, vo, truth, motion
+
+
+def run_case(rig, model, noise_pct: float, outlier_pct: float, seed: int, seconds: float = 30.0,
+             config=None, vo_rate_hz: float = 30.0, handheld: float = 0.0,
+             effects: dict | None = None, base_motion=None) -> tuple[BenchRow, dict]:
+    """Simulate (seeded; ``handheld`` footfall knob, rig ``effects``; ``base_motion``, e.g. a
+    recorded window, replaces the pattern), make VO, solve, score one case."""
+    sim, vo, truth, motion = simulate_vo_case(rig, seed, seconds, noise_pct, outlier_pct, vo_rate_hz, handheld,
+                                              effects, base_motion)
     swing = swing_rms(sim.arrays["e"])
-    rng = np.random.default_rng(1000 + seed)
-    vo, truth = make_vo(sim.camera.subset(idx), swing, noise_pct, outlier_pct, rng)
     t0 = time.perf_counter()
     res = SpringProblem(vo, model, config).solve()
     dt = time.perf_counter() - t0
