@@ -12,7 +12,8 @@ G(0)   Rot3     ``R_w_vo``: VO frame into the gravity-aligned world frame
 ====== ======== ================================================================
 
 Modules: :mod:`.batch` (batched torch linearisation behind CustomFactors),
-:mod:`.physics` (the seed's physics residual), :mod:`.vo` (Huber VO factors),
+:mod:`.physics` (the seed's physics residual), :mod:`.sample_robust` (per-sample Huber inside a
+factor of many samples), :mod:`.vo` (Huber VO factors),
 :mod:`.priors` (yaw gauge, scale, white-noise-on-jerk).
 """
 

@@ -12,6 +12,7 @@ from springgraph.factors import B, C, G, S
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.factors.physics import physics_batch_joint, physics_batch_two_stage
 from springgraph.factors.priors import control_jerk_batch, jerk_prior_batch, scale_prior, yaw_prior
+from springgraph.factors.sample_robust import sample_robust_factors
 from springgraph.factors.vo import vo_batch, vo_noise_model
 from springgraph.lie import make_T, se3_exp, so3_exp
 from springgraph.spline import SplitPoseSpline
@@ -275,3 +276,105 @@ def test_physics_base_waist_matches_autograd(setup, variant):
         r0, J0 = plain.evaluate(values)
         np.testing.assert_array_equal(r, r0)
         np.testing.assert_allclose(J, J0, rtol=0, atol=1e-11 * np.abs(J0).max())
+
+
+# ----------------------------------------------------------------------------- per-sample Huber in run factors
+SIGMAS = np.array([0.3, 0.3, 0.3, 2.0, 2.0, 2.0])
+
+
+def _robust_case(setup, group: str, whitened: bool) -> tuple[TorchFactorBatch, gtsam.Values, np.ndarray | None, float]:
+    """A two-stage physics batch (9 samples on 3 base segments), its sigmas (None: whitened by a fixed ``W``)
+    and a Huber threshold at the median whitened norm: inliers and outliers both."""
+    rng, values, Kb, Kc = setup
+    Tc = np.stack([values.atPose3(C(j)).matrix() for j in range(Kc)])
+    sample = SplitPoseSpline(0.0, 0.1, Tc[:, :3, :3], Tc[:, :3, 3]).evaluate(np.linspace(0.0, 0.3 * 0.999, 9))
+    anchors = np.stack([random_pose(np.random.default_rng(7), 0.3) for _ in range(Kb)])
+    W = np.tile(np.diag(1.0 / SIGMAS), (9, 1, 1)) if whitened else None
+    batch = physics_batch_two_stage(SmoothRateModel(), np.linspace(0.0, 0.3 * 0.999, 9), 0.0, 0.1,
+                                    np.array([B(k) for k in range(Kb)]), anchors, sample, S(0), G(0),
+                                    group=group, whiten=W)
+    r, _ = batch.evaluate(values, jacobians=False)
+    x = np.linalg.norm(r if whitened else r / SIGMAS, axis=1)
+    return batch, values, None if whitened else SIGMAS, float(np.median(x))
+
+
+@pytest.mark.parametrize("whitened", [False, True])
+def test_sample_robust_matches_per_sample_robust_factors(setup, whitened):
+    """One factor per run with each sample's Huber inside (factors/sample_robust.py) has the cost and the linear
+    system (A, b) of one GTSAM ``Robust(Huber, Diagonal)`` (or ``Unit``, whitened) factor per sample, with
+    inliers and outliers, at the values and at retracted values (the same factors, re-evaluated)."""
+    batch, values, sig, k = _robust_case(setup, "run", whitened)
+    ref_batch, _, _, _ = _robust_case(setup, "sample", whitened)
+    base = (lambda n: gtsam.noiseModel.Unit.Create(6 * n)) if whitened else (
+        lambda n: gtsam.noiseModel.Diagonal.Sigmas(np.tile(SIGMAS, n)))
+    huber = gtsam.noiseModel.mEstimator.Huber.Create(k)
+    ref, new = gtsam.NonlinearFactorGraph(), gtsam.NonlinearFactorGraph()
+    for f in ref_batch.factors(lambda n: gtsam.noiseModel.Robust.Create(huber, base(n))):
+        ref.add(f)
+    for f in sample_robust_factors(batch, sig, k):
+        new.add(f)
+    assert (new.size(), ref.size()) == (3, 9)
+    delta = gtsam.VectorValues()
+    rng = np.random.default_rng(3)
+    for key in values.keys():
+        delta.insert(key, rng.normal(size=len(values.zeroVectors().at(key))) * 0.02)
+    for v in (values, values.retract(delta), values):
+        assert np.isclose(new.error(v), ref.error(v), rtol=1e-12, atol=0)
+        A, b = new.linearize(v).jacobian()
+        A_ref, b_ref = ref.linearize(v).jacobian()
+        np.testing.assert_allclose(A, A_ref, rtol=1e-12, atol=1e-12 * np.abs(A_ref).max())
+        np.testing.assert_allclose(b, b_ref, rtol=1e-12, atol=1e-12 * np.abs(b_ref).max())
+
+
+def test_sample_robust_jacobians(setup):
+    """The per-sample Huber factor's linearisation against central differences through GTSAM's retraction:
+    without Huber it is the whitened residual's (check_jacobians); with Huber each sample's rows are
+    ``sqrt(q_i)`` times those, ``q_i = min(1, k / |w_i|)``, and half each sample's squared error residual is
+    Huber's ``rho(|w_i|)``."""
+    batch, values, sig, k = _robust_case(setup, "run", False)
+    gauss = sample_robust_factors(batch, sig, None)
+    robust = sample_robust_factors(batch, sig, k)
+    n_out = 0
+    for fg, fr in zip(gauss, robust):
+        check_jacobians(fg, values)
+        w = fg.whitenedError(values).reshape(-1, 6)
+        x = np.linalg.norm(w, axis=1)
+        q = np.minimum(1.0, k / x)
+        n_out += int(np.sum(q < 1))
+        rows = np.repeat(np.sqrt(q), 6)[:, None]
+        for a, n in zip(analytic_jacobians(fr, values), numerical_jacobians(fg, values)):
+            np.testing.assert_allclose(a, rows * n, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(n).max()))
+        e = fr.whitenedError(values).reshape(-1, 6)
+        rho = np.where(x <= k, 0.5 * x ** 2, k * x - 0.5 * k ** 2)
+        np.testing.assert_allclose(0.5 * np.sum(e ** 2, axis=1), rho, rtol=1e-12)
+    assert 0 < n_out < batch.N
+
+
+def test_sample_robust_cache_never_stale(setup):
+    """The per-sample Huber factor sees changed values (and values the batch was evaluated at elsewhere):
+    cost and linear system against hand-computed Huber numbers."""
+    rng, values, Kb, Kc = setup
+
+    def fn(X, d):
+        return X[0] * d["w"]
+
+    batch = TorchFactorBatch(fn, [VarKind.VECTOR], np.array([[S(0)], [S(0)]]), dict(w=np.array([[2.0], [3.0]])), 1)
+    (f,) = sample_robust_factors(batch, np.array([1.0]), 1.0)  # one run of two samples: one factor
+
+    def huber(x):
+        return 0.5 * x ** 2 if abs(x) <= 1.0 else abs(x) - 0.5
+
+    e = np.log(0.7)  # residuals 2e (inlier), 3e (outlier)
+    assert np.isclose(f.error(values), huber(2 * e) + huber(3 * e), rtol=1e-14)
+    v2 = gtsam.Values(values)
+    v2.update(S(0), np.array([1.5]))  # residuals 3 and 4.5: both outliers
+    assert np.isclose(f.error(v2), 2.5 + 4.0, rtol=1e-14)
+    lin = f.linearize(v2)
+    A, b = lin.jacobian()
+    np.testing.assert_allclose(A.ravel(), [2.0 / np.sqrt(3.0), 3.0 / np.sqrt(4.5)], rtol=1e-14)
+    np.testing.assert_allclose(b, [-np.sqrt(3.0), -np.sqrt(4.5)], rtol=1e-14)
+    batch.evaluate(v2, jacobians=False)
+    assert np.isclose(f.error(values), huber(2 * e) + huber(3 * e), rtol=1e-14)  # back: recomputed
+    batch.evaluate(v2, jacobians=False)  # the batch evaluated elsewhere at other values
+    A, b = f.linearize(values).jacobian()
+    np.testing.assert_allclose(A.ravel(), [2.0, 3.0 / np.sqrt(abs(3 * e))], rtol=1e-14)

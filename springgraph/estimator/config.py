@@ -44,8 +44,8 @@ class PhysicsNoise(StrEnum):
 class FactorGrouping(StrEnum):
     """How physics samples are grouped into GTSAM factors."""
 
-    SAMPLE = "sample"  # one factor per sample: the physics Huber acts per sample
-    RUN = "run"  # one factor per run of samples on the same spline segment
+    SAMPLE = "sample"  # the physics Huber acts per sample (inside one factor per run: factors/sample_robust.py)
+    RUN = "run"  # one factor per run of samples on the same spline segment, its Huber on the run's whole residual
 
 
 class SegmentPolicy(StrEnum):

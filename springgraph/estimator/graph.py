@@ -1,6 +1,6 @@
 """What goes into the estimator's factor graph (:class:`GraphSpec`) and the one function that builds it.
 
-Order of the factors: physics (one per sample or per run), VO (joint formulation only), base
+Order of the factors: physics (one per run of samples with the same keys), VO (joint formulation only), base
 jerk prior, camera-control smoothness (collocation only), yaw gauge prior on ``R_w_vo``,
 known-scale prior, extra (user) factors. Keys: :mod:`springgraph.factors`.
 """
@@ -12,13 +12,14 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from springgraph.estimator.config import SolveConfig
+from springgraph.estimator.config import FactorGrouping, SolveConfig
 from springgraph.factors import G, S
 from springgraph.factors.batch import TorchFactorBatch
 from springgraph.factors.priors import jerk_sigma, scale_prior, yaw_prior
+from springgraph.factors.sample_robust import sample_robust_factors
 from springgraph.factors.vo import vo_noise_model
 
-__all__ = ["GraphSpec", "build_graph", "physics_noise"]
+__all__ = ["GraphSpec", "build_graph", "physics_factors", "physics_noise"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,11 +63,27 @@ def physics_noise(cfg: SolveConfig, sigmas: tuple[float, float], n: int, whitene
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.physics_huber_k), base)
 
 
+def physics_factors(spec: GraphSpec) -> list[gtsam.CustomFactor]:
+    """The physics factors of ``spec``, one per factor range of its batch (a run of samples with the same keys).
+
+    ``factor_grouping: sample``: each sample's own Huber, applied inside the factor with GTSAM's numbers
+    (:mod:`springgraph.factors.sample_robust`: the cost and the linear system of one ``Robust`` factor per
+    sample, fewer Python callbacks); ``run``: :func:`physics_noise` on the factor's whole residual.
+    """
+    cfg = spec.config
+    whitened = spec.whitening is not None
+    if cfg.factor_grouping is FactorGrouping.SAMPLE:
+        sl, sa = spec.physics_sigmas
+        sigmas = None if whitened else np.array([sl] * 3 + [sa] * 3)
+        return sample_robust_factors(spec.physics, sigmas, cfg.physics_huber_k)
+    return spec.physics.factors(lambda n: physics_noise(cfg, spec.physics_sigmas, n, whitened))
+
+
 def build_graph(spec: GraphSpec) -> gtsam.NonlinearFactorGraph:
     """The factor graph of ``spec``: physics, VO (joint), jerk prior, yaw gauge, scale prior, extra factors."""
     cfg = spec.config
     g = gtsam.NonlinearFactorGraph()
-    for f in spec.physics.factors(lambda n: physics_noise(cfg, spec.physics_sigmas, n, spec.whitening is not None)):
+    for f in physics_factors(spec):
         g.add(f)
     if spec.vo is not None:
         sr, st = spec.vo_sigmas

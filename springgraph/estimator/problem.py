@@ -166,7 +166,7 @@ class SpringProblem:
         """Physics, VO (joint only) and jerk-prior (if configured) batches; ``whitening`` (two-stage) per sample."""
         cfg = self.config
         k = cfg.order
-        group = cfg.factor_grouping.value
+        group = "run"  # one factor per run of samples with the same keys; the Huber per sample or per run: graph.py
         kn = self.knots
         vo_b = None
         if cfg.formulation is Formulation.JOINT:
@@ -188,7 +188,7 @@ class SpringProblem:
         cfg, kn = self.config, self.knots
         return physics_batch_two_stage(self.model, self.t_samples, kn.t0, kn.dt, self.base_keys, self.anchors,
                                        self.camera_spline.evaluate(self.t_samples), S(0), G(0), cfg.order,
-                                       cfg.factor_grouping.value, whiten=whitening, scale_knots=scale_knots)
+                                       "run", whiten=whitening, scale_knots=scale_knots)
 
     def _camera_smoothness(self) -> tuple[TorchFactorBatch | None, tuple[float, float]]:
         """Collocation (joint, camera knots finer than the VO frames): a weak third-difference prior on
