@@ -10,6 +10,7 @@ import torch
 from springgraph import lie_torch as LT
 from springgraph.lie import se3_exp
 from springgraph.models.exact import ExactSpringModel
+from springgraph.models.operations import elastic_forward, invert_model
 from springgraph.rig import load_rig
 
 
@@ -39,3 +40,22 @@ def test_exact_forward_matches_textbook_form(damping):
     y = m(D, xi_D if m.uses_deformation_rate else None)
     y_ref = _reference(m, D, xi_D)
     np.testing.assert_allclose(y.numpy(), y_ref.numpy(), rtol=1e-12, atol=1e-12 * float(y_ref.abs().max()))
+
+
+def test_invert_model_freezes_converged_samples():
+    """``invert_model`` stops iterating a sample once its Newton step is below ``step_tol``: reachable targets
+    batched with unreachable ones (which keep the loop going to ``iterations``) are solved to rounding,
+    ``N(D) = y``, and agree with a Newton run on the reachable targets alone (all of which converge)."""
+    m = ExactSpringModel(load_rig(), damping=False)
+    rng = np.random.default_rng(5)
+    D0 = m.nominal_deflection()
+    D_true = np.stack([D0 @ se3_exp(rng.normal(size=6) * np.array([0.02] * 3 + [0.004] * 3)) for _ in range(40)])
+    with torch.no_grad():
+        y = elastic_forward(m, torch.tensor(D_true)).numpy()
+    y_bad = y[:20] * 1e4  # far beyond what the spring can produce
+    D_mix, res_mix = invert_model(m, np.concatenate([y, y_bad]), D0)
+    D_alone, res_alone = invert_model(m, y, D0)
+    assert np.max(res_mix[:40]) < 1e-10 and np.max(res_alone) < 1e-10
+    assert np.min(res_mix[40:]) > 1e-3  # the unreachable ones did not converge: the loop ran to the end
+    np.testing.assert_allclose(D_mix[:40], D_alone, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(D_mix[:40], D_true, rtol=0, atol=1e-9)

@@ -73,7 +73,11 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
     """Solve ``N(D) = y_target`` (N, 6) per sample by damped Newton from ``D_init`` ((4,4) or (N,4,4)).
 
     Stops after ``iterations`` steps, or earlier once every sample's step is below ``step_tol``
-    (tangent norm [rad; m]: Newton has converged to rounding, usually after 5-6 steps).
+    (tangent norm [rad; m]: Newton has converged to rounding, usually after 5-6 steps). A sample
+    whose step fell below ``step_tol`` is not iterated further (its later steps would be smaller
+    still: Newton converges quadratically), so the Jacobians, about 15x a forward pass, are only
+    computed for the samples still moving (in the initialisation's scoring often half of them
+    never converge: candidates the spring cannot produce).
     Returns ``D`` (N, 4, 4) and the final residual norm (N,) in the model's units
     (each row normalised: linear by |g|, angular by 10 rad/s^2).
     """
@@ -81,17 +85,19 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
     N = y_t.shape[0]
     D = torch.as_tensor(np.broadcast_to(D_init, (N, 4, 4)).copy(), dtype=torch.float64)
     w = torch.tensor([1 / GRAVITY] * 3 + [0.1] * 3, dtype=torch.float64)
+    active = torch.arange(N)  # samples still moving
     for _ in range(iterations):
-        J, y = _jac_and_value(model, D)
-        r = (y - y_t) * w
+        J, y = _jac_and_value(model, D[active])
+        r = (y - y_t[active]) * w
         Jw = J * w[None, :, None]
         H = Jw.transpose(1, 2) @ Jw
         mu = 1e-12 * H.diagonal(dim1=1, dim2=2).mean(-1)[:, None, None] + 1e-12
         step = -torch.linalg.solve(H + mu * torch.eye(6, dtype=torch.float64), (Jw.transpose(1, 2) @ r[..., None]))[..., 0]
         n = step.norm(dim=-1, keepdim=True)
         step = step * torch.clamp(max_step / (n + 1e-300), max=1.0)
-        D = D @ LT.se3_exp(step)
-        if float(n.max()) < step_tol:
+        D[active] = D[active] @ LT.se3_exp(step)
+        active = active[n[:, 0] >= step_tol]
+        if len(active) == 0:
             break
     with torch.no_grad():
         r = ((elastic_forward(model, D) - y_t) * w).norm(dim=-1)
