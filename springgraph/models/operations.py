@@ -77,7 +77,8 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
     whose step fell below ``step_tol`` is not iterated further (its later steps would be smaller
     still: Newton converges quadratically), so the Jacobians, about 15x a forward pass, are only
     computed for the samples still moving (in the initialisation's scoring often half of them
-    never converge: candidates the spring cannot produce).
+    never converge: candidates the spring cannot produce), and once for the first step when all
+    samples start at one ``D_init`` (4, 4).
     Returns ``D`` (N, 4, 4) and the final residual norm (N,) in the model's units
     (each row normalised: linear by |g|, angular by 10 rad/s^2).
     """
@@ -86,8 +87,11 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
     D = torch.as_tensor(np.broadcast_to(D_init, (N, 4, 4)).copy(), dtype=torch.float64)
     w = torch.tensor([1 / GRAVITY] * 3 + [0.1] * 3, dtype=torch.float64)
     active = torch.arange(N)  # samples still moving
-    for _ in range(iterations):
-        J, y = _jac_and_value(model, D[active])
+    for it in range(iterations):
+        if it == 0 and np.ndim(D_init) == 2:  # every sample starts at the same D_init: one Jacobian for all
+            J, y = (x.expand((N,) + x.shape[1:]) for x in _jac_and_value(model, D[:1]))
+        else:
+            J, y = _jac_and_value(model, D[active])
         r = (y - y_t[active]) * w
         Jw = J * w[None, :, None]
         H = Jw.transpose(1, 2) @ Jw
