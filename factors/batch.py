@@ -27,12 +27,19 @@ cache not matching *its own* input values recomputes the whole batch at the
 ``Values`` it was handed, and every later factor checks its own inputs against
 the stored snapshot before reading its slot (never a stale result). Residual-
 only calls (``jacobians is None``) run under ``torch.no_grad``.
+
+Inside :func:`values_pass` (a caller's promise that one ``Values`` object is not modified while
+one graph call runs: the LM loop's ``graph.linearize`` / ``graph.error``), a batch checks its
+cache against that object once per pass, all its keys, instead of once per factor: GTSAM hands
+every factor the same object (the callbacks receive the very Python object passed in). Outside a
+pass, and for any other ``Values``, the per-factor check above.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from enum import Enum
 
 import gtsam
@@ -41,9 +48,32 @@ import torch
 
 from springgraph import lie_torch as LT
 
-__all__ = ["VarKind", "TorchFactorBatch", "read_variable", "retract_torch", "retract_first_order", "tangent_dim"]
+__all__ = ["VarKind", "TorchFactorBatch", "read_variable", "retract_torch", "retract_first_order", "tangent_dim",
+           "values_pass"]
 
 Tensor = torch.Tensor
+
+
+class _Pass:
+    """The ``Values`` object of the current :func:`values_pass` (None outside one) and a counter of passes."""
+
+    values: gtsam.Values | None = None
+    serial: int = 0
+
+
+@contextmanager
+def values_pass(values: gtsam.Values) -> Iterator[None]:
+    """Declare ``values`` unmodified for the block (wrap one ``graph.linearize`` or ``graph.error`` call in it):
+    the batches then validate their caches against it once per pass (module docstring). Every pass is new:
+    a batch re-checks its keys in the next pass even on the same object (it may have been modified between)."""
+    prev = _Pass.values
+    _Pass.serial += 1
+    _Pass.values = values
+    try:
+        yield
+    finally:
+        _Pass.values = prev
+        _Pass.serial += 1
 
 
 class VarKind(Enum):
@@ -178,6 +208,7 @@ class TorchFactorBatch:
             self.unique_keys[kind] = [int(k) for k in uk]
             for c, j in enumerate(cols):
                 self._slot_index[j] = inv[:, c]
+        self._kind_of: dict[int, VarKind] = {k: kind for kind, klist in self.unique_keys.items() for k in klist}
         # factors: runs of equal key rows (or single samples)
         if group == "sample" or self.N == 0:
             starts = np.arange(self.N)
@@ -195,6 +226,7 @@ class TorchFactorBatch:
                 self.slot_runs.append((j, j + 1))
         # cache
         self._snapshot: dict[int, object] | None = None
+        self._pass_valid = -1  # the _Pass.serial in which the cache is known to match the pass's values
         self._r: np.ndarray | None = None
         self._J: np.ndarray | None = None
         self.n_evaluations = 0
@@ -248,6 +280,7 @@ class TorchFactorBatch:
                 J[self._active] = J_a
             self._snapshot, self._r, self._J = self._sub._snapshot, r, J
             self.n_evaluations += 1
+            self._pass_valid = _Pass.serial if values is _Pass.values else -1
             return r, J
         t_start = time.perf_counter()
         snap, X0 = self._read_all(values)
@@ -274,6 +307,7 @@ class TorchFactorBatch:
         self.n_evaluations += 1
         self.eval_seconds += time.perf_counter() - t_start
         self._snapshot, self._r, self._J = snap, np.ascontiguousarray(r_np, dtype=np.float64), J
+        self._pass_valid = _Pass.serial if values is _Pass.values else -1
         return self._r, self._J
 
     def _row_gradients(self, r: Tensor, inputs: list[Tensor]) -> list[Tensor]:
@@ -304,13 +338,25 @@ class TorchFactorBatch:
 
     def _valid_for(self, values: gtsam.Values, fkeys: Sequence[int], fkinds: Sequence[VarKind],
                    need_jac: bool) -> bool:
+        """Whether the cache holds the factor's inputs ``fkeys`` at ``values`` (and Jacobians if ``need_jac``)."""
         if self._snapshot is None or (need_jac and self._J is None):
             return False
+        if values is _Pass.values and _Pass.values is not None:  # inside a pass: all the batch's keys, once
+            if self._pass_valid != _Pass.serial:
+                if not self._unchanged_all(values):
+                    return False
+                self._pass_valid = _Pass.serial
+            return True
         for k, kind in zip(fkeys, fkinds):
             ref = self._snapshot.get(k)
             if ref is None or not _unchanged(values, k, kind, ref):
                 return False
         return True
+
+    def _unchanged_all(self, values: gtsam.Values) -> bool:
+        """Whether every variable the cache was evaluated from holds its snapshot value in ``values``."""
+        kind_of = self._kind_of
+        return all(_unchanged(values, k, kind_of[k], ref) for k, ref in self._snapshot.items())
 
     # ------------------------------------------------------------------ factors
     def factors(self, noise_model_fn: Callable[[int], gtsam.noiseModel.Base]) -> list[gtsam.CustomFactor]:

@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from springgraph.factors.batch import values_pass
+
 __all__ = ["LMParams", "LMReport", "levenberg_marquardt"]
 
 
@@ -95,6 +97,12 @@ def _converged(p: LMParams, current: float, new: float) -> bool:
     return (0 <= rel <= p.relative_error_tol) or (0 <= dec <= p.absolute_error_tol)
 
 
+def _error(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
+    """``graph.error(values)`` in one :func:`~springgraph.factors.batch.values_pass` (``values`` is not modified)."""
+    with values_pass(values):
+        return graph.error(values)
+
+
 def levenberg_marquardt(
     graph: gtsam.NonlinearFactorGraph,
     values: gtsam.Values,
@@ -128,12 +136,13 @@ def levenberg_marquardt(
 
     dims = {int(k): int(len(values.zeroVectors().at(k))) for k in values.keys()}
     lam = p.lambda_initial
-    error = graph.error(values)
+    error = _error(graph, values)
     rep = LMReport(error, error, 0, False, stop_reason="max_iterations")
     for it in range(p.max_iterations):
         t_it = time.perf_counter()
         t0 = time.perf_counter()
-        linear = graph.linearize(values)
+        with values_pass(values):  # the batches check their caches once per pass (factors/batch.py)
+            linear = graph.linearize(values)
         rep.linearize_seconds.append(time.perf_counter() - t0)
         accepted = False
         stop = False
@@ -150,7 +159,7 @@ def levenberg_marquardt(
             try:
                 delta = damped.optimize()
                 new_values = values.retract(delta)
-                new_error = graph.error(new_values)
+                new_error = _error(graph, new_values)
                 lin_new = linear.error(delta)
                 lin_change = error - lin_new
                 cost_change = error - new_error

@@ -9,7 +9,8 @@ import torch
 from torch import nn
 
 from springgraph.factors import B, C, G, S
-from springgraph.factors.batch import TorchFactorBatch, VarKind
+import springgraph.factors.batch as batch_module
+from springgraph.factors.batch import TorchFactorBatch, VarKind, values_pass
 from springgraph.factors.physics import physics_batch_joint, physics_batch_two_stage
 from springgraph.factors.priors import control_jerk_batch, jerk_prior_batch, scale_prior, yaw_prior
 from springgraph.factors.sample_robust import sample_robust_factors
@@ -378,3 +379,44 @@ def test_sample_robust_cache_never_stale(setup):
     batch.evaluate(v2, jacobians=False)  # the batch evaluated elsewhere at other values
     A, b = f.linearize(values).jacobian()
     np.testing.assert_allclose(A.ravel(), [2.0, 3.0 / np.sqrt(abs(3 * e))], rtol=1e-14)
+
+
+def test_values_pass_checks_once_and_never_stale(setup, monkeypatch):
+    """Inside ``values_pass`` a batch validates its cache against the pass's ``Values`` once (all its keys), not per
+    factor; a value changed between two passes on the same object, a different object inside a pass, and a
+    linearisation after an error pass (Jacobians needed) are all recomputed."""
+    rng, values, Kb, Kc = setup
+
+    def fn(X, d):
+        return X[0] * d["w"] + X[1] * 0.0
+
+    keys = np.array([[S(0), B(0)], [S(0), B(0)], [S(0), B(1)]])
+    batch = TorchFactorBatch(fn, [VarKind.VECTOR, VarKind.VECTOR], keys, dict(w=np.array([[2.0], [3.0], [5.0]])), 1,
+                             group="sample")
+    v = gtsam.Values()
+    for k in (S(0), B(0), B(1)):
+        v.insert(k, np.array([1.0]))
+    g = gtsam.NonlinearFactorGraph()
+    for f in batch.factors(lambda n: gtsam.noiseModel.Unit.Create(n)):
+        g.add(f)
+    checks = []
+    orig = batch_module._unchanged
+    monkeypatch.setattr(batch_module, "_unchanged", lambda *a: checks.append(a[1]) or orig(*a))
+    with values_pass(v):
+        assert np.isclose(g.error(v), 0.5 * (4 + 9 + 25))  # evaluated by the first factor, then trusted
+    assert checks == [] and batch.n_evaluations == 1
+    with values_pass(v):  # a new pass on the same object: its 3 keys checked once, not 2 per factor
+        assert np.isclose(g.error(v), 0.5 * (4 + 9 + 25))
+    assert sorted(checks) == sorted([S(0), B(0), B(1)]) and batch.n_evaluations == 1
+    v.update(S(0), np.array([2.0]))  # modified between passes
+    with values_pass(v):
+        assert np.isclose(g.error(v), 0.5 * (16 + 36 + 100))
+    assert batch.n_evaluations == 2
+    v2 = gtsam.Values(v)
+    v2.update(S(0), np.array([3.0]))
+    with values_pass(v):  # another object inside the pass: the per-factor check
+        assert np.isclose(g.error(v2), 0.5 * (36 + 81 + 225))
+    with values_pass(v):
+        A, b = g.linearize(v).jacobian()  # the cache holds v2's residuals and no Jacobians: recomputed at v
+    np.testing.assert_allclose(A[:, 2], [2.0, 3.0, 5.0])  # columns B(0), B(1), S(0)
+    np.testing.assert_allclose(b, [-4.0, -6.0, -10.0])
