@@ -134,7 +134,8 @@ def levenberg_marquardt(
                        stop_reason="tolerance" if it < p.max_iterations else "max_iterations")
         return result, rep
 
-    dims = {int(k): int(len(values.zeroVectors().at(k))) for k in values.keys()}
+    zero = values.zeroVectors()  # once: a whole VectorValues per call (per key it was quadratic in the keys)
+    dims = {int(k): int(len(zero.at(k))) for k in values.keys()}
     lam = p.lambda_initial
     error = _error(graph, values)
     rep = LMReport(error, error, 0, False, stop_reason="max_iterations")
