@@ -53,7 +53,7 @@ class SampleRobust:
         self._stamp_err = self._stamp_lin = -1  # batch.n_evaluations the arrays were made from
         self._r_err: np.ndarray | None = None
         self._r_lin: np.ndarray | None = None
-        self._J_lin: np.ndarray | None = None
+        self._J_lin: list[np.ndarray] | None = None
 
     def _whitened(self) -> tuple[np.ndarray, np.ndarray]:
         """``w`` (N, m) and ``|w|`` (N,) of the batch's cached residual."""
@@ -74,8 +74,9 @@ class SampleRobust:
             self._r_err, self._stamp_err = w, self.batch.n_evaluations
         return self._r_err
 
-    def linear_system(self) -> tuple[np.ndarray, np.ndarray]:
-        """``sqrt(q_i) w_i`` (N, m) and ``sqrt(q_i) dw_i / d delta`` (N, m, D): GTSAM's reweighted system."""
+    def linear_system(self) -> tuple[np.ndarray, list[np.ndarray]]:
+        """``sqrt(q_i) w_i`` (N, m) and ``sqrt(q_i) dw_i / d delta``, GTSAM's reweighted system, the Jacobian as one
+        contiguous (N, m, d_j) array per slot j (a factor's block is then a view, no copy per callback)."""
         if self._stamp_lin != self.batch.n_evaluations:
             w, x = self._whitened()
             J = self.batch._J if self.inv_sigmas is None else self.batch._J * self.inv_sigmas[None, :, None]
@@ -84,7 +85,9 @@ class SampleRobust:
                 sw = np.ones_like(x)
                 sw[out] = np.sqrt(self.huber_k / x[out])
                 w, J = w * sw[:, None], J * sw[:, None, None]
-            self._r_lin, self._J_lin, self._stamp_lin = w, J, self.batch.n_evaluations
+            offs = self.batch.offsets
+            slots = [np.ascontiguousarray(J[:, :, offs[j]: offs[j + 1]]) for j in range(len(offs) - 1)]
+            self._r_lin, self._J_lin, self._stamp_lin = w, slots, self.batch.n_evaluations
         return self._r_lin, self._J_lin
 
 
@@ -99,8 +102,7 @@ def sample_robust_factors(batch: TorchFactorBatch, sigmas: np.ndarray | None,
 def _make_factor(batch: TorchFactorBatch, robust: SampleRobust, a: int, b: int) -> gtsam.CustomFactor:
     fkeys = [int(k) for k in batch.keys[a]]
     fkinds = batch.kinds
-    offs = batch.offsets
-    cols = [(int(offs[j]), int(offs[j + 1])) for j in range(len(fkeys))]
+    rows = batch.m * (b - a)
 
     def error_func(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
         need = jacobians is not None
@@ -108,10 +110,9 @@ def _make_factor(batch: TorchFactorBatch, robust: SampleRobust, a: int, b: int) 
             batch.evaluate(values, jacobians=need)
         if not need:
             return robust.error_residual()[a:b].reshape(-1)
-        r, J = robust.linear_system()
-        Jf = J[a:b]  # (n, m, D)
-        for j, (c0, c1) in enumerate(cols):
-            jacobians[j] = Jf[:, :, c0:c1].reshape(-1, c1 - c0)
+        r, slots = robust.linear_system()
+        for j, Js in enumerate(slots):
+            jacobians[j] = Js[a:b].reshape(rows, -1)
         return r[a:b].reshape(-1)
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(batch.m * (b - a)), fkeys, error_func)
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(rows), fkeys, error_func)
