@@ -10,7 +10,7 @@ import torch
 from springgraph import lie_torch as LT
 from springgraph.lie import se3_exp
 from springgraph.models.exact import ExactSpringModel
-from springgraph.models.operations import elastic_forward, invert_model
+from springgraph.models.operations import elastic_forward, invert_model, model_jacobian
 from springgraph.rig import load_rig
 
 
@@ -59,3 +59,24 @@ def test_invert_model_freezes_converged_samples():
     assert np.min(res_mix[40:]) > 1e-3  # the unreachable ones did not converge: the loop ran to the end
     np.testing.assert_allclose(D_mix[:40], D_alone, rtol=0, atol=1e-12)
     np.testing.assert_allclose(D_mix[:40], D_true, rtol=0, atol=1e-9)
+
+
+def test_damped_model_at_rest_skips_the_viscous_term_exactly():
+    """At a zero deformation rate that needs no gradient (``elastic_forward``) the damped model skips its
+    viscous term: its response and at-rest Jacobian are bitwise the undamped model's (the term is exactly
+    zero) and match the textbook form; a zero rate that needs a gradient keeps the term (dy/dxi_D != 0)."""
+    rig = load_rig()
+    md, mu = ExactSpringModel(rig, damping=True), ExactSpringModel(rig, damping=False)
+    assert md.uses_deformation_rate and not mu.uses_deformation_rate
+    rng = np.random.default_rng(6)
+    D0 = md.nominal_deflection()
+    D = torch.tensor(np.stack([D0 @ se3_exp(rng.normal(size=6) * np.array([0.05] * 3 + [0.01] * 3)) for _ in range(30)]))
+    with torch.no_grad():
+        y_d, y_u = elastic_forward(md, D), elastic_forward(mu, D)
+    assert torch.equal(y_d, y_u)
+    y_ref = _reference(md, D, torch.zeros(30, 6, dtype=torch.float64))
+    np.testing.assert_allclose(y_d.numpy(), y_ref.numpy(), rtol=1e-12, atol=1e-12 * float(y_ref.abs().max()))
+    assert np.array_equal(model_jacobian(md, D), model_jacobian(mu, D))
+    xi = torch.zeros(30, 6, dtype=torch.float64, requires_grad=True)
+    (g,) = torch.autograd.grad(md(D, xi).sum(), xi)
+    assert float(g.abs().max()) > 0

@@ -108,7 +108,8 @@ class ExactSpringModel(nn.Module):
         # J_r^-1(xi) = [[Jli^T, 0], [-Jli^T Q' Jli^T, Jli^T]], Q' = Q(-omega, -v) (se3_right_jacobian_inv),
         # applied block-wise to vectors instead of built as a 6x6 matrix (fewer torch ops)
         Qn = LT.se3_Q(-omega, -v)
-        if self.uses_deformation_rate:
+        # the viscous term; at rest (a zero rate that needs no gradient: elastic_forward) it is exactly zero
+        if self.uses_deformation_rate and (xi_D.requires_grad or bool(torch.any(xi_D != 0))):
             JliT = Jli.transpose(-1, -2)
             V_w, V_v = (xi_D.to(self.K6.dtype) @ self.Ad_tip_c.T).split(3, -1)
             a = (JliT @ V_w[..., None])[..., 0]
