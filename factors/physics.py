@@ -103,22 +103,48 @@ def _controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo,
     return out + (p_A,) if anchor_positions else out
 
 
+def _segment_representatives(seg: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first sample of each distinct value of ``seg`` (N,) (a base segment) and every sample's index into them."""
+    uniq, inv = torch.unique(seg, return_inverse=True)
+    first = torch.full((len(uniq),), len(seg), dtype=torch.long).scatter_reduce(0, inv, torch.arange(len(seg)), "amin")
+    return first, inv
+
+
+def _segment_controls(X: list[torch.Tensor], anchors: torch.Tensor, log_s, R_w_vo, seg: torch.Tensor | None,
+                      anchor_positions: bool = False) -> tuple[torch.Tensor, ...]:
+    """:func:`_controls`, computed once per base segment when ``seg`` (N,) is given and gathered back to the
+    samples: the samples of a segment read the same controls, anchors, scale and alignment (a constant
+    log-scale), so the same values with a fraction of the work (about 8 samples a segment at 30 Hz).
+    Only for values: no gradient flows to the other samples' inputs."""
+    if seg is None:
+        return _controls(X, anchors, log_s, R_w_vo, anchor_positions)
+    first, inv = _segment_representatives(seg)
+    out = _controls([x[first] for x in X], anchors[first], log_s[first], R_w_vo[first], anchor_positions)
+    return tuple(o[inv] for o in out)
+
+
 def _base_spline(X: list[torch.Tensor], anchors: torch.Tensor, basis: torch.Tensor, dt: float, log_s: torch.Tensor,
-                 R_w_vo: torch.Tensor, waist: dict | None) -> tuple[tuple[torch.Tensor, ...], list]:
+                 R_w_vo: torch.Tensor, waist: dict | None,
+                 seg: torch.Tensor | None = None) -> tuple[tuple[torch.Tensor, ...], list]:
     """Base pose, body rate [rad/s] and world velocity [m/s] at the samples from the relative controls ``X``.
 
     ``waist`` None: differentiable through the spline (autograd). Otherwise the tangent columns
     (``scale_cols``, ``rot_col``, ``D``; the base slots first) for :func:`springgraph.factors.base_chain.base_waist`:
     the spline's value attached to a tangent leaf, returned with its analytic Jacobian as ``[(z, C)]``.
+    ``seg`` (N,): each sample's base segment, when the samples of a segment share the log-scale: the world
+    controls are then composed once per segment wherever no gradient is taken through them
+    (:func:`_segment_controls`).
     """
     k = len(X)
     if waist is None:
-        R_c, p_c = _controls(X, anchors, log_s, R_w_vo)
+        grad = torch.is_grad_enabled() and any(x.requires_grad for x in list(X) + [log_s, R_w_vo])
+        R_c, p_c = _segment_controls(X, anchors, log_s, R_w_vo, None if grad else seg)
         R_w_b, p_w_b, omega_b, _, v_w_b, _ = split_spline_eval(R_c, p_c, None, dt, k, basis.unbind(1),
                                                                angular_acceleration=False)
         return (R_w_b, p_w_b, omega_b, v_w_b), []
     with torch.no_grad():
-        R_c, p_c, p_A = _controls([x.detach() for x in X], anchors, log_s.detach(), R_w_vo.detach(), True)
+        R_c, p_c, p_A = _segment_controls([x.detach() for x in X], anchors, log_s.detach(), R_w_vo.detach(), seg,
+                                          True)
     outs, z, C = base_waist(R_c, p_c, p_A, basis, R_w_vo.detach(), **waist)
     return outs, [(z, C)]
 
@@ -204,7 +230,7 @@ def physics_batch_two_stage(
     T = camera_sample.T_w_x
     data = dict(basis=_basis(u, order, base_dt), R_vo_c=T[:, :3, :3], p_vo_c=T[:, :3, 3],
                 alpha_c=camera_sample.alpha_x, a_vo=camera_sample.a_w,
-                anc=np.asarray(anchors)[i[:, None] + np.arange(order)])
+                anc=np.asarray(anchors)[i[:, None] + np.arange(order)], seg=np.asarray(i, np.int64))
     rate = uses_rate(model)
     if rate or scale_knots is not None:
         data.update(omega_c=camera_sample.omega_x, v_vo=camera_sample.v_w)
@@ -225,7 +251,8 @@ def physics_batch_two_stage(
             scale_cols = [(6 * order, 1.0 - d["s_w"]), (6 * order + 4, d["s_w"])]
         waist = dict(scale_cols=scale_cols, rot_col=6 * order + 1, D=D)
         (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis"], base_dt, log_s,
-                                                              X[order + 1], waist if jac else None)
+                                                              X[order + 1], waist if jac else None,
+                                                              None if "s_w" in d else d["seg"])
         rates = (omega_b, v_w_b, d["omega_c"], d["v_vo"]) if rate else None
         r = physics_terms(model, R_w_b, p_w_b, d["R_vo_c"], d["p_vo_c"], d["alpha_c"], d["a_vo"],
                           log_s, X[order + 1], rates, drift)
@@ -298,7 +325,7 @@ def physics_batch_joint(
 
     def residual(X, d, jac: bool):
         (R_w_b, p_w_b, omega_b, v_w_b), chains = _base_spline(X[:order], d["anc"], d["basis_b"], base_dt, X[ns], X[nr],
-                                                              waist if jac else None)
+                                                              waist if jac else None, d["seg"])
         Rc, pc = torch.stack(X[order: order + kc], -3)[..., :3, :].split([3, 1], -1)
         R_vo_c, p_vo_c, omega_c, alpha_c, v_vo, a_vo = split_spline_eval(Rc, pc[..., 0], None, cam_dt, kc,
                                                                          d["basis_c"].unbind(1))
@@ -314,5 +341,6 @@ def physics_batch_joint(
 
     kinds = [VarKind.POSE3] * (order + kc) + [VarKind.VECTOR, VarKind.ROT3]
     anc = np.asarray(anchors)[ib[:, None] + np.arange(order)]
-    data = dict(basis_b=_basis(ub, order, base_dt), basis_c=_basis(uc, kc, cam_dt), anc=anc)
+    data = dict(basis_b=_basis(ub, order, base_dt), basis_c=_basis(uc, kc, cam_dt), anc=anc,
+                seg=np.asarray(ib, np.int64))
     return TorchFactorBatch(fn, kinds, keys, data, 6, group=group, jac_fn=jac_fn)

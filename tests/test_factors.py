@@ -252,7 +252,8 @@ def test_physics_joint_jacobians_mixed_orders(setup):
 def test_physics_base_waist_matches_autograd(setup, variant):
     """The physics batches' Jacobians through the base spline's analytic waist (``jac_fn``,
     factors/base_chain.py) equal reverse mode through the whole residual (``jac_fn`` off) to rounding,
-    for every input kind of spring model; the residuals are bitwise the same."""
+    for every input kind of spring model; the residuals are bitwise the same, also those of a residual-only
+    evaluation (the world controls composed once per base segment and gathered: ``_segment_controls``)."""
     rng, values, Kb, Kc = setup
     t = np.linspace(0.0, 0.3 * 0.999, 9)
     base_keys = np.array([B(k) for k in range(Kb)])
@@ -276,6 +277,8 @@ def test_physics_base_waist_matches_autograd(setup, variant):
         plain = TorchFactorBatch(batch.fn, batch.kinds, batch.keys, batch.data, batch.m)
         r0, J0 = plain.evaluate(values)
         np.testing.assert_array_equal(r, r0)
+        r_values, _ = batch.evaluate(values, jacobians=False)  # no gradient: world controls once per segment
+        np.testing.assert_array_equal(r_values, r0)
         np.testing.assert_allclose(J, J0, rtol=0, atol=1e-11 * np.abs(J0).max())
 
 
