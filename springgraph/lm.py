@@ -80,10 +80,11 @@ def hessian_diagonal(linear: gtsam.GaussianFactorGraph, dims: dict[int, int]) ->
         if f is None:
             continue
         A, _ = f.jacobian()
+        sq = (A * A).sum(0)  # per column, the same sums as column block by block
         c = 0
         for k in f.keys():
             d = dims[int(k)]
-            diag[int(k)] += (A[:, c: c + d] ** 2).sum(0)
+            diag[int(k)] += sq[c: c + d]
             c += d
     return diag
 
@@ -136,6 +137,8 @@ def levenberg_marquardt(
 
     zero = values.zeroVectors()  # once: a whole VectorValues per call (per key it was quadratic in the keys)
     dims = {int(k): int(len(zero.at(k))) for k in values.keys()}
+    zeros = {d: np.zeros(d) for d in set(dims.values())}  # the damping factors' right-hand sides and noise
+    units = {d: gtsam.noiseModel.Unit.Create(d) for d in zeros}
     lam = p.lambda_initial
     error = _error(graph, values)
     rep = LMReport(error, error, 0, False, stop_reason="max_iterations")
@@ -148,15 +151,16 @@ def levenberg_marquardt(
         accepted = False
         stop = False
         if p.diagonal_damping:
-            sqrt_diag = {k: np.sqrt(np.clip(v, p.min_diagonal, p.max_diagonal))
-                         for k, v in hessian_diagonal(linear, dims).items()}
+            damping = {k: np.diag(np.sqrt(np.clip(v, p.min_diagonal, p.max_diagonal)))
+                       for k, v in hessian_diagonal(linear, dims).items()}
+        else:
+            damping = {k: np.eye(d) for k, d in dims.items()}
         while True:
             cost_change = np.nan  # of this trial step; stays NaN when the damped system cannot be solved
             damped = linear.clone()
             s = np.sqrt(lam)
             for k, d in dims.items():
-                A = s * (np.diag(sqrt_diag[k]) if p.diagonal_damping else np.eye(d))
-                damped.add(k, A, np.zeros(d), gtsam.noiseModel.Unit.Create(d))
+                damped.add(k, s * damping[k], zeros[d], units[d])
             try:
                 delta = damped.optimize()
                 new_values = values.retract(delta)
