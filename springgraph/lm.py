@@ -157,7 +157,8 @@ def levenberg_marquardt(
             damping = {k: np.eye(d) for k, d in dims.items()}
         while True:
             cost_change = np.nan  # of this trial step; stays NaN when the damped system cannot be solved
-            damped = linear.clone()
+            damped = gtsam.GaussianFactorGraph()
+            damped.push_back(linear)  # the same (shared, unmodified) factors: no deep copy per trial
             s = np.sqrt(lam)
             for k, d in dims.items():
                 damped.add(k, s * damping[k], zeros[d], units[d])
