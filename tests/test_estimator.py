@@ -213,3 +213,20 @@ def test_variant_reuses_the_knot_spacing_choice(rig, monkeypatch):
     assert calls == [0.9 * factor] and other.knot_choice[0] == 0.9 * factor
     fixed = prob.variant(replace(prob.config, base_knot_spacing=0.1))
     assert fixed.knot_choice is None and fixed.knots.dt == 0.1
+
+
+def test_solve_without_marginals_keeps_the_estimate(rig):
+    """``solve(marginals=False)`` (the internal re-solves): the same estimate, cost and residuals as a full
+    solve from the same start, the sigmas NaN and no warning or ``reliable: false`` made of them."""
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=3.0)
+    cfg = SolveConfig(knot_systematic=False, consistency_check=False, **FAST)
+    runs = []
+    for marginals in (True, False):
+        prob = SpringProblem(vo, ExactSpringModel(rig), cfg)
+        start = prob.values_from(truth["scale"], truth["R_vo_w"].T, np.tile(np.eye(4), (prob.base_K, 1, 1)))
+        runs.append(prob.solve(start, marginals=marginals))
+    full, bare = runs
+    assert bare.scale == full.scale and bare.cost == full.cost and np.array_equal(bare.gravity_vo, full.gravity_vo)
+    np.testing.assert_array_equal(bare.physics_residuals, full.physics_residuals)
+    assert np.isfinite(full.scale_sigma) and np.isnan(bare.scale_sigma) and np.isnan(bare.gravity_sigma_deg)
+    assert bare.reliable and not any("observable" in w for w in bare.warnings)

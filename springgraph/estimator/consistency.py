@@ -88,7 +88,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
     up_alt = np.asarray(result.gravity_vo, float)  # the solution's down becomes the start's up
     starts = starts_for_up(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt_cfg, up_alt)
     start = starts[0]
-    r_alt = alt.solve(alt.values_from(start.scale, start.R_w_vo, start.base_T))
+    r_alt = alt.solve(alt.values_from(start.scale, start.R_w_vo, start.base_T), marginals=False)  # no sigmas read
     problem.alternative_mode = ModeStart("alternative gravity mode", float(r_alt.scale), r_alt.R_w_vo,
                                          alt.base_spline(alt.solution))  # a start of refine: collocation
     tau = max(result.sigma_inflation ** 2, 1.0)

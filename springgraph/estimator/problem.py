@@ -356,11 +356,13 @@ class SpringProblem:
         """Multi-start initialisation: the lowest-cost start after a few LM steps, and its yaw reference."""
         return solver.initial_start(self)
 
-    def solve(self, initial: gtsam.Values | None = None, yaw_reference: np.ndarray | None = None) -> SolveResult:
+    def solve(self, initial: gtsam.Values | None = None, yaw_reference: np.ndarray | None = None,
+              marginals: bool = True) -> SolveResult:
         """Initialise (unless ``initial`` is given), run LM, re-estimate noise, re-solve, marginals.
 
         ``yaw_reference``: the ``R_w_vo`` (3, 3) whose yaw the gauge prior holds; default: ``initial``'s
-        ``G(0)``, or the initialisation's chosen start.
+        ``G(0)``, or the initialisation's chosen start. ``marginals`` False: no marginal sigmas (NaN, no
+        observability warnings), for an internal re-solve that reads only the estimates, cost and residuals.
         """
-        return solver.solve_problem(self, initial, yaw_reference)
+        return solver.solve_problem(self, initial, yaw_reference, marginals)
 

@@ -73,11 +73,11 @@ def initial_start(problem: "SpringProblem") -> tuple[gtsam.Values, np.ndarray]:
 
 
 def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
-                  yaw_reference: np.ndarray | None = None) -> SolveResult:
+                  yaw_reference: np.ndarray | None = None, marginals: bool = True) -> SolveResult:
     """Solve ``problem`` from ``initial`` (default: :func:`initial_start`); module docstring, steps 1-4.
 
     ``yaw_reference`` (3, 3): the ``R_w_vo`` whose yaw the gauge prior holds; default: ``initial``'s
-    ``G(0)``, or the initialisation start's.
+    ``G(0)``, or the initialisation start's. ``marginals``: see :func:`build_result`.
     """
     cfg = problem.config
     t_all = time.perf_counter()
@@ -124,7 +124,7 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
                 break
     problem.timings["solve"] = time.perf_counter() - t0
     problem.solution = values  # the solved values (before the post-solve re-solves), e.g. to warm-start a smoother
-    result = build_result(problem, values, reports, time.perf_counter() - t_all)
+    result = build_result(problem, values, reports, time.perf_counter() - t_all, marginals)
     if cfg.information_shares:  # where scale and gravity came from (estimator/information.py)
         result.info["information_shares"] = problem.info["information_shares"] = information_shares(problem, values)
     if cfg.gravity_profile:
@@ -155,13 +155,23 @@ def _refine_ambiguous(problem: "SpringProblem", result: SolveResult, values: gts
 
 
 def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[LMReport],
-                 total: float) -> SolveResult:
+                 total: float, marginals: bool = True) -> SolveResult:
     """The :class:`SolveResult` at the solution ``values``: marginal sigmas inflated by the residuals'
-    autocorrelation time, trajectories at the VO timestamps, residuals, timings [s] and info."""
+    autocorrelation time, trajectories at the VO timestamps, residuals, timings [s] and info.
+
+    ``marginals`` False: the sigmas and covariances are NaN and not checked (no observability warnings, no
+    degenerate ``reliable: false``): for an internal re-solve (knot spacing, the other gravity mode) that
+    reads only the estimates, the cost and the residuals; it saves the marginals' linearisation and
+    elimination (about 0.5 s at 300 s of VO)."""
     cfg = problem.config
     t0 = time.perf_counter()
-    with problem.progress.stage("estimator: marginals"):
-        sig = scale_gravity_sigmas(problem.graph, values, S(0), G(0))
+    if marginals:
+        with problem.progress.stage("estimator: marginals"):
+            sig = scale_gravity_sigmas(problem.graph, values, S(0), G(0))
+    else:
+        nan = float("nan")
+        sig = dict(scale_sigma=nan, log_scale_sigma=nan, gravity_sigma_deg=nan, gravity_cov_vo=np.full((3, 3), nan),
+                   scale_gravity_cov_vo=np.full(3, nan))
     problem.timings["marginals"] = time.perf_counter() - t0
     r_phys = problem.physics_residuals(values)
     infl = np.sqrt(autocorr_time(r_phys)) if cfg.correlation_inflation else 1.0
@@ -170,8 +180,9 @@ def build_result(problem: "SpringProblem", values: gtsam.Values, reports: list[L
     g_vo = R_w_vo.T @ np.array([0.0, 0.0, -1.0])
     scale_sigma = sig["scale_sigma"] * infl
     grav_sigma = sig["gravity_sigma_deg"] * infl
-    warnings = observability_warnings(scale, scale_sigma, grav_sigma, cfg.scale_rel_warn, cfg.gravity_warn_deg)
-    degenerate = degenerate_reasons(scale, scale_sigma, grav_sigma)
+    warnings = observability_warnings(scale, scale_sigma, grav_sigma, cfg.scale_rel_warn,
+                                      cfg.gravity_warn_deg) if marginals else []
+    degenerate = degenerate_reasons(scale, scale_sigma, grav_sigma) if marginals else []
     warnings[:0] = [UNRELIABLE_PREFIX + r for r in degenerate]
     last = reports[-1]
     if not last.converged:

@@ -231,7 +231,8 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     base = result.base
     sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
     sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
-    r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl))  # yaw reference: result.R_w_vo
+    r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl),  # yaw reference: result.R_w_vo
+                      marginals=False)  # only the estimates are read
     d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
     return dict(knot_spacing=float(dt_alt), scale=float(r_alt.scale), scale_delta=float(abs(r_alt.scale - result.scale)),
                 gravity_delta_deg=d_g, converged=bool(r_alt.converged))
