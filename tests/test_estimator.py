@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,6 @@ import yaml
 
 from springgraph.bench_sim import make_vo
 from springgraph.cli.main import main
-import springgraph.estimator.problem as problem_module
 from springgraph.errors import ConfigError
 from springgraph.estimator import Formulation, SolveConfig, SpringProblem, fit_camera_spline
 from springgraph.formats import write_tum
@@ -193,26 +191,6 @@ def test_knot_systematic_takes_the_larger_of_coarser_and_finer_base(rig):
     assert ks["scale_delta"] == d_s and ks["gravity_delta_deg"] == d_g
     assert res.scale_sigma == pytest.approx(np.hypot(ks["scale_sigma_stat"], d_s), rel=1e-12)
     assert res.gravity_sigma_deg == pytest.approx(np.hypot(ks["gravity_sigma_stat_deg"], d_g), rel=1e-12)
-
-
-def test_variant_reuses_the_knot_spacing_choice(rig, monkeypatch):
-    """A variant on the same model and knot factor takes the problem's model-chosen knot spacing without solving
-    the spring's modes again (the same spacing as solving them); another factor solves them."""
-    sim, cam, vo, truth = _vo(rig, 4.0, noise=3.0)
-    model = ExactSpringModel(rig)
-    prob = SpringProblem(vo, model, SolveConfig(**FAST))
-    factor, dt, f_min = prob.knot_choice
-    calls = []
-    orig = problem_module.choose_base_knot_spacing
-    monkeypatch.setattr(problem_module, "choose_base_knot_spacing", lambda m, f: calls.append(f) or orig(m, f))
-    assert (dt, f_min) == orig(model, factor) and prob.knots.dt == dt
-    same = prob.variant(replace(prob.config, reweight=False))
-    assert calls == [] and same.knot_choice == prob.knot_choice and same.knots.dt == dt
-    other = prob.variant(replace(prob.config, base_knot_factor=0.9 * prob.config.base_knot_factor,
-                                 base_knot_factor_noisy=0.9 * prob.config.base_knot_factor_noisy))
-    assert calls == [0.9 * factor] and other.knot_choice[0] == 0.9 * factor
-    fixed = prob.variant(replace(prob.config, base_knot_spacing=0.1))
-    assert fixed.knot_choice is None and fixed.knots.dt == 0.1
 
 
 def test_solve_without_marginals_keeps_the_estimate(rig):

@@ -58,20 +58,16 @@ class SpringProblem:
 
     Attributes: ``vo`` (the VO segment solved: the longest between gaps, ``vo_segments``, see
     :mod:`~springgraph.estimator.segments`), ``graph`` (all factors, built from ``spec``), ``config``, ``camera_spline``
-    (stage one, VO frame), ``knots`` (base knot grid; also ``base_t0``/``base_dt``/``base_K``), ``knot_choice``
-    (``(factor, dt_b, f_min)`` when the spacing is the model's, else None), ``t_samples`` (physics sample times [s]), ``physics`` (the physics
+    (stage one, VO frame), ``knots`` (base knot grid; also ``base_t0``/``base_dt``/``base_K``),
+    ``t_samples`` (physics sample times [s]), ``physics`` (the physics
     :class:`~springgraph.factors.batch.TorchFactorBatch`), ``solution`` (the values :meth:`solve` reached, before
     its post-solve re-solves; None before), ``timings`` [s] and ``info``.
     """
 
     def __init__(self, vo: Trajectory, model: nn.Module, config: SolveConfig | None = None,
-                 progress: Progress | Callable[[str], None] | None = None, camera_fit: CameraFit | None = None,
-                 knot_choice: tuple[float, float, float] | None = None) -> None:
+                 progress: Progress | Callable[[str], None] | None = None, camera_fit: CameraFit | None = None) -> None:
         """``camera_fit``: a stage-one fit of the same VO under the same camera settings, reused as is.
-        ``progress``: where the stages report (:mod:`springgraph.progress`; default silent).
-        ``knot_choice``: ``(factor, dt_b [s], f_min [Hz])`` of :func:`~springgraph.estimator.knots.choose_base_knot_spacing`
-        for this ``model`` (:attr:`knot_choice` of a problem on it), used when the spacing is the model's with
-        the same factor (:meth:`variant`: the spring's modes are not solved again)."""
+        ``progress``: where the stages report (:mod:`springgraph.progress`; default silent)."""
         self.config = cfg = config or SolveConfig()
         # VO gaps first, before anything sized by the time span (estimator/segments.py): the longest segment
         self.vo_segments: SegmentSelection = select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)
@@ -104,18 +100,13 @@ class SpringProblem:
         if cfg.base_knot_spacing is None:
             noisy = self.camera_smoothing > 0
             factor = cfg.base_knot_factor_noisy if noisy else cfg.base_knot_factor
-            if knot_choice is not None and knot_choice[0] == factor:
-                base_dt, f_min = knot_choice[1], knot_choice[2]
-            else:
-                base_dt, f_min = choose_base_knot_spacing(model, factor)
-            self.knot_choice: tuple[float, float, float] | None = (float(factor), float(base_dt), float(f_min))
+            base_dt, f_min = choose_base_knot_spacing(model, factor)
             self.info["spring_f_min_hz"] = f_min
             self.info["knot_spacing_source"] = (f"{factor:g} / f_min ("
                                                 f"{'noisy VO: camera spline smoothed' if noisy else 'clean VO'})")
         else:
             base_dt = float(cfg.base_knot_spacing)
             self.info["knot_spacing_source"] = "config"
-            self.knot_choice = None
         trim = cfg.edge_trim
         if cfg.physics_sample_rate:  # collocation grid, independent of the VO stamps
             n = int(np.floor((vo.t[-1] - vo.t[0] - 2 * trim) * cfg.physics_sample_rate + 1e-9)) + 1
@@ -284,8 +275,7 @@ class SpringProblem:
         camera fit unless ``reuse_camera_fit`` is false (``config`` changes the camera spline: a new fit)."""
         # the VO is already one segment: the variant keeps it whole (same gap threshold)
         alt = SpringProblem(self.vo, self.model, replace(config, max_vo_gap=self.vo_segments.max_gap),
-                            progress=self.progress, camera_fit=self.camera_fit if reuse_camera_fit else None,
-                            knot_choice=self.knot_choice)
+                            progress=self.progress, camera_fit=self.camera_fit if reuse_camera_fit else None)
         if self.user_factors:
             alt.set_spec(replace(alt.spec, extra_factors=self.user_factors))
         if self.user_values.size() > 0:
