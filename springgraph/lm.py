@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from springgraph.factors.batch import values_pass
+
 __all__ = ["LMParams", "LMReport", "levenberg_marquardt"]
 
 
@@ -78,10 +80,11 @@ def hessian_diagonal(linear: gtsam.GaussianFactorGraph, dims: dict[int, int]) ->
         if f is None:
             continue
         A, _ = f.jacobian()
+        sq = (A * A).sum(0)  # per column, the same sums as column block by block
         c = 0
         for k in f.keys():
             d = dims[int(k)]
-            diag[int(k)] += (A[:, c: c + d] ** 2).sum(0)
+            diag[int(k)] += sq[c: c + d]
             c += d
     return diag
 
@@ -93,6 +96,12 @@ def _converged(p: LMParams, current: float, new: float) -> bool:
     dec = current - new
     rel = dec / current if current > 0 else 0.0
     return (0 <= rel <= p.relative_error_tol) or (0 <= dec <= p.absolute_error_tol)
+
+
+def _error(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
+    """``graph.error(values)`` in one :func:`~springgraph.factors.batch.values_pass` (``values`` is not modified)."""
+    with values_pass(values):
+        return graph.error(values)
 
 
 def levenberg_marquardt(
@@ -126,31 +135,37 @@ def levenberg_marquardt(
                        stop_reason="tolerance" if it < p.max_iterations else "max_iterations")
         return result, rep
 
-    dims = {int(k): int(len(values.zeroVectors().at(k))) for k in values.keys()}
+    zero = values.zeroVectors()  # once: a whole VectorValues per call (per key it was quadratic in the keys)
+    dims = {int(k): int(len(zero.at(k))) for k in values.keys()}
+    zeros = {d: np.zeros(d) for d in set(dims.values())}  # the damping factors' right-hand sides and noise
+    units = {d: gtsam.noiseModel.Unit.Create(d) for d in zeros}
     lam = p.lambda_initial
-    error = graph.error(values)
+    error = _error(graph, values)
     rep = LMReport(error, error, 0, False, stop_reason="max_iterations")
     for it in range(p.max_iterations):
         t_it = time.perf_counter()
         t0 = time.perf_counter()
-        linear = graph.linearize(values)
+        with values_pass(values):  # the batches check their caches once per pass (factors/batch.py)
+            linear = graph.linearize(values)
         rep.linearize_seconds.append(time.perf_counter() - t0)
         accepted = False
         stop = False
         if p.diagonal_damping:
-            sqrt_diag = {k: np.sqrt(np.clip(v, p.min_diagonal, p.max_diagonal))
-                         for k, v in hessian_diagonal(linear, dims).items()}
+            damping = {k: np.diag(np.sqrt(np.clip(v, p.min_diagonal, p.max_diagonal)))
+                       for k, v in hessian_diagonal(linear, dims).items()}
+        else:
+            damping = {k: np.eye(d) for k, d in dims.items()}
         while True:
             cost_change = np.nan  # of this trial step; stays NaN when the damped system cannot be solved
-            damped = linear.clone()
+            damped = gtsam.GaussianFactorGraph()
+            damped.push_back(linear)  # the same (shared, unmodified) factors: no deep copy per trial
             s = np.sqrt(lam)
             for k, d in dims.items():
-                A = s * (np.diag(sqrt_diag[k]) if p.diagonal_damping else np.eye(d))
-                damped.add(k, A, np.zeros(d), gtsam.noiseModel.Unit.Create(d))
+                damped.add(k, s * damping[k], zeros[d], units[d])
             try:
                 delta = damped.optimize()
                 new_values = values.retract(delta)
-                new_error = graph.error(new_values)
+                new_error = _error(graph, new_values)
                 lin_new = linear.error(delta)
                 lin_change = error - lin_new
                 cost_change = error - new_error

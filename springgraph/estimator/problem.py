@@ -167,7 +167,7 @@ class SpringProblem:
         """Physics, VO (joint only) and jerk-prior (if configured) batches; ``whitening`` (two-stage) per sample."""
         cfg = self.config
         k = cfg.order
-        group = cfg.factor_grouping.value
+        group = "run"  # one factor per run of samples with the same keys; the Huber per sample or per run: graph.py
         kn = self.knots
         vo_b = None
         if cfg.formulation is Formulation.JOINT:
@@ -189,7 +189,7 @@ class SpringProblem:
         cfg, kn = self.config, self.knots
         return physics_batch_two_stage(self.model, self.t_samples, kn.t0, kn.dt, self.base_keys, self.anchors,
                                        self.camera_spline.evaluate(self.t_samples), S(0), G(0), cfg.order,
-                                       cfg.factor_grouping.value, whiten=whitening, scale_knots=scale_knots)
+                                       "run", whiten=whitening, scale_knots=scale_knots)
 
     def _camera_smoothness(self) -> tuple[TorchFactorBatch | None, tuple[float, float]]:
         """Collocation (joint, camera knots finer than the VO frames): a weak third-difference prior on
@@ -347,11 +347,13 @@ class SpringProblem:
         """Multi-start initialisation: the lowest-cost start after a few LM steps, and its yaw reference."""
         return solver.initial_start(self)
 
-    def solve(self, initial: gtsam.Values | None = None, yaw_reference: np.ndarray | None = None) -> SolveResult:
+    def solve(self, initial: gtsam.Values | None = None, yaw_reference: np.ndarray | None = None,
+              marginals: bool = True) -> SolveResult:
         """Initialise (unless ``initial`` is given), run LM, re-estimate noise, re-solve, marginals.
 
         ``yaw_reference``: the ``R_w_vo`` (3, 3) whose yaw the gauge prior holds; default: ``initial``'s
-        ``G(0)``, or the initialisation's chosen start.
+        ``G(0)``, or the initialisation's chosen start. ``marginals`` False: no marginal sigmas (NaN, no
+        observability warnings), for an internal re-solve that reads only the estimates, cost and residuals.
         """
-        return solver.solve_problem(self, initial, yaw_reference)
+        return solver.solve_problem(self, initial, yaw_reference, marginals)
 
