@@ -7,11 +7,14 @@ Each case: the default rig with its exact damped spring model, pattern C, the ba
 ``springgraph bench sim --base`` (smooth, handheld, or a recorded TUM / EuRoC file replayed in a
 seeded window; the TUM RGB-D recordings: Sturm et al., IROS 2012, CC BY 4.0), VO at 30 Hz from
 camera truth in a random Sim(3) with the bench's noise unit (% of the spring's swing, printed in
-mm / deg), the default two-stage solve. Per case it prints the solution's gravity error, the
-alternative mode's, and the check's statistics (docs/estimator.md, "Consistency checks": the
-likelihood ratio E14, the autocorrelation-time z of E15, the group-mean t of E15b) with the
-verdict each rule gives; at the end, per rule, the gravity flips (err_G > 90 deg) the rule
-would report reliable and the right answers it would flag. Writes ``rows.json`` with ``--out``.
+mm / deg), the default two-stage solve. Per case it prints the reported answer's errors, the
+gravity error of the answer the gravity-mode check judged ("checked": the finer base's where
+check 4 swapped in the coarser base's answer), the alternative mode's, the check's statistics
+(docs/estimator.md, "Consistency checks": the likelihood ratio E14, the autocorrelation-time z
+of E15, the group-mean t of E15b) with the verdict each rule gives, the from-scratch re-solve on
+the coarser base (check 4, clean VO only) and the final ``reliable``. At the end, per rule, the
+flips (checked err_G > 90 deg) it passes and the right answers it flags, and the flips reported
+reliable after all checks. Writes ``rows.json`` with ``--out``.
 """
 
 from __future__ import annotations
@@ -34,10 +37,11 @@ from springgraph.rig import load_rig
 FLIP_DEG = 90.0
 """A solution whose gravity is more than this far from the truth [deg] is a flip."""
 
-HEADER = ("| base | s | seed | noise % (mm / deg) | err_s | err_G [deg] | alternative err_G [deg] | LR / threshold "
+HEADER = ("| base | s | seed | noise % (mm / deg) | err_s | err_G [deg] | checked err_G [deg] | alternative err_G [deg] "
+          "| LR / threshold "
           "| z (E15) | t (E15b) / threshold | verdict E15 | verdict E15b | coarser base from scratch [deg away] "
           "| its err_s / err_G [deg] | reliable | s/solve |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def run_case(rig, model, kind, seed: int, noise: float, seconds: float) -> dict:
@@ -58,6 +62,8 @@ def run_case(rig, model, kind, seed: int, noise: float, seconds: float) -> dict:
                 t_threshold=m["t_threshold"], same_mode=m["same_mode"], reliable=bool(res.reliable),
                 passed_z=bool(m["same_mode"] or (lr_ok and m["z"] > m["z_threshold"])),
                 passed_t=bool(m["same_mode"] or (lr_ok and m["t"] > m["t_threshold"])),
+                checked_err_G=gravity_error_deg(truth["gravity_vo"], np.asarray(
+                    (spacing or {}).get("finer_solution", {}).get("gravity_vo", res.gravity_vo))),
                 spacing_angle_deg=None if spacing is None else spacing["angle_deg"],
                 spacing_err_s=None if spacing is None else scale_error(truth["scale"], spacing["scale"]),
                 spacing_err_G=None if spacing is None else gravity_error_deg(truth["gravity_vo"],
@@ -69,7 +75,7 @@ def markdown_row(r: dict) -> str:
     """One table row of a case of :func:`run_case`."""
     verdict = lambda ok: "passed" if ok else "flagged"
     return (f"| {r['base']} | {r['seconds']:g} | {r['seed']} | {r['noise_pct']:g} ({r['noise_mm']:.2f} / "
-            f"{r['noise_deg']:.2f}) | {r['err_s']:.1%} | {r['err_G']:.1f} | {r['alt_err_G']:.1f} | {r['lr']:.1f} / "
+            f"{r['noise_deg']:.2f}) | {r['err_s']:.1%} | {r['err_G']:.1f} | {r['checked_err_G']:.1f} | {r['alt_err_G']:.1f} | {r['lr']:.1f} / "
             f"{r['lr_threshold']:.1f} | {r['z']:.2f} | {r['t']:.2f} / {r['t_threshold']:.2f} | "
             f"{verdict(r['passed_z'])} | {verdict(r['passed_t'])} | "
             f"{'-' if r['spacing_angle_deg'] is None else format(r['spacing_angle_deg'], '.1f')} | "
@@ -88,9 +94,9 @@ def summary(rows: list[dict]) -> list[str]:
     """Per rule: flips it would report reliable (the check passed on a flip), right answers it flags."""
     lines = []
     for key, name in (("passed_z", "E15 (z > 3.09)"), ("passed_t", "E15b (group-mean t)")):
-        wrong = [r for r in rows if r[key] and r["err_G"] > FLIP_DEG]
-        flagged = [r for r in rows if not r[key] and r["err_G"] <= FLIP_DEG]
-        n_flips = sum(r["err_G"] > FLIP_DEG for r in rows)
+        wrong = [r for r in rows if r[key] and r["checked_err_G"] > FLIP_DEG]
+        flagged = [r for r in rows if not r[key] and r["checked_err_G"] <= FLIP_DEG]
+        n_flips = sum(r["checked_err_G"] > FLIP_DEG for r in rows)
         lines.append(f"{name}: {len(wrong)} of {n_flips} flips passed the check (confidently wrong); "
                      f"{len(flagged)} of {len(rows) - n_flips} right-mode answers flagged")
     wrong = sum(r["reliable"] and r["err_G"] > FLIP_DEG for r in rows)
