@@ -86,7 +86,7 @@ class _OracleSpline:
 
 
 def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, channel: str = "both",
-             oracle: str = "none", simex: int = 0) -> dict:
+             oracle: str = "none", simex: int = 0, simex_kinds: tuple[str, ...] = ("est", "true", "boot")) -> dict:
     """Simulate (smooth base, pattern C), make VO, solve; signed errors and the stage-one slopes.
 
     ``channel``: ``both`` (the bench's VO noise), or ``pos`` / ``rot``: the same sigmas on that channel only."""
@@ -103,7 +103,21 @@ def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, 
     cfg = SolveConfig(knot_systematic=False, consistency_check=False, information_shares=False, **config)
     t0 = time.perf_counter()
     camera_fit = None
-    if oracle != "none":
+    if oracle == "smoothing":  # noise-free VO, smoothed at the lambda GCV picks on the noisy VO: the smoothing alone
+        # lazy import: only the oracle experiment runs stage one here
+        from springgraph.estimator.camera_fit import CameraFit, fit_camera_spline, fit_stage_one
+        from springgraph.lie import make_T
+        from springgraph.trajectory import Trajectory
+        dt = float(np.median(np.diff(vo.t)))
+        lam = fit_stage_one(vo, cfg, dt).info["camera_fit"]["smoothness"]
+        R_vo_w, s = truth["R_vo_w"], truth["scale"]
+        T_true = sim.arrays["T_w_c"][idx]
+        p_vo = T_true[:, :3, 3] @ R_vo_w.T / s
+        clean = Trajectory(vo.t, make_T(R_vo_w @ T_true[:, :3, :3], p_vo + np.mean(vo.positions - p_vo, 0)), "vo")
+        spline, info = fit_camera_spline(clean, dt, cfg.camera_order, None, smoothness=lam)  # no noise: no Huber
+        camera_fit = CameraFit(spline, (info["sigma_rot"], info["sigma_trans"]), max(lam) if lam else 0.0,
+                               {"camera_fit": info})
+    elif oracle != "none":
         # lazy import: only the oracle experiment runs stage one here
         from dataclasses import replace
         from springgraph.estimator.camera_fit import fit_stage_one
@@ -138,8 +152,11 @@ def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, 
     if simex:
         # lazy import: only the SIMEX prototype row needs it
         from springgraph.estimator.noise_bias import simex_scale
-        for name, sig in (("est", None), ("true", (truth["sigma_rot"], truth["sigma_trans"] / s))):
-            nb = simex_scale(prob, res, replicas=simex, seed=seed, sigmas=sig)
+        for name, sig, fit in (("est", None, False), ("true", (truth["sigma_rot"], truth["sigma_trans"] / s), False),
+                               ("boot", None, True)):
+            if name not in simex_kinds:
+                continue
+            nb = simex_scale(prob, res, replicas=simex, seed=seed, sigmas=sig, from_fit=fit)
             out[f"simex_{name}"] = dict(signed_s=nb["scale"] / s - 1, **nb)
     if "noise_bias" in res.info:
         out["noise_bias"] = res.info["noise_bias"]
@@ -160,9 +177,12 @@ def main() -> None:
     ap.add_argument("--config", default="{}", help="extra SolveConfig fields, JSON")
     ap.add_argument("--channel", default="both", choices=("both", "pos", "rot"),
                     help="VO noise on both channels (the bench's) or on positions / rotations only")
-    ap.add_argument("--oracle", default="none", choices=("none", "a", "alpha", "both", "pose"),
-                    help="replace the camera spline's acceleration / angular acceleration / pose (deflection) by the truth's")
+    ap.add_argument("--oracle", default="none", choices=("none", "a", "alpha", "both", "pose", "smoothing"),
+                    help="replace the camera spline's acceleration / angular acceleration / pose (deflection) by the truth's; "
+                         "smoothing: noise-free VO smoothed at the noisy VO's GCV lambda")
     ap.add_argument("--simex", type=int, default=0, help="SIMEX replicas (prototype rows; 0: off)")
+    ap.add_argument("--simex-kinds", default="est,true,boot",
+                    help="est: SIMEX from the VO, estimated sigmas; true: the truth's sigmas; boot: from the fitted spline")
     ap.add_argument("--out", type=Path, default=None, help="folder for rows.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -174,12 +194,13 @@ def main() -> None:
           "| beta(alpha) | relvar(alpha) | s/solve |\n|---|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for noise in (float(n) for n in args.noise.split(",")):
         for seed in (int(s) for s in args.seeds.split(",")):
-            r = run_case(rig, model, seed, noise, args.seconds, config, args.channel, args.oracle, args.simex)
+            r = run_case(rig, model, seed, noise, args.seconds, config, args.channel, args.oracle, args.simex,
+                         tuple(args.simex_kinds.split(",")))
             rows.append(r)
             print(f"| {noise:g} | {seed} | {r['signed_s']:+.2%} | {r['sigma_s']:.2%} | {r['err_G']:.2f} "
                   f"| {r['sigma_G']:.2f} | {r['beta_a']:.4f} | {r['relvar_a']:.4f} | {r['beta_alpha']:.4f} "
                   f"| {r['relvar_alpha']:.4f} | {r['wall_s']:.0f} |", flush=True)
-            for name in ("simex_est", "simex_true"):
+            for name in ("simex_est", "simex_true", "simex_boot"):
                 if name in r:
                     x = r[name]
                     print(f"  {name}: {x['signed_s']:+.2%} (bias {x['log_scale_bias']:+.2%} +- {x['bias_se']:.2%}, "
@@ -189,7 +210,7 @@ def main() -> None:
         print(f"noise {noise:g} %: signed scale error {_mean_se([r['signed_s'] for r in rr])}, err_G mean "
               f"{np.mean([r['err_G'] for r in rr]):.2f} deg, beta(a) - 1 {_mean_se([r['beta_a'] - 1 for r in rr])}, "
               f"n = {len(rr)}")
-        for name in ("simex_est", "simex_true", "noise_bias"):
+        for name in ("simex_est", "simex_true", "simex_boot", "noise_bias"):
             if name in rr[0]:
                 print(f"  {name}: signed scale error {_mean_se([r[name]['signed_s'] for r in rr])}")
     if args.out:
