@@ -103,13 +103,16 @@ def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, 
     cfg = SolveConfig(knot_systematic=False, consistency_check=False, information_shares=False, **config)
     t0 = time.perf_counter()
     camera_fit = None
-    if oracle == "smoothing":  # noise-free VO, smoothed at the lambda GCV picks on the noisy VO: the smoothing alone
+    if oracle.startswith("smoothing"):  # noise-free VO, smoothed at the lambdas GCV picks on the noisy VO
+        # (smoothing_rot / smoothing_pos: that channel's lambda only, the other channel interpolated)
         # lazy import: only the oracle experiment runs stage one here
         from springgraph.estimator.camera_fit import CameraFit, fit_camera_spline, fit_stage_one
         from springgraph.lie import make_T
         from springgraph.trajectory import Trajectory
         dt = float(np.median(np.diff(vo.t)))
         lam = fit_stage_one(vo, cfg, dt).info["camera_fit"]["smoothness"]
+        if oracle != "smoothing":
+            lam = (lam[0], 1e-9) if oracle == "smoothing_rot" else (1e-9, lam[1])
         R_vo_w, s = truth["R_vo_w"], truth["scale"]
         T_true = sim.arrays["T_w_c"][idx]
         p_vo = T_true[:, :3, 3] @ R_vo_w.T / s
@@ -177,9 +180,9 @@ def main() -> None:
     ap.add_argument("--config", default="{}", help="extra SolveConfig fields, JSON")
     ap.add_argument("--channel", default="both", choices=("both", "pos", "rot"),
                     help="VO noise on both channels (the bench's) or on positions / rotations only")
-    ap.add_argument("--oracle", default="none", choices=("none", "a", "alpha", "both", "pose", "smoothing"),
+    ap.add_argument("--oracle", default="none", choices=("none", "a", "alpha", "both", "pose", "smoothing", "smoothing_rot", "smoothing_pos"),
                     help="replace the camera spline's acceleration / angular acceleration / pose (deflection) by the truth's; "
-                         "smoothing: noise-free VO smoothed at the noisy VO's GCV lambda")
+                         "smoothing: noise-free VO smoothed at the noisy VO's GCV lambdas (_rot, _pos: that channel's only)")
     ap.add_argument("--simex", type=int, default=0, help="SIMEX replicas (prototype rows; 0: off)")
     ap.add_argument("--simex-kinds", default="est,true,boot",
                     help="est: SIMEX from the VO, estimated sigmas; true: the truth's sigmas; boot: from the fitted spline")
