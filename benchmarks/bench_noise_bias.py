@@ -86,7 +86,8 @@ class _OracleSpline:
 
 
 def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, channel: str = "both",
-             oracle: str = "none", simex: int = 0, simex_kinds: tuple[str, ...] = ("est", "true", "boot")) -> dict:
+             oracle: str = "none", simex: int = 0, simex_kinds: tuple[str, ...] = ("est", "true", "boot"),
+             rot_factor: float = 1.0, pos_factor: float = 1.0) -> dict:
     """Simulate (smooth base, pattern C), make VO, solve; signed errors and the stage-one slopes.
 
     ``channel``: ``both`` (the bench's VO noise), or ``pos`` / ``rot``: the same sigmas on that channel only."""
@@ -103,6 +104,16 @@ def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, 
     cfg = SolveConfig(knot_systematic=False, consistency_check=False, information_shares=False, **config)
     t0 = time.perf_counter()
     camera_fit = None
+    if rot_factor != 1.0 or pos_factor != 1.0:  # the noisy VO's stage one with each channel's GCV lambda times a factor
+        # lazy import: only this experiment runs stage one here
+        from springgraph.estimator.camera_fit import CameraFit, fit_camera_spline, fit_stage_one
+        dt = float(np.median(np.diff(vo.t)))
+        lam = fit_stage_one(vo, cfg, dt).info["camera_fit"]["smoothness"]
+        if lam is not None:
+            lam = (lam[0] * rot_factor, lam[1] * pos_factor)
+            spline, info = fit_camera_spline(vo, dt, cfg.camera_order, cfg.huber_k, cfg.vo_sigma_rot,
+                                             cfg.vo_sigma_trans, smoothness=lam)
+            camera_fit = CameraFit(spline, (info["sigma_rot"], info["sigma_trans"]), max(lam), {"camera_fit": info})
     if oracle.startswith("smoothing"):  # noise-free VO, smoothed at the lambdas GCV picks on the noisy VO
         # (smoothing_rot / smoothing_pos: that channel's lambda only, the other channel interpolated)
         # lazy import: only the oracle experiment runs stage one here
@@ -186,6 +197,9 @@ def main() -> None:
     ap.add_argument("--simex", type=int, default=0, help="SIMEX replicas (prototype rows; 0: off)")
     ap.add_argument("--simex-kinds", default="est,true,boot",
                     help="est: SIMEX from the VO, estimated sigmas; true: the truth's sigmas; boot: from the fitted spline")
+    ap.add_argument("--rot-factor", type=float, default=1.0,
+                    help="multiply the rotation channel's GCV smoothing weight (noisy VO; 1: as the solver does)")
+    ap.add_argument("--pos-factor", type=float, default=1.0, help="the same for the position channel")
     ap.add_argument("--out", type=Path, default=None, help="folder for rows.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -198,7 +212,8 @@ def main() -> None:
     for noise in (float(n) for n in args.noise.split(",")):
         for seed in (int(s) for s in args.seeds.split(",")):
             r = run_case(rig, model, seed, noise, args.seconds, config, args.channel, args.oracle, args.simex,
-                         tuple(args.simex_kinds.split(",")))
+                         tuple(args.simex_kinds.split(",")), args.rot_factor,
+                         args.pos_factor)
             rows.append(r)
             print(f"| {noise:g} | {seed} | {r['signed_s']:+.2%} | {r['sigma_s']:.2%} | {r['err_G']:.2f} "
                   f"| {r['sigma_G']:.2f} | {r['beta_a']:.4f} | {r['relvar_a']:.4f} | {r['beta_alpha']:.4f} "
