@@ -14,6 +14,13 @@ the camera spline's acceleration ``a_vo`` against the truth's ``R_vo_w a_w_c / s
 VO units / s^2), the slope ``beta = <a_true, a_fit> / <a_fit, a_fit>`` of true on fitted, the
 relative error variance ``|a_fit - a_true|^2 / |a_true|^2``, and the same for the angular
 acceleration (VO frame, rad/s^2). Per noise level: mean and standard error over the seeds.
+
+Experiments (docs/BENCH.md, "Noise-induced scale bias"): ``--channel pos|rot`` puts the noise on one
+channel only; ``--oracle a|alpha|both|pose`` replaces the camera spline's acceleration, angular
+acceleration or pose (the deflection) at the samples by the truth's; ``--oracle smoothing`` (``_rot``,
+``_pos``) solves noise-free VO smoothed at the noisy VO's GCV weights (one channel's only); ``--rot-factor``,
+``--pos-factor`` scale one channel's GCV weight; ``--simex B`` adds the SIMEX / bootstrap rows of
+:mod:`springgraph.estimator.noise_bias` (E21, E22); ``--config`` passes further ``SolveConfig`` fields.
 """
 
 from __future__ import annotations
