@@ -198,12 +198,15 @@ def main() -> None:
     ap.add_argument("--config", default="{}", help="extra SolveConfig fields, JSON")
     ap.add_argument("--channel", default="both", choices=("both", "pos", "rot"),
                     help="VO noise on both channels (the bench's) or on positions / rotations only")
-    ap.add_argument("--oracle", default="none", choices=("none", "a", "alpha", "both", "pose", "smoothing", "smoothing_rot", "smoothing_pos"),
-                    help="replace the camera spline's acceleration / angular acceleration / pose (deflection) by the truth's; "
-                         "smoothing: noise-free VO smoothed at the noisy VO's GCV lambdas (_rot, _pos: that channel's only)")
+    ap.add_argument("--oracle", default="none",
+                    choices=("none", "a", "alpha", "both", "pose", "smoothing", "smoothing_rot", "smoothing_pos"),
+                    help="replace the camera spline's acceleration / angular acceleration / pose (deflection) by "
+                         "the truth's; smoothing: noise-free VO smoothed at the noisy VO's GCV lambdas (_rot, _pos: "
+                         "that channel's only)")
     ap.add_argument("--simex", type=int, default=0, help="SIMEX replicas (prototype rows; 0: off)")
     ap.add_argument("--simex-kinds", default="est,true,boot",
-                    help="est: SIMEX from the VO, estimated sigmas; true: the truth's sigmas; boot: from the fitted spline")
+                    help="est: SIMEX from the VO, estimated sigmas; true: the truth's sigmas; "
+                         "boot: from the fitted spline")
     ap.add_argument("--rot-factor", type=float, default=1.0,
                     help="multiply the rotation channel's GCV smoothing weight (noisy VO; 1: as the solver does)")
     ap.add_argument("--pos-factor", type=float, default=1.0, help="the same for the position channel")
