@@ -16,8 +16,11 @@ import pytest
 import torch
 
 from springgraph.cli.main import main
-from springgraph.estimator.consistency import group_mean_t, vuong_z
+from springgraph.estimator import SolveConfig, SpringProblem
+from springgraph.estimator import consistency
+from springgraph.estimator.consistency import check_consistency, group_mean_t, vuong_z
 from springgraph.formats import write_tum
+from springgraph.models.exact import ExactSpringModel
 from springgraph.resources import config_path
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate, write_simulation
@@ -115,3 +118,22 @@ def test_group_mean_t_rejects_only_an_alternative_worse_in_every_stretch():
     assert 0 < t_mixed < threshold, (t_mixed, threshold)
     assert group_mean_t(base - 0.5, base, q)[0] == float("-inf")  # constant advantage of the alternative
     assert group_mean_t(base[:5] + 1.0 + rng.normal(size=5), base[:5], q)[1] == 5
+
+
+def test_check4_keeps_the_finer_answer_where_later_steps_start_from_its_values(handheld_route, monkeypatch):
+    """Check 4 failing under ``refine: collocation`` (whose re-solves start from the finer base's values): the
+    finer answer stays, flagged, its sigmas widened to the other spacing's answer (E16); the swap is only
+    for the plain solve (the route test above)."""
+    rig, _, vo, _ = handheld_route
+    cfg = SolveConfig(refine="collocation", consistency_check=False, knot_systematic=False, information_shares=False)
+    problem = SpringProblem(vo, ExactSpringModel(rig, damping=True), cfg)
+    result = problem.solve()
+    scale, gravity = result.scale, np.array(result.gravity_vo)
+    other = dict(passed=False, knot_spacing=0.3, angle_deg=150.0, gravity_vo=(-gravity).tolist(), scale=2.0 * scale,
+                 converged=True)
+    monkeypatch.setattr(consistency, "spacing_mode_check", lambda p, r: other)  # a disagreeing coarser solve
+    check_consistency(problem, result)
+    assert result.scale == scale and np.allclose(result.gravity_vo, gravity)  # not swapped
+    assert other["reported"].startswith("finer base")
+    assert result.reliable is False and any("the base model decides the gravity mode" in w for w in result.warnings)
+    assert result.gravity_sigma_deg >= 150.0 and result.scale_sigma >= scale
