@@ -208,7 +208,8 @@ def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacin
                            mode: dict | None = None) -> None:
     """Report the coarser base's answer of check 4 in ``result`` (in place), its largest distance to the finer
     base's answer and, when check 1 did not reject it (``mode``), to that answer's other gravity mode folded
-    into the sigmas (E16); the finer answer is kept in ``spacing["finer_solution"]``."""
+    into the sigmas (E16); the finer answer is kept in ``spacing["finer_solution"]`` (``info``'s knot-systematic
+    and information-share entries stay the finer answer's)."""
     coarse = problem.spacing_alternative
     spacing["finer_solution"] = dict(scale=float(result.scale), scale_sigma=float(result.scale_sigma),
                                      gravity_vo=np.asarray(result.gravity_vo).tolist(),
