@@ -52,9 +52,10 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
     print(f"err_s {err_s:.3f}, err_G {err_G:.1f} deg (sigma {result['gravity_sigma_deg']:.2f}), reliable "
           f"{result['reliable']}, alternative mode {mode['angle_deg']:.0f} deg away, likelihood ratio {mode['lr']:.1f}")
     assert isinstance(result["reliable"], bool)
-    if err_G > 90.0:  # a flip (this case today) must be flagged, with the reason first in the file and on screen
+    if err_G > 90.0:  # a flip must be flagged, with the reason first in the file and on screen
         assert result["reliable"] is False
-        assert result["warnings"][0].startswith("unreliable: ") and "gravity ambiguous" in result["warnings"][0]
+        first = result["warnings"][0]
+        assert first.startswith("unreliable: ") and ("gravity ambiguous" in first or "decides the gravity" in first)
         assert printed[0].startswith("UNRELIABLE RESULT (reliable: false)")
     spacing = result["info"]["consistency"]["spacing_mode"]  # check 4: clean VO, so it ran, 1.5x coarser from scratch
     adopted = spacing is not None and spacing.get("reported") == "coarser base"
@@ -64,17 +65,22 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
         if err_G > 90.0:  # the flip's error is inside the widened sigma
             assert err_G <= 3 * result["gravity_sigma_deg"]
     assert spacing is not None
-    spacing_reason = [w for w in result["warnings"] if "the base model decides the gravity mode" in w]
-    assert bool(spacing_reason) == (spacing["angle_deg"] >= 30.0)
-    if spacing_reason:  # the coarser base's answer reported, the finer one's distance in the sigmas (E16)
+    spacing_note = [w for w in result["warnings"] if "the finer base (" in w]
+    assert bool(spacing_note) == (spacing["angle_deg"] >= 30.0)
+    if spacing_note:  # the coarser base's answer reported, with its own checks' verdict
         finer = spacing["finer_solution"]
         assert spacing["reported"] == "coarser base" and result["knot_spacing"] == pytest.approx(spacing["knot_spacing"])
         assert spacing["knot_spacing"] == pytest.approx(finer["knot_spacing"] * 0.45 / 0.30, rel=1e-6)
-        assert result["scale"] == pytest.approx(spacing["scale"]) and result["reliable"] is False
-        assert result["gravity_sigma_deg"] >= spacing["angle_deg"]
-        assert result["scale_sigma"] >= abs(finer["scale"] - result["scale"])
-        if not mode["passed"]:  # check 1's other mode of the finer answer is covered too
-            assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
+        assert result["scale"] == pytest.approx(spacing["scale"])
+        assert result["reliable"] is spacing["coarser_reliable"]
+        assert result["reliable"] is (not spacing["coarser_consistency"]["reasons"])
+        if result["reliable"]:
+            assert "passed its own consistency checks" in spacing_note[0]
+        else:  # unreliable: the finer answer's distance in the sigmas (E16), and check 1's other mode of it
+            assert spacing_note[0].startswith("unreliable: ") and result["gravity_sigma_deg"] >= spacing["angle_deg"]
+            assert result["scale_sigma"] >= abs(finer["scale"] - result["scale"])
+            if not mode["passed"]:
+                assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
     else:
         assert spacing["knot_spacing"] == pytest.approx(result["knot_spacing"] * 0.45 / 0.30, rel=1e-6)
     if result["reliable"]:  # never confidently wrong

@@ -43,12 +43,13 @@ reasons first in ``result.warnings``:
 4. **Gravity mode under the base spacing** (``consistency_spacing_mode``; clean VO only, whose
    base knots come from ``base_knot_factor``): the problem solved again from scratch
    (initialisation included, not warm-started) at the spacing of ``base_knot_factor_noisy``.
-   A gravity 30 deg or more away means the base model picks the mode: unreliable, the coarser
-   base's answer is the one reported (the base that cannot follow the spring's ringing, E8's own
-   rule), and the distance to the finer base's answer enters the sigmas as in check 1. On
-   broadband bases with noise-free VO the finer spacing can follow part of the spring's own
-   motion and lands in the flipped mode where the coarser one does not (docs/BENCH.md, "Gravity
-   mode under the base spacing").
+   A gravity 30 deg or more away means the base model picks the mode. The coarser base's answer
+   is then the one reported (the base that cannot follow the spring's ringing, E8's own rule),
+   after its own knot-systematic term and checks 1-3, and their verdict is the result's: reliable
+   if they pass (a warning says the finer base disagreed), else unreliable with the distance to
+   the finer base's answer in the sigmas as in check 1. On broadband bases with noise-free VO
+   the finer spacing can follow part of the spring's own motion and lands in the flipped mode
+   where the coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing").
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -65,7 +66,7 @@ from scipy.stats import t as student_t
 
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
-from springgraph.estimator.uncertainty import autocorr_time, set_sigmas, solution_jerk_psds
+from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, set_sigmas, solution_jerk_psds
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
 from springgraph.spline import SplitPoseSpline
@@ -191,7 +192,7 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | 
                       refine="none", consistency_check=False, information_shares=False)
     alt = problem.variant(alt_cfg)
     r_alt = alt.solve()
-    problem.spacing_alternative = r_alt  # reported instead when the check fails (adopt_coarser_solution)
+    problem.spacing_alternative = (alt, r_alt)  # reported instead when the check fails (adopt_coarser_solution)
     angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
     return dict(passed=bool(angle < SAME_MODE_DEG), knot_spacing=float(alt.knots.dt), angle_deg=angle,
                 gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
@@ -206,25 +207,48 @@ SOLUTION_FIELDS = ("base", "camera", "scale", "scale_sigma", "R_w_vo", "gravity_
 
 def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacing: dict,
                            mode: dict | None = None) -> None:
-    """Report the coarser base's answer of check 4 in ``result`` (in place), its largest distance to the finer
-    base's answer and, when check 1 did not reject it (``mode``), to that answer's other gravity mode folded
-    into the sigmas (E16); the finer answer is kept in ``spacing["finer_solution"]`` (``info``'s knot-systematic
-    and information-share entries stay the finer answer's)."""
-    coarse = problem.spacing_alternative
+    """Report the coarser base's answer of check 4 in ``result`` (in place), with that answer's own post-solve
+    steps: its knot-systematic term and its consistency checks 1-3 (check 4 does not apply to it).
+
+    The verdict is the coarser answer's own: reliable if its checks pass, with a warning that the finer base
+    found another gravity mode. Otherwise unreliable with its reasons and check 4's, and its sigmas widened to
+    the finer answer and, when check 1 did not reject it (``mode``), that answer's other gravity mode (E16).
+    The finer answer is kept in ``spacing["finer_solution"]``, the coarser answer's checks in
+    ``spacing["coarser_consistency"]``; ``result.info["knot_systematic"]`` becomes the coarser answer's.
+    """
+    alt, coarse = problem.spacing_alternative
+    if problem.config.knot_systematic:
+        add_knot_systematic(alt, coarse)
+    check_consistency(alt, coarse)
     spacing["finer_solution"] = dict(scale=float(result.scale), scale_sigma=float(result.scale_sigma),
                                      gravity_vo=np.asarray(result.gravity_vo).tolist(),
                                      gravity_sigma_deg=float(result.gravity_sigma_deg),
-                                     knot_spacing=float(result.knot_spacing), cost=float(result.cost))
+                                     knot_spacing=float(result.knot_spacing), cost=float(result.cost),
+                                     knot_systematic=result.info.get("knot_systematic"))
     others = [(float(result.scale), np.asarray(result.gravity_vo, float))]
-    if mode is not None and not mode["passed"]:  # check 1's unrejected mode stays in the sigmas too
+    if mode is not None and not mode["passed"]:  # check 1's unrejected mode of the finer answer
         others.append((float(mode["scale"]), np.asarray(mode["gravity_vo"], float)))
+    finer_dt = float(result.knot_spacing)
     for name in SOLUTION_FIELDS:
         setattr(result, name, getattr(coarse, name))
-    spacing.update(reported="coarser base", scale_sigma_before=float(result.scale_sigma),
-                   gravity_sigma_before_deg=float(result.gravity_sigma_deg))
+    result.warnings = list(coarse.warnings)
+    result.reliable = result.reliable and coarse.reliable  # a degenerate finer result stays unreliable
+    result.info["knot_systematic"] = coarse.info.get("knot_systematic")
+    spacing.update(reported="coarser base", coarser_reliable=bool(coarse.reliable),
+                   coarser_consistency=coarse.info.get("consistency"))
+    note = (f"the finer base ({finer_dt:.3f} s knots, which can follow the spring's slowest mode) found gravity "
+            f"{spacing['angle_deg']:.0f} deg away; the answer of the coarser base ({spacing['knot_spacing']:.3f} s, "
+            f"solved from scratch) is reported")
+    if coarse.reliable:
+        result.warnings.append(note + ", and it passed its own consistency checks")
+        return
+    spacing.update(scale_sigma_before=float(result.scale_sigma), gravity_sigma_before_deg=float(result.gravity_sigma_deg))
     d_s = max(abs(s_other - float(result.scale)) for s_other, _ in others)
     d_g = max(gravity_error_deg(result.gravity_vo, g_other) for _, g_other in others)
     set_sigmas(problem, result, float(np.hypot(result.scale_sigma, d_s)), float(np.hypot(result.gravity_sigma_deg, d_g)))
+    reason = UNRELIABLE_PREFIX + note + ": the base model decides the gravity mode"
+    result.warnings.insert(0, reason)
+    result.reliable = False
 
 
 def widen_for_mode(problem: "SpringProblem", result: SolveResult, mode: dict) -> None:
@@ -270,14 +294,19 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
             bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
     info["spacing_mode"] = spacing
     if spacing is not None and not spacing["passed"]:
+        if cfg.scale_model is ScaleModel.CONSTANT and cfg.refine == "none":
+            spacing["finer_reasons"] = reasons  # the finer answer's; the reported verdict is the coarser answer's own
+            result.info["consistency"] = info
+            adopt_coarser_solution(problem, result, spacing, mode)
+            info["reasons"] = [w[len(UNRELIABLE_PREFIX):] for w in result.warnings if w.startswith(UNRELIABLE_PREFIX)]
+            result.timings["consistency"] = time.perf_counter() - t0
+            return
+        # the post-solve steps after this one start from the finer base's values: keep its answer
         reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
                        f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
                        f"the base model decides the gravity mode")
-        if cfg.scale_model is ScaleModel.CONSTANT and cfg.refine == "none":
-            adopt_coarser_solution(problem, result, spacing, mode)
-        else:  # the post-solve steps after this one start from the finer base's values: keep its answer
-            widen_for_mode(problem, result, spacing)
-            spacing["reported"] = "finer base (scale_model drift or refine: the steps after use its values)"
+        widen_for_mode(problem, result, spacing)
+        spacing["reported"] = "finer base (scale_model drift or refine: the steps after use its values)"
     knot = result.info.get("knot_systematic", {})
     if "scale_delta" in knot:
         z_s = knot["scale_delta"] / max(knot["scale_sigma_stat"], 1e-300)

@@ -124,7 +124,8 @@ class SpringProblem:
         self.user_values = gtsam.Values()
         self.solution: gtsam.Values | None = None  # set by solve(): the solved values of the main LM stage
         self.alternative_mode: ModeStart | None = None  # set by the consistency check: the other gravity mode's solve
-        self.spacing_alternative: SolveResult | None = None  # set by consistency check 4: the coarser base's solve
+        # set by consistency check 4: the coarser base's problem and its solve
+        self.spacing_alternative: tuple["SpringProblem", SolveResult] | None = None
         physics, vo_b, jerk = self._batches(None)
         cam_jerk, cam_jerk_sigmas = self._camera_smoothness()
         self.spec = GraphSpec(config=cfg, physics=physics, vo=vo_b, jerk=jerk,
