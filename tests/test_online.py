@@ -225,3 +225,19 @@ def test_cli_solve_online(rig, tmp_path):
     rc = main(["solve", "--online", "--video", str(tmp_path / "x.mp4"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
                "--out", str(tmp_path / "o2"), "-q"])
     assert rc == EXIT_ERROR and not (tmp_path / "o2").exists()
+
+
+def test_start_follows_check4s_reported_answer(rig):
+    """Clean VO of a 4 s hand-held start: consistency check 4 finds the finer base's gravity mode unconfirmed and
+    reports the coarser base's answer; the smoother then starts from that problem (its knots and solution), not
+    from the finer base's values."""
+    model = ExactSpringModel(rig, damping=True)
+    vo, _ = _vo(rig, 5.0, noise=0.0, handheld=1.0)
+    stream = Stream(model, SolveConfig(knot_systematic=False), lag=3.0, update_every=2.0, startup=4.0)
+    _run(stream, vo)
+    start = stream.startup_result
+    spacing = start.info["consistency"]["spacing_mode"]
+    assert spacing is not None and spacing["reported"] == "coarser base"
+    assert stream.graph.dt == pytest.approx(start.knot_spacing) and start.knot_spacing == pytest.approx(
+        spacing["knot_spacing"])
+    assert start.knot_spacing > spacing["finer_solution"]["knot_spacing"]

@@ -233,7 +233,9 @@ def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacin
         setattr(result, name, getattr(coarse, name))
     result.warnings = list(coarse.warnings)
     result.reliable = result.reliable and coarse.reliable  # a degenerate finer result stays unreliable
-    result.info["knot_systematic"] = coarse.info.get("knot_systematic")
+    result.info.pop("knot_systematic", None)  # the finer answer's term is in spacing["finer_solution"]
+    if "knot_systematic" in coarse.info:
+        result.info["knot_systematic"] = coarse.info["knot_systematic"]
     spacing.update(reported="coarser base", coarser_reliable=bool(coarse.reliable),
                    coarser_consistency=coarse.info.get("consistency"))
     note = (f"the finer base ({finer_dt:.3f} s knots, which can follow the spring's slowest mode) found gravity "

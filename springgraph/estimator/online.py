@@ -233,6 +233,9 @@ class Stream:
         if problem.vo.t[-1] != vo.t[-1]:
             raise EstimationError("the VO of the start has a gap: the online mode needs continuous VO")
         result = problem.solve()
+        spacing = result.info.get("consistency", {}).get("spacing_mode") or {}
+        if spacing.get("reported") == "coarser base":  # consistency check 4 reported the coarser base's answer
+            problem = problem.spacing_alternative[0]  # start the smoother from that problem and its solution
         values = problem.solution
         kn = problem.knots
         # systematic terms of the start (knot spacing, E12), held fixed: relative for the scale, deg for gravity
