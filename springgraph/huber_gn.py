@@ -30,14 +30,18 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-__all__ = ["huber_objective", "huber_gauss_newton"]
+__all__ = ["huber_loss", "huber_objective", "huber_gauss_newton"]
+
+
+def huber_loss(r: np.ndarray, c: float) -> np.ndarray:
+    """Huber's ``rho(|r|)`` elementwise: ``r^2 / 2`` inside ``c``, ``c |r| - c^2 / 2`` outside."""
+    a = np.abs(r)
+    return np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c)
 
 
 def huber_objective(r: np.ndarray, n_robust: int, c: float) -> float:
     """``F`` of the module docstring for residuals ``r``."""
-    a = np.abs(r[:n_robust])
-    rob = np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c)
-    return float(rob.sum() + 0.5 * np.dot(r[n_robust:], r[n_robust:]))
+    return float(huber_loss(r[:n_robust], c).sum() + 0.5 * np.dot(r[n_robust:], r[n_robust:]))
 
 
 def huber_gauss_newton(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray], sp.spmatrix],

@@ -67,6 +67,7 @@ from scipy.stats import t as student_t
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, set_sigmas, solution_jerk_psds
+from springgraph.huber_gn import huber_loss
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
 from springgraph.spline import SplitPoseSpline
@@ -134,10 +135,7 @@ def _sample_costs(result: SolveResult, sigmas: tuple[float, float], huber_k: flo
     (m/s^2, rad/s^2): Huber at ``huber_k`` (GTSAM's, on the factor's whitened norm), else ``|w|^2 / 2``."""
     w = result.physics_residuals / np.repeat(np.asarray(sigmas, float), 3)
     x = np.linalg.norm(w, axis=1)
-    if huber_k is None:
-        return 0.5 * x ** 2
-    k = float(huber_k)
-    return np.where(x <= k, 0.5 * x ** 2, k * x - 0.5 * k ** 2)
+    return 0.5 * x ** 2 if huber_k is None else huber_loss(x, float(huber_k))
 
 
 def vuong_z(cost_alt: np.ndarray, cost: np.ndarray) -> float:
