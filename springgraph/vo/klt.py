@@ -11,6 +11,7 @@ returns ``T_w_c``. Times are the container's, in seconds.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -113,12 +114,14 @@ class KLTTracker:
         H = self.K @ T_rel[:3, :3] @ np.linalg.inv(self.K)
         ph = np.concatenate([self.pts, np.ones((len(self.pts), 1), np.float32)], axis=1) @ H.T
         guess = ph[:, :2] / ph[:, 2:3]
-        for j, i in enumerate(self.ids.tolist()):
-            X = self.X_w.get(i)
-            if X is not None:
-                Xc = T_pred[:3, :3] @ X + T_pred[:3, 3]
-                if Xc[2] > 1e-6:
-                    guess[j] = (self.K @ (Xc / Xc[2]))[:2]
+        X_w = self.X_w
+        rows = [j for j, i in enumerate(self.ids.tolist()) if i in X_w]
+        if rows:
+            X = np.array([X_w[i] for i in self.ids[rows].tolist()])
+            Xc = X @ T_pred[:3, :3].T + T_pred[:3, 3]
+            front = Xc[:, 2] > 1e-6
+            uvw = (Xc[front] / Xc[front, 2:3]) @ self.K.T
+            guess[np.asarray(rows)[front]] = uvw[:, :2]
         return guess.astype(np.float32)
 
     def track(self, gray: np.ndarray, slot: int) -> None:
@@ -270,8 +273,7 @@ class KLTTracker:
             ob = [(s, p) for s, p in self.obs.get(i, []) if s in self.T_c_w]
             if len(ob) < 2:
                 continue
-            pick = np.unique(np.linspace(0, len(ob) - 1, min(o.tri_views, len(ob))).round().astype(int))
-            pick = np.resize(pick, o.tri_views)  # pad by repetition to a fixed size for batching
+            pick = _view_pick(len(ob), o.tri_views)
             P = np.array([self.T_c_w[ob[k][0]][:3] for k in pick])
             xy = np.array([ob[k][1] for k in pick])
             A = np.concatenate([xy[:, 0:1] * P[:, 2] - P[:, 0], xy[:, 1:2] * P[:, 2] - P[:, 1]], axis=0)
@@ -302,6 +304,14 @@ class KLTTracker:
                 self.X_w[i] = Xi
             elif r:
                 self.X_w.pop(i, None)
+
+
+@functools.lru_cache(maxsize=4096)
+def _view_pick(n_obs: int, views: int) -> tuple[int, ...]:
+    """Indices of ``views`` observations spread evenly over ``n_obs`` (rounded, unique), padded by repetition
+    to exactly ``views`` entries (a fixed size for the batched SVD). Cached: it depends on the two counts only."""
+    pick = np.unique(np.linspace(0, n_obs - 1, min(views, n_obs)).round().astype(int))
+    return tuple(np.resize(pick, views).tolist())
 
 
 def _unit_rays(xy: np.ndarray) -> np.ndarray:

@@ -78,8 +78,10 @@ def problem_errors_px(K: np.ndarray, prob: BAProblem) -> np.ndarray:
     """Reprojection error norms [px] of every observation of ``prob``, in its order."""
     if not len(prob.obs_id):
         return np.zeros(0)
-    T = np.array([prob.T_c_w[s] for s in prob.obs_slot.tolist()])
-    X = np.array([prob.X_w[i] for i in prob.obs_id.tolist()])
+    slots, slot_of = np.unique(prob.obs_slot, return_inverse=True)
+    ids, id_of = np.unique(prob.obs_id, return_inverse=True)
+    T = np.array([prob.T_c_w[s] for s in slots.tolist()])[slot_of]
+    X = np.array([prob.X_w[i] for i in ids.tolist()])[id_of]
     return reprojection_errors_px(K, T, X, prob.obs_xy)
 
 
@@ -119,11 +121,14 @@ def bundle_adjust(K: np.ndarray, prob: BAProblem, opts: BAOptions) -> BAReport:
     point_id: dict[int, int] = {}
     by_point = np.argsort(prob.obs_id, kind="stable")
     ids_sorted = prob.obs_id[by_point]
-    bounds = np.flatnonzero(np.diff(ids_sorted)) + 1
-    for rows in np.split(by_point, bounds):
-        i = int(prob.obs_id[rows[0]])
-        track = pycolmap.Track([pycolmap.TrackElement(image_id[int(prob.obs_slot[r])], int(kp_index[r]))
-                                for r in rows.tolist()])
+    bounds = [0, *(np.flatnonzero(np.diff(ids_sorted)) + 1).tolist(), len(by_point)]
+    # per observation, in point order: its image id and keypoint index (plain ints for pycolmap)
+    img_sorted = np.array([image_id[s] for s in prob.obs_slot[by_point].tolist()], np.int64).tolist()
+    kp_sorted = kp_index[by_point].tolist()
+    TrackElement, Track = pycolmap.TrackElement, pycolmap.Track
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        i = int(ids_sorted[a])
+        track = Track([TrackElement(img, kp) for img, kp in zip(img_sorted[a:b], kp_sorted[a:b])])
         point_id[i] = rec.add_point3D(np.asarray(prob.X_w[i], float), track)
     cfg = pycolmap.BundleAdjustmentConfig()
     for s in slots:
