@@ -48,13 +48,14 @@ from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, proble
 @dataclass(frozen=True)
 class KLTBAOptions:
     """``klt_ba`` settings: the tracker's (``klt``; its ``keyframe_every`` spaces the keyframes, its
-    ``refine_iterations`` is unused), the window, the bundle adjustments, the landmark rejection [px],
+    ``refine_iterations`` is unused; by default 1000 corners and an 11 px Lucas-Kanade window, where the
+    plain ``klt`` front end keeps 600 and 15 px: measured on rendered clips, docs/BENCH.md, "VO pose jitter"), the window, the bundle adjustments, the landmark rejection [px],
     the final adjustment over every frame instead of the keyframes, the rolling-shutter readout [s]
     (0: global shutter) with its correction rounds, its estimation from the data (``estimate_readout``:
     :func:`estimate_readout` over ``[0, max_readout_s]``; ``readout_s`` is then unused; the value found is
     ``info["readout_s"]``), and the OpenCV RNG seed."""
 
-    klt: KLTOptions = field(default_factory=KLTOptions)
+    klt: KLTOptions = field(default_factory=lambda: KLTOptions(max_corners=1000, lk_window_px=11))
     window_keyframes: int = 7
     window_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=5))
     final_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=20))
