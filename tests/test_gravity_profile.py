@@ -10,6 +10,7 @@ import torch
 
 from springgraph.bench_sim import make_vo
 from springgraph.estimator import SolveConfig, SpringProblem
+from springgraph.pose_jitter import swing_rms
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
 from springgraph.models.exact import ExactSpringModel
@@ -51,3 +52,22 @@ def test_reported_gravity_sigma_is_the_wider_of_the_two(solved):
     err = np.degrees(np.arccos(np.clip(res.gravity_vo @ truth["gravity_vo"], -1, 1)))
     assert err <= 3 * res.gravity_sigma_deg
     assert res.timings["gravity_profile"] > 0
+
+
+def test_profile_with_the_knot_systematic_term():
+    """``gravity_profile: true`` with the default knot-systematic re-solves (README's advice for noisy VO):
+    the re-solves run without marginals and must not run a profile of their own (they did, and the profile
+    of a solve without marginals raised numpy's LinAlgError); the reported sigma holds both terms."""
+    torch.set_num_threads(1)
+    rig = load_rig(ROOT / "configs" / "rig.yaml")
+    sim = simulate(rig, "C", seconds=5.0, seed=3, handheld=0.0)
+    cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
+    vo, _ = make_vo(cam, swing_rms(sim.arrays["e"]), 3.0, 0.0, np.random.default_rng(1003))
+    cfg = SolveConfig(gravity_profile=True, consistency_check=False, gravity_profile_iterations=10)
+    res = SpringProblem(vo, ExactSpringModel(rig, damping=True), cfg).solve()
+    gp, knot = res.info["gravity_profile"], res.info["knot_systematic"]
+    assert "skipped" not in gp and len(gp["axes"]) == 2
+    assert len(knot["resolves"]) == 2
+    # the knot term is added after the profile: sigma = hypot(max(marginal, profile), knot change)
+    assert res.gravity_sigma_deg == pytest.approx(np.hypot(max(gp["marginal_sigma_deg"], gp["profile_sigma_deg"]),
+                                                           knot["gravity_delta_deg"]))

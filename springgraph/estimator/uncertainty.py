@@ -144,7 +144,11 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
         return c
 
     g = result.gravity_vo
-    P = np.asarray(problem.info["gravity_cov_vo"], float)
+    P = np.asarray(problem.info.get("gravity_cov_vo", np.full((3, 3), np.nan)), float)
+    if not np.all(np.isfinite(P)):  # no marginal covariance (singular marginals): no tilt directions to probe
+        result.info["gravity_profile"] = dict(skipped="no finite marginal gravity covariance to take the tilt "
+                                                      "directions from", marginal_sigma_deg=result.gravity_sigma_deg)
+        return
     w, V = np.linalg.eigh(0.5 * (P + P.T))
     dirs = [V[:, j] for j in np.argsort(w)[::-1][:2]]  # the two tilt directions (the third is along g)
     delta = float(np.radians(np.clip(2.0 * result.gravity_sigma_deg, 1.0, 10.0)))
@@ -223,7 +227,8 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     """Re-solve at base knot spacing ``dt_alt`` [s] from ``result`` with its noise model; the changes."""
     cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
-    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, refine="none", reweight=False,
+    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False, refine="none",
+                      reweight=False,
                       consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
