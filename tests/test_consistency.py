@@ -66,7 +66,9 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
             assert err_G <= 3 * result["gravity_sigma_deg"]
     assert spacing is not None
     spacing_note = [w for w in result["warnings"] if "the finer base (" in w]
-    assert bool(spacing_note) == (spacing["angle_deg"] >= 30.0)
+    failed = spacing["angle_deg"] >= 30.0 or abs(spacing["scale_log_ratio"]) >= 0.2  # check 4's rule
+    assert spacing["passed"] is (not failed) and set(spacing["failed_on"]) <= {"gravity", "scale"}
+    assert bool(spacing_note) == failed
     if spacing_note:  # the coarser base's answer reported, with its own checks' verdict
         finer = spacing["finer_solution"]
         assert spacing["reported"] == "coarser base" and result["knot_spacing"] == pytest.approx(spacing["knot_spacing"])
@@ -77,7 +79,8 @@ def test_broadband_base_never_reports_a_confident_flip(handheld_route, capsys):
         if result["reliable"]:
             assert "passed its own consistency checks" in spacing_note[0]
         else:  # unreliable: the finer answer's distance in the sigmas (E16), and check 1's other mode of it
-            assert spacing_note[0].startswith("unreliable: ") and result["gravity_sigma_deg"] >= spacing["angle_deg"]
+            assert spacing_note[0].startswith("unreliable: ")
+            assert result["gravity_sigma_deg"] >= spacing["angle_deg"] * (1 - 1e-9)
             assert result["scale_sigma"] >= abs(finer["scale"] - result["scale"])
             if not mode["passed"]:
                 assert result["scale_sigma"] >= abs(mode["scale"] - result["scale"])
@@ -141,5 +144,22 @@ def test_check4_keeps_the_finer_answer_where_later_steps_start_from_its_values(h
     check_consistency(problem, result)
     assert result.scale == scale and np.allclose(result.gravity_vo, gravity)  # not swapped
     assert other["reported"].startswith("finer base")
-    assert result.reliable is False and any("the base model decides the gravity mode" in w for w in result.warnings)
+    assert result.reliable is False and any("found gravity 150 deg away: the base model decides the answer" in w
+                                            for w in result.warnings)
     assert result.gravity_sigma_deg >= 150.0 and result.scale_sigma >= scale
+
+
+def test_check4_rule_on_gravity_and_scale():
+    """Check 4 fails on a gravity 30 deg or more away, on a scale whose log ratio reaches the threshold, on
+    both, and on NaN; with the threshold off only gravity counts. The note names what disagreed."""
+    from springgraph.estimator.consistency import spacing_disagreement, spacing_failures
+    assert spacing_failures(10.0, 0.05, 0.2) == []
+    assert spacing_failures(30.0, 0.0, 0.2) == ["gravity"]
+    assert spacing_failures(5.0, -0.25, 0.2) == ["scale"]
+    assert spacing_failures(150.0, 0.9, 0.2) == ["gravity", "scale"]
+    assert spacing_failures(5.0, 0.9, None) == []
+    assert spacing_failures(float("nan"), float("nan"), 0.2) == ["gravity", "scale"]
+    note = spacing_disagreement(dict(failed_on=["scale"], angle_deg=3.0, scale_log_ratio=np.log(2.0)))
+    assert note == "a scale 50 % off"  # the finer answer's scale is half the coarser's
+    assert spacing_disagreement(dict(failed_on=["gravity"], angle_deg=150.4, scale_log_ratio=0.0)) == \
+        "gravity 150 deg away"

@@ -43,13 +43,15 @@ reasons first in ``result.warnings``:
 4. **Gravity mode under the base spacing** (``consistency_spacing_mode``; clean VO only, whose
    base knots come from ``base_knot_factor``): the problem solved again from scratch
    (initialisation included, not warm-started) at the spacing of ``base_knot_factor_noisy``.
-   A gravity 30 deg or more away means the base model picks the mode. The coarser base's answer
+   A gravity 30 deg or more away, or a scale that differs by more than ``consistency_spacing_scale``
+   in log (0.2: 22 %), means the base model picks the answer. The coarser base's answer
    is then the one reported (the base that cannot follow the spring's ringing, E8's own rule),
    after its own knot-systematic term and checks 1-3, and their verdict is the result's: reliable
    if they pass (a warning says the finer base disagreed), else unreliable with the distance to
    the finer base's answer in the sigmas as in check 1. On broadband bases with noise-free VO
    the finer spacing can follow part of the spring's own motion and lands in the flipped mode
-   where the coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing").
+   where the coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing"), or in the
+   right mode with the scale 20-80 % low (docs/BENCH.md, "Check 4 on the scale").
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -180,8 +182,9 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | 
     """Cold re-solve at ``base_knot_factor_noisy``'s spacing (module docstring, check 4); ``None`` where it does
     not apply (noisy VO, a spacing set in the config, or equal factors).
 
-    Returns ``passed``, the ``knot_spacing`` [s] of the re-solve, its ``gravity_vo``, ``scale`` and ``angle_deg``
-    to the solution, and ``converged``.
+    Returns ``passed``, the ``knot_spacing`` [s] of the re-solve, its ``gravity_vo``, ``scale``, ``angle_deg`` to the
+    solution and ``scale_log_ratio`` ``ln(s_coarser / s)``, which failed (``failed_on``: ``gravity``, ``scale``), and
+    ``converged``.
     """
     cfg = problem.config
     if not spacing_mode_applies(problem):
@@ -192,9 +195,30 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | 
     r_alt = alt.solve()
     problem.spacing_alternative = (alt, r_alt)  # reported instead when the check fails (adopt_coarser_solution)
     angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
-    return dict(passed=bool(angle < SAME_MODE_DEG), knot_spacing=float(alt.knots.dt), angle_deg=angle,
-                gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale),
+    log_ratio = float(np.log(r_alt.scale / result.scale)) if r_alt.scale > 0 and result.scale > 0 else float("inf")
+    failed_on = spacing_failures(angle, log_ratio, cfg.consistency_spacing_scale)
+    return dict(passed=not failed_on, failed_on=failed_on, knot_spacing=float(alt.knots.dt), angle_deg=angle,
+                gravity_vo=np.asarray(r_alt.gravity_vo).tolist(), scale=float(r_alt.scale), scale_log_ratio=log_ratio,
                 converged=bool(r_alt.converged))
+
+
+def spacing_failures(angle_deg: float, scale_log_ratio: float, scale_threshold: float | None) -> list[str]:
+    """Check 4's rule: ``gravity`` when the coarser solve's gravity is ``SAME_MODE_DEG`` or more away [deg],
+    ``scale`` when ``|ln(s_coarser / s)|`` reaches ``scale_threshold`` (None: not tested; NaN fails)."""
+    failed = ["gravity"] if not angle_deg < SAME_MODE_DEG else []
+    if scale_threshold is not None and not abs(scale_log_ratio) < scale_threshold:
+        failed.append("scale")
+    return failed
+
+
+def spacing_disagreement(spacing: dict) -> str:
+    """What check 4's finer base disagreed on, in words: ``gravity X deg away`` and / or ``a scale X % off``."""
+    parts = []
+    if "gravity" in spacing.get("failed_on", ("gravity",)):
+        parts.append(f"gravity {spacing['angle_deg']:.0f} deg away")
+    if "scale" in spacing.get("failed_on", ()):
+        parts.append(f"a scale {100 * abs(np.expm1(-spacing['scale_log_ratio'])):.0f} % off")
+    return " and ".join(parts)
 
 
 SOLUTION_FIELDS = ("base", "camera", "scale", "scale_sigma", "R_w_vo", "gravity_vo", "gravity_sigma_deg", "cost",
@@ -236,8 +260,8 @@ def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacin
         result.info["knot_systematic"] = coarse.info["knot_systematic"]
     spacing.update(reported="coarser base", coarser_reliable=bool(coarse.reliable),
                    coarser_consistency=coarse.info.get("consistency"))
-    note = (f"the finer base ({finer_dt:.3f} s knots, which can follow the spring's slowest mode) found gravity "
-            f"{spacing['angle_deg']:.0f} deg away; the answer of the coarser base ({spacing['knot_spacing']:.3f} s, "
+    note = (f"the finer base ({finer_dt:.3f} s knots, which can follow the spring's slowest mode) found "
+            f"{spacing_disagreement(spacing)}; the answer of the coarser base ({spacing['knot_spacing']:.3f} s, "
             f"solved from scratch) is reported")
     if coarse.reliable:
         result.warnings.append(note + ", and it passed its own consistency checks")
@@ -246,7 +270,8 @@ def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacin
     d_s = max(abs(s_other - float(result.scale)) for s_other, _ in others)
     d_g = max(gravity_error_deg(result.gravity_vo, g_other) for _, g_other in others)
     set_sigmas(problem, result, float(np.hypot(result.scale_sigma, d_s)), float(np.hypot(result.gravity_sigma_deg, d_g)))
-    reason = UNRELIABLE_PREFIX + note + ": the base model decides the gravity mode"
+    reason = UNRELIABLE_PREFIX + note + (": the base model decides the gravity mode" if spacing["angle_deg"] >= SAME_MODE_DEG
+                                         else ": the base model decides the scale")
     result.warnings.insert(0, reason)
     result.reliable = False
 
@@ -303,8 +328,8 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
             return
         # the post-solve steps after this one start from the finer base's values: keep its answer
         reasons.append(f"solved from scratch with {spacing['knot_spacing']:.3f} s base knots instead of "
-                       f"{result.knot_spacing:.3f} s, gravity is {spacing['angle_deg']:.0f} deg away: "
-                       f"the base model decides the gravity mode")
+                       f"{result.knot_spacing:.3f} s, it found {spacing_disagreement(spacing)}: "
+                       f"the base model decides the answer")
         widen_for_mode(problem, result, spacing)
         spacing["reported"] = "finer base (scale_model drift or refine: the steps after use its values)"
     knot = result.info.get("knot_systematic", {})
