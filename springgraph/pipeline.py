@@ -69,7 +69,21 @@ def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | st
     # reported in the outputs (separate maps share no frame or scale), the estimator uses the main one; gaps in
     # the main model's stamps are segments of one map, pooled (estimator/segment_solve.py).
     result = solve(vo.trajectory, model, config, progress=progress)
+    split = vo_split_warning(vo)
+    if split:
+        result.warnings.append(split)
     return VideoSolve(vo=vo, result=result)
+
+
+def vo_split_warning(vo: VOResult) -> str | None:
+    """The warning of a VO that split into several models (separate maps: none shares a frame or the scale of
+    another), or None: how many, what the longest (the one solved) covers, and why the VO split where it says."""
+    if not vo.segments:
+        return None
+    why = "; ".join(vo.info.get("losses", [])) or "the mapper found no common frames between them"
+    return (f"VO split into {1 + len(vo.segments)} models ({why}); the longest, {len(vo.trajectory)} of "
+            f"{vo.num_frames} frames, was solved, the other {sum(len(s) for s in vo.segments)} registered frames "
+            f"were left out")
 
 
 def _klt_ba_options(readout_s: float | None) -> KLTBAOptions | None:

@@ -17,6 +17,7 @@ from springgraph.lie import make_T, se3_exp, so3_exp
 from springgraph.metrics import umeyama_alignment
 from springgraph.pipeline import solve_video
 from springgraph.render import RenderSettings, render_video, synthetic_camera_path
+from springgraph.trajectory import Trajectory
 from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
 from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, problem_errors_px
 
@@ -170,3 +171,40 @@ def test_klt_ba_finds_and_corrects_the_readout(tmp_path):
     assert abs(est.info["readout_s"] - 0.015) < 0.005, est.info["readout_s"]
     ape_plain, ape_est = (_ape(rs, r.trajectory) for r in (plain, est))
     assert ape_est < 0.7 * ape_plain, (ape_plain, ape_est)
+
+
+def test_klt_ba_starts_a_new_model_after_a_loss(clip, monkeypatch):
+    """A track lost early (PnP failing at frame 12, forced) starts a new model from the next frame: the longer,
+    later model is the trajectory, the early one a segment (its own frame and scale), and the result says
+    so; without ``reinit_after_loss`` the early model is all there is and run_vo refuses it."""
+    real = vo.klt.KLTTracker.solve_pnp
+
+    def lose_frame_12(self, slot, refine_only, prior):
+        return 0 if (slot == 12 and not refine_only) else real(self, slot, refine_only, prior)
+
+    monkeypatch.setattr(vo.klt.KLTTracker, "solve_pnp", lose_frame_12)
+    res = vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt_ba", use_cache=False, progress=False)
+    assert res.info["models"] >= 2 and res.info["main_model"] >= 1
+    assert res.info["losses"][0].startswith("tracking lost at frame 12 ")
+    assert len(res.segments) >= 1 and len(res.segments[0]) <= 12  # the early model: frames before the loss
+    assert res.segments[0].t[-1] < res.trajectory.t[0]  # the main model starts after it
+    assert len(res.trajectory) > max(len(s) for s in res.segments)
+    assert res.registered_fraction == pytest.approx(len(res.trajectory) / res.num_frames)
+    assert "diagnosis" not in res.info or not res.info["diagnosis"].startswith("tracking lost at frame 12")
+    assert _ape(clip, res.trajectory) < 0.02
+    with pytest.raises(VOError, match="tracking lost at frame 12"):
+        vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt_ba", use_cache=False, progress=False,
+                  klt_ba_options=vo.KLTBAOptions(reinit_after_loss=False))
+
+
+def test_vo_split_is_a_warning_of_the_solve():
+    """A VO of several models: the solve's warning says how many, why, and what was left out; one model: none."""
+    from springgraph.pipeline import vo_split_warning
+    main = Trajectory(np.arange(20) / 20.0, np.tile(np.eye(4), (20, 1, 1)))
+    other = Trajectory(np.arange(5) / 20.0, np.tile(np.eye(4), (5, 1, 1)))
+    res = vo.VOResult(trajectory=main, registered_fraction=20 / 30, num_frames=30, segments=[other], timings={},
+                      method="klt_ba", settings={}, info={"losses": ["tracking lost at frame 5 (t = 0.250 s)"]})
+    assert vo_split_warning(res) == ("VO split into 2 models (tracking lost at frame 5 (t = 0.250 s)); the longest, "
+                                     "20 of 30 frames, was solved, the other 5 registered frames were left out")
+    res.segments = []
+    assert vo_split_warning(res) is None

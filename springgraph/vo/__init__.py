@@ -15,7 +15,8 @@ Three back ends behind one call, :func:`run_vo` (:mod:`springgraph.vo.frontend`)
   a sliding-window bundle adjustment (pycolmap / Ceres,
   :mod:`springgraph.vo.window_ba`), a final bundle adjustment of the
   keyframes and a motion-only refinement of the other frames; optionally a rolling-shutter correction, with the readout time
-  given or estimated (:mod:`springgraph.vo.rolling_shutter`). Per-frame
+  given or estimated (:mod:`springgraph.vo.rolling_shutter`); after a lost track a new model (like
+  COLMAP's models: the longest is the trajectory, the others ``segments``). Per-frame
   track counts and reprojection errors in ``info`` (also for ``klt`` and
   ``colmap``).
 

@@ -16,8 +16,11 @@ refinement of the other frames give the trajectory. With ``readout_s`` > 0
 (the camera's rolling-shutter readout, first to last row; or
 ``estimate_readout``: the readout that leaves the smallest reprojection
 error) that last step alternates with a first-order rolling-shutter
-correction of the observations (:mod:`springgraph.vo.rolling_shutter`). Deterministic for the
-same frames: RANSAC seeded, one Ceres thread.
+correction of the observations (:mod:`springgraph.vo.rolling_shutter`). A lost track (PnP failing)
+starts a new model from the next frame with its own two-view initialisation (``reinit_after_loss``); the
+longest model is the trajectory, the others are ``segments`` (their own frame and scale), and the solve
+warns (:func:`springgraph.pipeline.vo_split_warning`). Deterministic for the same frames: RANSAC seeded,
+one Ceres thread.
 
 Frames: ``w`` is the first registered camera, scale arbitrary; ``c`` the
 OpenCV optical camera frame; the tracker keeps ``T_c_w`` per frame slot and
@@ -38,7 +41,7 @@ from springgraph.formats import CameraIntrinsics
 from springgraph.progress import Progress, progress_bar
 from springgraph.vo import colmap, klt
 from springgraph.vo.klt import KLTOptions, KLTTracker, gray_frames, init_step
-from springgraph.vo.klt_result import frame_track_stats, klt_result
+from springgraph.vo.klt_result import frame_track_stats, klt_result, klt_trajectory
 from springgraph.vo.result import VOMethod, VOResult
 from springgraph.vo.rolling_shutter import frame_twists, unroll_observations
 from springgraph.vo.video import VideoFrame
@@ -53,7 +56,9 @@ class KLTBAOptions:
     the final adjustment over every frame instead of the keyframes, the rolling-shutter readout [s]
     (0: global shutter) with its correction rounds, its estimation from the data (``estimate_readout``:
     :func:`estimate_readout` over ``[0, max_readout_s]``; ``readout_s`` is then unused; the value found is
-    ``info["readout_s"]``), and the OpenCV RNG seed."""
+    ``info["readout_s"]``), the OpenCV RNG seed, and whether a lost track starts a new model
+    (``reinit_after_loss``: a new two-view initialisation from the next frame, as COLMAP starts another
+    model; the longest model is the trajectory, the others are ``segments``)."""
 
     klt: KLTOptions = field(default_factory=lambda: KLTOptions(max_corners=1000, lk_window_px=11))
     window_keyframes: int = 7
@@ -69,6 +74,7 @@ class KLTBAOptions:
     readout_search_ba: BAOptions = field(default_factory=lambda: BAOptions(max_iterations=5))
     readout_search_rs_iterations: int = 1
     seed: int = 0
+    reinit_after_loss: bool = True
 
 
 def backend_version() -> str:
@@ -179,14 +185,19 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
     trk = KLTTracker(intr, ko)
     stamps: list[float] = []
     keyframes: list[int] = []
+    models: list[tuple[KLTTracker, list[int]]] = []  # (tracker, keyframes) per model, in order
+    losses: list[str] = []
     failure = None
     dropped = 0
     bar = progress_bar(frames, desc="vo: KLT + BA tracking", total=total, unit="frame", progress=progress)
     for slot, t_frame, gray, t0 in gray_frames(bar, timings):
         stamps.append(t_frame)
         if trk.lost_at is not None:
-            timings["tracking"] += time.perf_counter() - t0
-            continue  # keep counting frames after a loss
+            if not opts.reinit_after_loss:
+                timings["tracking"] += time.perf_counter() - t0
+                continue  # keep counting frames after a loss
+            models.append((trk, keyframes))  # a new model from this frame on (its own frame and scale)
+            trk, keyframes, failure = KLTTracker(intr, ko), [], None
         new_kf = init_now = False
         if trk.prev is None or (trk.init_ref is not None and trk.init_ref not in trk.T_c_w):
             done, failure = init_step(trk, gray, slot, failure)
@@ -202,6 +213,7 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             if n_inl == 0:
                 trk.lost_at = slot
                 failure = f"tracking lost at frame {slot} (t = {t_frame:.3f} s)"
+                losses.append(failure)
             elif slot - keyframes[-1] >= ko.keyframe_every or n_inl < 3 * ko.min_pnp_inliers:
                 keyframes.append(slot)
                 trk.triangulate([i for i in trk.ids.tolist() if i not in trk.X_w], ko.min_tri_angle_deg)
@@ -214,13 +226,27 @@ def run_klt_ba(frames: Iterable[VideoFrame], total: int | None, intr: CameraIntr
             dropped += adjust(trk, window, held, opts.window_ba, opts.max_ba_reproj_px)
             trk.detect(gray, slot)
             timings["window_ba"] += time.perf_counter() - t0
+    models.append((trk, keyframes))
     t0 = time.perf_counter()
+    # the longest model is the trajectory (ties: the earliest), the others are segments
+    main = max(range(len(models)), key=lambda k: (len(models[k][0].T_c_w), -k))
     readout_s = opts.readout_s
-    if len(keyframes) >= 2 and len(trk.T_c_w) > 2:
+    if len(stamps) > 1:
         frame_dt = float(np.median(np.diff(stamps)))
-        if opts.estimate_readout:
-            readout_s = estimate_readout(trk, keyframes, opts, frame_dt, intr.height)
-        dropped += finish(trk, keyframes, opts, readout_s, frame_dt, intr.height)
+        if opts.estimate_readout and len(models[main][1]) >= 2 and len(models[main][0].T_c_w) > 2:
+            readout_s = estimate_readout(models[main][0], models[main][1], opts, frame_dt, intr.height)
+        for m_trk, m_keyframes in models:
+            if len(m_keyframes) >= 2 and len(m_trk.T_c_w) > 2:
+                dropped += finish(m_trk, m_keyframes, opts, readout_s, frame_dt, intr.height)
     timings["refinement"] = time.perf_counter() - t0
+    trk, keyframes = models[main]
     extra = {"num_keyframes": len(keyframes), "landmarks_dropped_by_ba": dropped, "readout_s": readout_s}
-    return klt_result(trk, stamps, timings, failure, VOMethod.KLT_BA.value, label, extra)
+    if len(models) > 1:
+        extra.update(models=len(models), main_model=main, losses=losses)
+    # the diagnosis is the main model's: the last model's own state, or the loss that closed an earlier one
+    diagnosis = failure if main == len(models) - 1 else \
+        f"tracking lost at frame {trk.lost_at} (t = {stamps[trk.lost_at]:.3f} s)"
+    result = klt_result(trk, stamps, timings, diagnosis, VOMethod.KLT_BA.value, label, extra)
+    result.segments = [klt_trajectory(m_trk, stamps, label) for k, (m_trk, _) in enumerate(models)
+                       if k != main and len(m_trk.T_c_w) >= 2]
+    return result

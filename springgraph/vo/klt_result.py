@@ -17,6 +17,7 @@ from springgraph.vo.result import VOResult, trajectory_from_stamps
 from springgraph.vo.window_ba import reprojection_errors_px
 
 if TYPE_CHECKING:  # type hints only (klt imports this module)
+    from springgraph.trajectory import Trajectory
     from springgraph.vo.klt import KLTTracker
 
 
@@ -43,6 +44,13 @@ def frame_track_stats(K: np.ndarray, frame_obs: dict[int, dict[int, np.ndarray]]
     return {"tracks_per_frame": tracks, "landmarks_per_frame": landmarks, "reproj_px_per_frame": reproj}
 
 
+def klt_trajectory(trk: KLTTracker, stamps: list[float], label: str, method: str = "klt_ba") -> Trajectory:
+    """``T_w_c`` of the frames ``trk`` registered, at their ``stamps`` [s] (its own frame and scale)."""
+    slots = sorted(trk.T_c_w)
+    return trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots],
+                                  f"{label} ({method})")
+
+
 def klt_result(trk: KLTTracker, stamps: list[float], timings: dict[str, float], failure: str | None,
                method: str, label: str, extra_info: dict | None = None) -> VOResult:
     """The result of a KLT-based run over ``len(stamps)`` frames (``settings`` left empty).
@@ -52,8 +60,7 @@ def klt_result(trk: KLTTracker, stamps: list[float], timings: dict[str, float], 
     and ``lost_at_frame`` where tracking was lost.
     """
     slots = sorted(trk.T_c_w)
-    traj = trajectory_from_stamps([stamps[s] for s in slots], [inv_T(trk.T_c_w[s]) for s in slots],
-                                  f"{label} ({method})")
+    traj = klt_trajectory(trk, stamps, label, method)
     info: dict = {"num_landmarks": len(trk.X_w), **(extra_info or {}),
                   **frame_track_stats(trk.K, trk.frame_obs, trk.X_w, trk.T_c_w, slots)}
     if not trk.T_c_w and failure is None:
