@@ -192,6 +192,10 @@ def test_klt_ba_starts_a_new_model_after_a_loss(clip, monkeypatch):
     assert res.registered_fraction == pytest.approx(len(res.trajectory) / res.num_frames)
     assert "diagnosis" not in res.info or not res.info["diagnosis"].startswith("tracking lost at frame 12")
     assert _ape(clip, res.trajectory) < 0.02
+    # a loss that leaves the longest model short: refused, the message names the models
+    with pytest.raises(VOError, match=r"the VO split into \d+ models of \d+, \d+"):
+        vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt_ba", use_cache=False, progress=False,
+                  min_registered_fraction=0.99)
     with pytest.raises(VOError, match="tracking lost at frame 12"):
         vo.run_vo(clip.video_path, clip.intrinsics_path, method="klt_ba", use_cache=False, progress=False,
                   klt_ba_options=vo.KLTBAOptions(reinit_after_loss=False))

@@ -115,6 +115,9 @@ def check_vo_inputs(video_path: str | os.PathLike,
 def _check_registered(result: VOResult, video_path: str | os.PathLike, min_fraction: float) -> None:
     if len(result.trajectory) < 2 or result.registered_fraction < min_fraction:
         extra = f"; {result.info['diagnosis']}" if result.info.get("diagnosis") else ""
+        if result.segments:  # several models: the longest is the one counted
+            extra += (f"; the VO split into {1 + len(result.segments)} models of "
+                      f"{', '.join(str(n) for n in [len(result.trajectory), *map(len, result.segments)])} frames")
         raise VOError(
             f"{video_path}: VO ({result.method}) registered {len(result.trajectory)} of {result.num_frames} frames "
             f"({100 * result.registered_fraction:.0f}%), below the required {100 * min_fraction:.0f}%{extra}"
