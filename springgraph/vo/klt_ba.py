@@ -52,7 +52,8 @@ from springgraph.vo.window_ba import BAOptions, BAProblem, bundle_adjust, proble
 class KLTBAOptions:
     """``klt_ba`` settings: the tracker's (``klt``; its ``keyframe_every`` spaces the keyframes, its
     ``refine_iterations`` is unused; by default 1000 corners and an 11 px Lucas-Kanade window, where the
-    plain ``klt`` front end keeps 600 and 15 px: measured on rendered clips, docs/BENCH.md, "VO pose jitter"), the window, the bundle adjustments, the landmark rejection [px],
+    plain ``klt`` front end keeps 600 and 15 px: measured on rendered clips, docs/BENCH.md, "``klt_ba``
+    defaults"), the window, the bundle adjustments, the landmark rejection [px],
     the final adjustment over every frame instead of the keyframes, the rolling-shutter readout [s]
     (0: global shutter) with its correction rounds, its estimation from the data (``estimate_readout``:
     :func:`estimate_readout` over ``[0, max_readout_s]``; ``readout_s`` is then unused; the value found is
