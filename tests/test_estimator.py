@@ -191,6 +191,39 @@ def test_knot_systematic_takes_the_larger_of_coarser_and_finer_base(rig):
     assert ks["scale_delta"] == d_s and ks["gravity_delta_deg"] == d_g
     assert res.scale_sigma == pytest.approx(np.hypot(ks["scale_sigma_stat"], d_s), rel=1e-12)
     assert res.gravity_sigma_deg == pytest.approx(np.hypot(ks["gravity_sigma_stat_deg"], d_g), rel=1e-12)
+    assert not any(r["cold"] for r in ks["resolves"])  # clean VO: both warm-started
+
+
+def test_knot_systematic_solves_the_coarser_base_from_scratch_on_noisy_vo(rig, monkeypatch):
+    """E12c: on noisy VO the coarser spacing is solved warm and also from scratch (its own initialisation), the
+    finer one warm; the largest change sets the sigma. A cold solve is a plain ``solve()`` of the variant: no
+    start handed in, so the initialisation runs (checked by the solves that got no initial values)."""
+    import springgraph.estimator.problem as problem_module  # lazy import: only this test patches the class there
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=30.0)  # 1.5 mrad / 0.15 mm per axis: stage one smooths
+    real, starts = problem_module.SpringProblem.solve, []
+
+    def counting(self, initial=None, *args, **kwargs):
+        starts.append((self.knots.dt, initial is None))
+        return real(self, initial, *args, **kwargs)
+
+    monkeypatch.setattr(problem_module.SpringProblem, "solve", counting)
+    problem = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, **FAST))
+    assert problem.camera_smoothing > 0
+    res = problem.solve()
+    ks = res.info["knot_systematic"]
+    coarse, fine, cold = ks["resolves"]
+    assert not coarse["cold"] and not fine["cold"] and cold["cold"]
+    assert cold["knot_spacing"] == coarse["knot_spacing"] > fine["knot_spacing"]
+    made = [(dt, fresh) for dt, fresh in starts]
+    assert (pytest.approx(coarse["knot_spacing"]), True) in made and (pytest.approx(coarse["knot_spacing"]), False) in made
+    assert (pytest.approx(fine["knot_spacing"]), False) in made
+    assert res.gravity_sigma_deg == pytest.approx(np.hypot(ks["gravity_sigma_stat_deg"], ks["gravity_delta_deg"]),
+                                                  rel=1e-12)
+    assert ks["gravity_delta_deg"] == max(r["gravity_delta_deg"] for r in (coarse, fine, cold))
+    assert ks["scale_delta"] == max(r["scale_delta"] for r in (coarse, fine, cold))
+    res_warm = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, knot_systematic_cold=False,
+                                                                   **FAST)).solve()
+    assert [r["cold"] for r in res_warm.info["knot_systematic"]["resolves"]] == [False, False]
 
 
 def test_solve_without_marginals_keeps_the_estimate(rig):

@@ -124,6 +124,7 @@ class SolveConfig:
     knot_systematic: bool = True  # re-solve at knot_systematic_ratio x the spacing; the change is a systematic sigma
     knot_systematic_ratio: float = 1.25
     knot_systematic_fine: bool = True  # also re-solve at 1 / knot_systematic_ratio x the spacing; the larger change counts
+    knot_systematic_cold: bool = True  # noisy VO: the coarser re-solve from scratch (init included), not warm (E12c)
     gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30
     consistency_check: bool = True  # post-solve checks (estimator/consistency.py): reliable false with reasons

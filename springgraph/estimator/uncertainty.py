@@ -193,7 +193,10 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     The problem is solved again at ``knot_systematic_ratio`` x the spacing and, with
     ``knot_systematic_fine``, at ``1 / knot_systematic_ratio`` x (a base that can follow faster
     motion: on a broadband base this is the side that moves the answer), each warm-started from
-    this solution (no new initialisation). The largest changes ``|ds|`` and ``angle(g, g')``
+    this solution (no new initialisation); on noisy VO with ``knot_systematic_cold`` the coarser
+    spacing is also solved from scratch, initialisation and noise re-estimation included, because
+    under VO noise the cost is flat in gravity and a warm start stays in this solution's basin
+    (E12c; docs/estimator.md). The largest changes ``|ds|`` and ``angle(g, g')``
     enter as systematic terms: ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature sum
     of a statistical and a systematic uncertainty). Skipped, and said so in ``info``, when user
     factors reference base controls (their meaning changes with the spacing).
@@ -209,10 +212,14 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     ratios = (cfg.knot_systematic_ratio, 1.0 / cfg.knot_systematic_ratio) if cfg.knot_systematic_fine \
         else (cfg.knot_systematic_ratio,)
     resolves = []
-    with problem.progress.stage("estimator: knot systematic", total=len(ratios), unit="re-solve") as bar:
-        for r in ratios:
-            resolves.append(_knot_resolve(problem, result, problem.knots.dt * r))
-            bar.update(1, f"{r:.3g}x spacing: scale {resolves[-1]['scale']:.6g}")
+    plan = [(r, _knot_resolve) for r in ratios]
+    if cfg.knot_systematic_cold and problem.camera_smoothing > 0:  # noisy VO: the coarser side from scratch too
+        plan.append((cfg.knot_systematic_ratio, _knot_resolve_cold))
+    with problem.progress.stage("estimator: knot systematic", total=len(plan), unit="re-solve") as bar:
+        for r, resolve in plan:
+            resolves.append(resolve(problem, result, problem.knots.dt * r))
+            bar.update(1, f"{r:.3g}x spacing{' from scratch' if resolves[-1]['cold'] else ''}: "
+                          f"scale {resolves[-1]['scale']:.6g}")
     d_s = max(r["scale_delta"] for r in resolves)
     d_g = max(r["gravity_delta_deg"] for r in resolves)
     set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
@@ -238,6 +245,21 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
     r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl),  # yaw reference: result.R_w_vo
                       marginals=False)  # only the estimates are read
+    return _changes(result, r_alt, dt_alt, cold=False)
+
+
+def _knot_resolve_cold(problem: "SpringProblem", result: SolveResult, dt_alt: float) -> dict:
+    """Solve at base knot spacing ``dt_alt`` [s] from scratch (initialisation and noise re-estimation as
+    configured, no post-solve steps, no marginals); its changes from ``result``."""
+    alt_cfg = replace(problem.config, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False,
+                      refine="none", consistency_check=False, information_shares=False,
+                      scale_model=ScaleModel.CONSTANT)
+    r_alt = problem.variant(alt_cfg).solve(marginals=False)
+    return _changes(result, r_alt, dt_alt, cold=True)
+
+
+def _changes(result: SolveResult, r_alt: SolveResult, dt_alt: float, cold: bool) -> dict:
+    """A knot-spacing re-solve's record: its spacing [s], scale, the changes ``|ds|`` and ``angle(g, g')``."""
     d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
     return dict(knot_spacing=float(dt_alt), scale=float(r_alt.scale), scale_delta=float(abs(r_alt.scale - result.scale)),
-                gravity_delta_deg=d_g, converged=bool(r_alt.converged))
+                gravity_delta_deg=d_g, converged=bool(r_alt.converged), cold=cold)
