@@ -67,7 +67,7 @@ def test_profile_with_the_knot_systematic_term():
     res = SpringProblem(vo, ExactSpringModel(rig, damping=True), cfg).solve()
     gp, knot = res.info["gravity_profile"], res.info["knot_systematic"]
     assert "skipped" not in gp and len(gp["axes"]) == 2
-    assert len(knot["resolves"]) == 2
+    assert [r["cold"] for r in knot["resolves"]] == [False, False, True]  # noisy VO: E12c's cold coarser solve too
     # the knot term is added after the profile: sigma = hypot(max(marginal, profile), knot change)
     assert res.gravity_sigma_deg == pytest.approx(np.hypot(max(gp["marginal_sigma_deg"], gp["profile_sigma_deg"]),
                                                            knot["gravity_delta_deg"]))
