@@ -138,14 +138,15 @@ def test_check4_keeps_the_finer_answer_where_later_steps_start_from_its_values(h
     problem = SpringProblem(vo, ExactSpringModel(rig, damping=True), cfg)
     result = problem.solve()
     scale, gravity = result.scale, np.array(result.gravity_vo)
-    other = dict(passed=False, knot_spacing=0.3, angle_deg=150.0, gravity_vo=(-gravity).tolist(), scale=2.0 * scale,
+    other = dict(passed=False, failed_on=["gravity", "scale"], knot_spacing=0.3, angle_deg=150.0,
+                 scale_log_ratio=float(np.log(2.0)), gravity_vo=(-gravity).tolist(), scale=2.0 * scale,
                  converged=True)
     monkeypatch.setattr(consistency, "spacing_mode_check", lambda p, r: other)  # a disagreeing coarser solve
     check_consistency(problem, result)
     assert result.scale == scale and np.allclose(result.gravity_vo, gravity)  # not swapped
     assert other["reported"].startswith("finer base")
-    assert result.reliable is False and any("found gravity 150 deg away: the base model decides the answer" in w
-                                            for w in result.warnings)
+    assert result.reliable is False and any("found gravity 150 deg away and a scale 50 % off: the base model decides "
+                                            "the answer" in w for w in result.warnings)
     assert result.gravity_sigma_deg >= 150.0 and result.scale_sigma >= scale
 
 

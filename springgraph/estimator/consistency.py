@@ -214,9 +214,9 @@ def spacing_failures(angle_deg: float, scale_log_ratio: float, scale_threshold: 
 def spacing_disagreement(spacing: dict) -> str:
     """What check 4's finer base disagreed on, in words: ``gravity X deg away`` and / or ``a scale X % off``."""
     parts = []
-    if "gravity" in spacing.get("failed_on", ("gravity",)):
+    if "gravity" in spacing["failed_on"]:
         parts.append(f"gravity {spacing['angle_deg']:.0f} deg away")
-    if "scale" in spacing.get("failed_on", ()):
+    if "scale" in spacing["failed_on"]:
         parts.append(f"a scale {100 * abs(np.expm1(-spacing['scale_log_ratio'])):.0f} % off")
     return " and ".join(parts)
 
@@ -270,7 +270,7 @@ def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacin
     d_s = max(abs(s_other - float(result.scale)) for s_other, _ in others)
     d_g = max(gravity_error_deg(result.gravity_vo, g_other) for _, g_other in others)
     set_sigmas(problem, result, float(np.hypot(result.scale_sigma, d_s)), float(np.hypot(result.gravity_sigma_deg, d_g)))
-    reason = UNRELIABLE_PREFIX + note + (": the base model decides the gravity mode" if spacing["angle_deg"] >= SAME_MODE_DEG
+    reason = UNRELIABLE_PREFIX + note + (": the base model decides the gravity mode" if "gravity" in spacing["failed_on"]
                                          else ": the base model decides the scale")
     result.warnings.insert(0, reason)
     result.reliable = False
