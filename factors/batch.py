@@ -32,11 +32,14 @@ Inside :func:`values_pass` (a caller's promise that one ``Values`` object is not
 one graph call runs: the LM loop's ``graph.linearize`` / ``graph.error``), a batch checks its
 cache against that object once per pass, all its keys, instead of once per factor: GTSAM hands
 every factor the same object (the callbacks receive the very Python object passed in). Outside a
-pass, and for any other ``Values``, the per-factor check above.
+pass, and for any other ``Values``, the per-factor check above. The pass is per thread (post-solve
+re-solves run side by side, estimator/post_solve.py); its serial numbers are unique over all threads.
 """
 
 from __future__ import annotations
 
+import itertools
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -54,11 +57,16 @@ __all__ = ["VarKind", "TorchFactorBatch", "read_variable", "retract_torch", "ret
 Tensor = torch.Tensor
 
 
-class _Pass:
-    """The ``Values`` object of the current :func:`values_pass` (None outside one) and a counter of passes."""
+class _PassState(threading.local):
+    """This thread's :func:`values_pass`: its ``Values`` object (None outside one) and the pass's serial
+    number (from one counter over all threads, so a serial never means two passes)."""
 
     values: gtsam.Values | None = None
     serial: int = 0
+
+
+_Pass = _PassState()
+_PASS_SERIALS = itertools.count(1)  # next() on a count is atomic under the GIL
 
 
 @contextmanager
@@ -67,13 +75,13 @@ def values_pass(values: gtsam.Values) -> Iterator[None]:
     the batches then validate their caches against it once per pass (module docstring). Every pass is new:
     a batch re-checks its keys in the next pass even on the same object (it may have been modified between)."""
     prev = _Pass.values
-    _Pass.serial += 1
+    _Pass.serial = next(_PASS_SERIALS)
     _Pass.values = values
     try:
         yield
     finally:
         _Pass.values = prev
-        _Pass.serial += 1
+        _Pass.serial = next(_PASS_SERIALS)
 
 
 class VarKind(Enum):

@@ -141,7 +141,7 @@ def test_check4_keeps_the_finer_answer_where_later_steps_start_from_its_values(h
     other = dict(passed=False, failed_on=["gravity", "scale"], knot_spacing=0.3, angle_deg=150.0,
                  scale_log_ratio=float(np.log(2.0)), gravity_vo=(-gravity).tolist(), scale=2.0 * scale,
                  converged=True)
-    monkeypatch.setattr(consistency, "spacing_mode_check", lambda p, r: other)  # a disagreeing coarser solve
+    monkeypatch.setattr(consistency, "spacing_mode_check", lambda p, r, progress=None: other)  # a disagreeing coarser solve
     check_consistency(problem, result)
     assert result.scale == scale and np.allclose(result.gravity_vo, gravity)  # not swapped
     assert other["reported"].startswith("finer base")

@@ -68,17 +68,19 @@ from scipy.stats import t as student_t
 
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
+from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, set_sigmas, solution_jerk_psds
 from springgraph.huber_gn import huber_loss
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
+from springgraph.progress import Progress
 from springgraph.spline import SplitPoseSpline
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["UNRELIABLE_PREFIX", "ModeStart", "check_consistency", "gravity_mode_check", "group_mean_t", "spacing_mode_check",
-           "vuong_z"]
+__all__ = ["UNRELIABLE_PREFIX", "ModeStart", "PendingChecks", "check_consistency", "gravity_mode_check", "group_mean_t",
+           "spacing_mode_check", "submit_checks", "vuong_z"]
 
 SAME_MODE_DEG = 30.0
 """An alternative solve that ends within this angle [deg] of the solution found the same mode."""
@@ -95,8 +97,9 @@ class ModeStart:
     base: SplitPoseSpline
 
 
-def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
-    """Re-solve from the opposite gravity with the solution's noise model (module docstring, check 1).
+def gravity_mode_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict:
+    """Re-solve from the opposite gravity with the solution's noise model (module docstring, check 1); the
+    re-solve reports to ``progress`` (default: the problem's).
 
     Returns ``passed``, the alternative's ``gravity_vo``, ``scale``, ``angle_deg`` to the solution,
     ``cost`` and ``cost_solution`` (half chi^2), the test statistic ``lr = 2 dC / tau`` and its
@@ -107,7 +110,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult) -> dict:
                       consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
-    alt = problem.variant(alt_cfg)
+    alt = problem.variant(alt_cfg, progress=progress)
     up_alt = np.asarray(result.gravity_vo, float)  # the solution's down becomes the start's up
     starts = starts_for_up(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt_cfg, up_alt)
     start = starts[0]
@@ -178,9 +181,10 @@ def spacing_mode_applies(problem: "SpringProblem") -> bool:
     return cfg.base_knot_spacing is None and clean and cfg.base_knot_factor_noisy != cfg.base_knot_factor
 
 
-def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | None:
+def spacing_mode_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict | None:
     """Cold re-solve at ``base_knot_factor_noisy``'s spacing (module docstring, check 4); ``None`` where it does
-    not apply (noisy VO, a spacing set in the config, or equal factors).
+    not apply (noisy VO, a spacing set in the config, or equal factors). The re-solve reports to ``progress``
+    (default: the problem's).
 
     Returns ``passed``, the ``knot_spacing`` [s] of the re-solve, its ``gravity_vo``, ``scale``, ``angle_deg`` to the
     solution and ``scale_log_ratio`` ``ln(s_coarser / s)``, which failed (``failed_on``: ``gravity``, ``scale``), and
@@ -191,8 +195,9 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult) -> dict | 
         return None
     alt_cfg = replace(cfg, base_knot_factor=cfg.base_knot_factor_noisy, knot_systematic=False, gravity_profile=False,
                       refine="none", consistency_check=False, information_shares=False)
-    alt = problem.variant(alt_cfg)
+    alt = problem.variant(alt_cfg, progress=progress)
     r_alt = alt.solve()
+    alt.progress = problem.progress  # its post-solve steps, should it be reported, run in the caller's thread
     problem.spacing_alternative = (alt, r_alt)  # reported instead when the check fails (adopt_coarser_solution)
     angle = gravity_error_deg(result.gravity_vo, r_alt.gravity_vo)
     log_ratio = float(np.log(r_alt.scale / result.scale)) if r_alt.scale > 0 and result.scale > 0 else float("inf")
@@ -239,9 +244,11 @@ def adopt_coarser_solution(problem: "SpringProblem", result: SolveResult, spacin
     ``spacing["coarser_consistency"]``; ``result.info["knot_systematic"]`` becomes the coarser answer's.
     """
     alt, coarse = problem.spacing_alternative
-    if problem.config.knot_systematic:
-        add_knot_systematic(alt, coarse)
-    check_consistency(alt, coarse)
+    with PostSolvePool(problem.config.post_solve_workers) as pool:  # its re-solves side by side, as the finer's
+        pending = submit_checks(alt, coarse, pool)
+        if problem.config.knot_systematic:
+            add_knot_systematic(alt, coarse, pool)
+        check_consistency(alt, coarse, pending)
     spacing["finer_solution"] = dict(scale=float(result.scale), scale_sigma=float(result.scale_sigma),
                                      gravity_vo=np.asarray(result.gravity_vo).tolist(),
                                      gravity_sigma_deg=float(result.gravity_sigma_deg),
@@ -290,16 +297,40 @@ def widen_for_mode(problem: "SpringProblem", result: SolveResult, mode: dict) ->
                float(np.hypot(result.gravity_sigma_deg, mode["angle_deg"])))
 
 
-def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
-    """Run the checks of the module docstring and update ``result`` in place (``reliable``, ``warnings``, ``info``)."""
+@dataclass
+class PendingChecks:
+    """The re-solves of checks 1 and 4 (:func:`submit_checks`), started or deferred; ``spacing`` None where
+    check 4 does not apply."""
+
+    mode: object  # .result() -> gravity_mode_check's dict
+    spacing: object | None  # .result() -> spacing_mode_check's dict
+
+
+def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool) -> PendingChecks:
+    """Start the re-solves of checks 1 and 4 on ``pool`` (estimator/post_solve.py): they read only the solution,
+    its residuals and its noise model, which the knot-systematic term, running beside them, does not change."""
+    cfg = problem.config
+    progress = pool.progress_for(problem)
+    mode = pool.submit(gravity_mode_check, problem, result, progress)
+    spacing = pool.submit(spacing_mode_check, problem, result, progress) \
+        if cfg.consistency_spacing_mode and spacing_mode_applies(problem) else None
+    return PendingChecks(mode, spacing)
+
+
+def check_consistency(problem: "SpringProblem", result: SolveResult, pending: PendingChecks | None = None) -> None:
+    """Run the checks of the module docstring and update ``result`` in place (``reliable``, ``warnings``, ``info``).
+
+    ``pending``: the re-solves of checks 1 and 4 as :func:`submit_checks` started them (default: run here)."""
     cfg = problem.config
     t0 = time.perf_counter()
+    if pending is None:
+        pending = submit_checks(problem, result, PostSolvePool(1))
     reasons: list[str] = []
     info: dict = {}
     if not result.converged:
         reasons.append("LM did not converge")
     with problem.progress.stage("estimator: consistency re-solve (opposite gravity)") as bar:
-        mode = gravity_mode_check(problem, result)
+        mode = pending.mode.result()
         bar.note(f"cost {mode['cost']:.6g} vs {mode['cost_solution']:.6g}, {mode['angle_deg']:.0f} deg away")
     info["gravity_mode"] = mode
     if not mode["passed"]:
@@ -313,9 +344,9 @@ def check_consistency(problem: "SpringProblem", result: SolveResult) -> None:
                            f"{mode['groups']} stretches of the recording t {mode['t']:.1f}, threshold "
                            f"{mode['t_threshold']:.1f}): gravity ambiguous")
     spacing = None
-    if cfg.consistency_spacing_mode and spacing_mode_applies(problem):
+    if pending.spacing is not None:
         with problem.progress.stage("estimator: consistency re-solve (coarser base, from scratch)") as bar:
-            spacing = spacing_mode_check(problem, result)
+            spacing = pending.spacing.result()
             bar.note(f"{spacing['knot_spacing']:.3f} s knots: {spacing['angle_deg']:.0f} deg away")
     info["spacing_mode"] = spacing
     if spacing is not None and not spacing["passed"]:

@@ -272,12 +272,15 @@ class SpringProblem:
         physics, vo_b, jerk = self._batches(W)
         self.set_spec(replace(self.spec, physics=physics, vo=vo_b, jerk=jerk, whitening=W))
 
-    def variant(self, config: SolveConfig, reuse_camera_fit: bool = True) -> "SpringProblem":
+    def variant(self, config: SolveConfig, reuse_camera_fit: bool = True,
+                progress: Progress | None = None) -> "SpringProblem":
         """This problem under ``config``: same VO, spring model, user factors and values, and the same stage-one
-        camera fit unless ``reuse_camera_fit`` is false (``config`` changes the camera spline: a new fit)."""
+        camera fit unless ``reuse_camera_fit`` is false (``config`` changes the camera spline: a new fit).
+        ``progress``: where the variant reports (default: this problem's)."""
         # the VO is already one segment: the variant keeps it whole (same gap threshold)
         alt = SpringProblem(self.vo, self.model, replace(config, max_vo_gap=self.vo_segments.max_gap),
-                            progress=self.progress, camera_fit=self.camera_fit if reuse_camera_fit else None)
+                            progress=self.progress if progress is None else progress,
+                            camera_fit=self.camera_fit if reuse_camera_fit else None)
         if self.user_factors:
             alt.set_spec(replace(alt.spec, extra_factors=self.user_factors))
         if self.user_values.size() > 0:

@@ -27,10 +27,11 @@ from springgraph.errors import EstimationError
 from springgraph.estimator.camera_fit import vo_residuals
 from springgraph.estimator.collocation import refine_by_collocation
 from springgraph.estimator.config import PhysicsNoise, ScaleModel, SolveResult
-from springgraph.estimator.consistency import ModeStart, check_consistency
+from springgraph.estimator.consistency import ModeStart, check_consistency, submit_checks
 from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.scale_drift import solve_scale_drift
+from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
 from springgraph.factors import G, S
 from springgraph.lm import LMReport
@@ -129,10 +130,13 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
         result.info["information_shares"] = problem.info["information_shares"] = information_shares(problem, values)
     if cfg.gravity_profile:
         add_gravity_profile(problem, result)
-    if cfg.knot_systematic:
-        add_knot_systematic(problem, result)
-    if cfg.consistency_check:
-        check_consistency(problem, result)
+    # the knot-spacing term and the consistency checks re-solve independently: side by side (post_solve.py)
+    with PostSolvePool(cfg.post_solve_workers) as pool:
+        pending = submit_checks(problem, result, pool) if cfg.consistency_check else None
+        if cfg.knot_systematic:
+            add_knot_systematic(problem, result, pool)
+        if cfg.consistency_check:
+            check_consistency(problem, result, pending)
     if cfg.scale_model is ScaleModel.DRIFT:  # the log-scale history, with the systematic terms above
         result.info["scale_drift"] = problem.info["scale_drift"] = solve_scale_drift(problem, values, result)
     if cfg.refine == "collocation":  # an ambiguous answer's gravity modes re-solved without the broadband bias

@@ -24,10 +24,11 @@ import numpy as np
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
 from springgraph.estimator.graph import build_graph
+from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.factors import B, G
 from springgraph.lie import so3_exp
 from springgraph.observability import UNRELIABLE_PREFIX, observability_warnings
-from springgraph.progress import Stage
+from springgraph.progress import Progress, Stage
 from springgraph.spline import PoseSplineSample
 from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
@@ -185,7 +186,7 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
                                           marginal_sigma_deg=marginal, profile_sigma_deg=prof, seconds=seconds)
 
 
-def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
+def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool | None = None) -> None:
     """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
 
     The base knot spacing is a modelling choice (docs/estimator.md, "Systematic sigma terms") to
@@ -199,7 +200,8 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     (E12c; docs/estimator.md). The largest changes ``|ds|`` and ``angle(g, g')``
     enter as systematic terms: ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature sum
     of a statistical and a systematic uncertainty). Skipped, and said so in ``info``, when user
-    factors reference base controls (their meaning changes with the spacing).
+    factors reference base controls (their meaning changes with the spacing). The re-solves run on
+    ``pool`` (estimator/post_solve.py; default: one after the other, here).
     """
     cfg = problem.config
     t0 = time.perf_counter()
@@ -215,9 +217,15 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     plan = [(r, _knot_resolve) for r in ratios]
     if cfg.knot_systematic_cold and problem.camera_smoothing > 0:  # noisy VO: the coarser side from scratch too
         plan.append((cfg.knot_systematic_ratio, _knot_resolve_cold))
+    pool = pool or PostSolvePool(1)
+    progress = pool.progress_for(problem)
     with problem.progress.stage("estimator: knot systematic", total=len(plan), unit="re-solve") as bar:
-        for r, resolve in plan:
-            resolves.append(resolve(problem, result, problem.knots.dt * r))
+        # the slowest (from scratch) first, so that the pool's other thread takes the warm ones beside it
+        order = sorted(range(len(plan)), key=lambda i: plan[i][1] is not _knot_resolve_cold)
+        started = {i: pool.submit(plan[i][1], problem, result, problem.knots.dt * plan[i][0], progress) for i in order}
+        for i in range(len(plan)):
+            r = plan[i][0]
+            resolves.append(started[i].result())
             bar.update(1, f"{r:.3g}x spacing{' from scratch' if resolves[-1]['cold'] else ''}: "
                           f"scale {resolves[-1]['scale']:.6g}")
     d_s = max(r["scale_delta"] for r in resolves)
@@ -230,8 +238,9 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult) -> None:
     _record_stage(problem, result, "knot_systematic", t0)
 
 
-def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) -> dict:
-    """Re-solve at base knot spacing ``dt_alt`` [s] from ``result`` with its noise model; the changes."""
+def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float, progress: Progress | None = None) -> dict:
+    """Re-solve at base knot spacing ``dt_alt`` [s] from ``result`` with its noise model; the changes. The
+    re-solve reports to ``progress`` (default: the problem's)."""
     cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
     alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False, refine="none",
@@ -239,7 +248,7 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
                       consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
-    alt = problem.variant(alt_cfg)
+    alt = problem.variant(alt_cfg, progress=progress)
     base = result.base
     sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
     sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
@@ -248,13 +257,15 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float) 
     return _changes(result, r_alt, dt_alt, cold=False)
 
 
-def _knot_resolve_cold(problem: "SpringProblem", result: SolveResult, dt_alt: float) -> dict:
+def _knot_resolve_cold(problem: "SpringProblem", result: SolveResult, dt_alt: float,
+                       progress: Progress | None = None) -> dict:
     """Solve at base knot spacing ``dt_alt`` [s] from scratch (initialisation and noise re-estimation as
-    configured, no post-solve steps, no marginals); its changes from ``result``."""
+    configured, no post-solve steps, no marginals); its changes from ``result``. The solve reports to
+    ``progress`` (default: the problem's)."""
     alt_cfg = replace(problem.config, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False,
                       refine="none", consistency_check=False, information_shares=False,
                       scale_model=ScaleModel.CONSTANT)
-    r_alt = problem.variant(alt_cfg).solve(marginals=False)
+    r_alt = problem.variant(alt_cfg, progress=progress).solve(marginals=False)
     return _changes(result, r_alt, dt_alt, cold=True)
 
 
