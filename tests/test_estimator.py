@@ -196,7 +196,7 @@ def test_knot_systematic_takes_the_larger_of_coarser_and_finer_base(rig):
 
 def test_knot_systematic_solves_the_coarser_base_from_scratch_on_noisy_vo(rig, monkeypatch):
     """E12c: on noisy VO the coarser spacing is solved warm and also from scratch (its own initialisation), the
-    finer one warm; the largest change sets the sigma. A cold solve is a plain ``solve()`` of the variant: no
+    finer one warm; the largest change sets the sigma (the scale's: of the coarser ones, E12d). A cold solve is a plain ``solve()`` of the variant: no
     start handed in, so the initialisation runs (checked by the solves that got no initial values)."""
     import springgraph.estimator.problem as problem_module  # lazy import: only this test patches the class there
     sim, cam, vo, truth = _vo(rig, 4.0, noise=30.0)  # 1.5 mrad / 0.15 mm per axis: stage one smooths
@@ -220,7 +220,7 @@ def test_knot_systematic_solves_the_coarser_base_from_scratch_on_noisy_vo(rig, m
     assert res.gravity_sigma_deg == pytest.approx(np.hypot(ks["gravity_sigma_stat_deg"], ks["gravity_delta_deg"]),
                                                   rel=1e-12)
     assert ks["gravity_delta_deg"] == max(r["gravity_delta_deg"] for r in (coarse, fine, cold))
-    assert ks["scale_delta"] == max(r["scale_delta"] for r in (coarse, fine, cold))
+    assert ks["scale_delta"] == max(r["scale_delta"] for r in (coarse, cold))  # E12d: not the finer side's scale
     res_warm = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, knot_systematic_cold=False,
                                                                    **FAST)).solve()
     assert [r["cold"] for r in res_warm.info["knot_systematic"]["resolves"]] == [False, False]
@@ -241,3 +241,41 @@ def test_solve_without_marginals_keeps_the_estimate(rig):
     np.testing.assert_array_equal(bare.physics_residuals, full.physics_residuals)
     assert np.isfinite(full.scale_sigma) and np.isnan(bare.scale_sigma) and np.isnan(bare.gravity_sigma_deg)
     assert bare.reliable and not any("observable" in w for w in bare.warnings)
+
+
+def test_knot_systematic_fine_side_scale_on_noisy_vo(rig, monkeypatch):
+    """E12d: with ``knot_systematic_fine_scale_noisy: false`` (default) the finer re-solve's scale change does not
+    enter the scale sigma on noisy VO (its gravity change still does); true restores it. The re-solves are
+    stand-ins with known changes, so only the rule is under test."""
+    import copy  # lazy import: only this test copies a result
+    from dataclasses import replace  # lazy import: likewise, one config per rule
+
+    from springgraph.estimator import uncertainty  # lazy import: only this test patches the re-solves there
+
+    sim, cam, vo, truth = _vo(rig, 4.0, noise=30.0)
+    problem = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, knot_systematic=False,
+                                                                   **FAST))
+    assert problem.camera_smoothing > 0 and not problem.config.knot_systematic_fine_scale_noisy
+    solved = problem.solve()
+    stat_s, stat_g = solved.scale_sigma, solved.gravity_sigma_deg
+    dt = problem.knots.dt
+
+    def stand_in(delta_s, delta_g, cold):
+        return lambda p, r, dt_alt, progress=None: dict(knot_spacing=dt_alt, scale=r.scale + delta_s,
+                                                        scale_delta=delta_s, gravity_delta_deg=delta_g,
+                                                        converged=True, cold=cold)
+
+    def warm(p, r, dt_alt, progress=None):  # coarser: 0.01, finer: 0.05 (the largest scale change)
+        return stand_in(0.01 if dt_alt > dt else 0.05, 1.0, False)(p, r, dt_alt)
+
+    monkeypatch.setattr(uncertainty, "_knot_resolve", warm)
+    monkeypatch.setattr(uncertainty, "_knot_resolve_cold", stand_in(0.02, 3.0, True))  # the largest gravity change
+    for fine_scale, d_s, sides in ((False, 0.02, [0, 2]), (True, 0.05, [0, 1, 2])):
+        problem.config = replace(problem.config, knot_systematic_fine_scale_noisy=fine_scale)
+        res = copy.deepcopy(solved)
+        uncertainty.add_knot_systematic(problem, res)
+        ks = res.info["knot_systematic"]
+        assert ks["scale_delta"] == d_s and ks["gravity_delta_deg"] == 3.0
+        assert ks["scale_delta_from"] == sides
+        assert res.scale_sigma == pytest.approx(np.hypot(stat_s, d_s), rel=1e-12)
+        assert res.gravity_sigma_deg == pytest.approx(np.hypot(stat_g, 3.0), rel=1e-12)

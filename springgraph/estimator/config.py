@@ -126,6 +126,7 @@ class SolveConfig:
     knot_systematic_ratio: float = 1.25
     knot_systematic_fine: bool = True  # also re-solve at 1 / knot_systematic_ratio x the spacing; the larger change counts
     knot_systematic_cold: bool = True  # noisy VO: the coarser re-solve from scratch (init included), not warm (E12c)
+    knot_systematic_fine_scale_noisy: bool = False  # noisy VO: the finer re-solve's scale change enters the scale sigma (E12d)
     post_solve_workers: int = 2  # threads for the knot-term and consistency re-solves (post_solve.py); 1: one by one
     gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30

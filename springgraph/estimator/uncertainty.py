@@ -199,7 +199,10 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: Pos
     under VO noise the cost is flat in gravity and a warm start stays in this solution's basin
     (E12c; docs/estimator.md). The largest changes ``|ds|`` and ``angle(g, g')``
     enter as systematic terms: ``sigma = sqrt(sigma_stat^2 + delta^2)`` (the usual quadrature sum
-    of a statistical and a systematic uncertainty). Skipped, and said so in ``info``, when user
+    of a statistical and a systematic uncertainty). On noisy VO the finer side's scale change is left
+    out of ``|ds|`` unless ``knot_systematic_fine_scale_noisy`` (E12d): a finer base follows the VO noise
+    and its scale collapses, a bias of that base rather than a spread of this one; its gravity
+    change still counts. Skipped, and said so in ``info``, when user
     factors reference base controls (their meaning changes with the spacing). The re-solves run on
     ``pool`` (estimator/post_solve.py; default: one after the other, here).
     """
@@ -228,11 +231,15 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: Pos
             resolves.append(started[i].result())
             bar.update(1, f"{r:.3g}x spacing{' from scratch' if resolves[-1]['cold'] else ''}: "
                           f"scale {resolves[-1]['scale']:.6g}")
-    d_s = max(r["scale_delta"] for r in resolves)
+    # noisy VO: the finer base's scale is the collapse a finer base shows under VO noise (E12d), not a spread
+    fine_scale = cfg.knot_systematic_fine_scale_noisy or problem.camera_smoothing <= 0
+    scale_sides = [i for i, r in enumerate(resolves) if fine_scale or r["knot_spacing"] > problem.knots.dt]
+    d_s = max(resolves[i]["scale_delta"] for i in scale_sides)
     d_g = max(r["gravity_delta_deg"] for r in resolves)
     set_sigmas(problem, result, np.hypot(result.scale_sigma, d_s), np.hypot(result.gravity_sigma_deg, d_g))
     first = resolves[0]
     info.update(alt_knot_spacing=first["knot_spacing"], alt_scale=first["scale"], scale_delta=d_s,
+                scale_delta_from=scale_sides,
                 gravity_delta_deg=d_g, alt_converged=all(r["converged"] for r in resolves), resolves=resolves)
     result.info["knot_systematic"] = info
     _record_stage(problem, result, "knot_systematic", t0)
