@@ -62,6 +62,51 @@ def test_two_workers_give_the_serial_answer(rig, noise):
                {k: v for k, v in cb["spacing_mode"].items() if k != "coarser_consistency"}
 
 
+def test_cold_knot_solve_starts_before_the_main_solve(rig, monkeypatch):
+    """On noisy VO the knot term's from-scratch solve is submitted before the main solve's initialisation (it
+    needs no solution) and is solved once: the knot term reads that solve instead of starting another. On clean
+    VO it does not apply."""
+    import springgraph.estimator.solver as solver  # lazy import: only this test wraps the solver's steps
+    import springgraph.estimator.uncertainty as uncertainty  # lazy import: as above
+
+    events: list[str] = []  # the main thread's steps
+    cold_solves: list[str] = []  # the from-scratch solves, on whichever thread
+    real_start, real_init, real_cold = solver.start_cold_knot_resolve, solver.initial_start, uncertainty._solve_cold
+
+    def on_main(event: str) -> None:
+        if threading.current_thread() is threading.main_thread():
+            events.append(event)
+
+    def start(problem, pool):
+        job = real_start(problem, pool)
+        on_main("cold submitted" if job is not None else "no cold")
+        return job
+
+    def init(problem):
+        on_main("initialisation")
+        return real_init(problem)
+
+    def cold(*args, **kwargs):
+        cold_solves.append(threading.current_thread().name)
+        return real_cold(*args, **kwargs)
+
+    monkeypatch.setattr(solver, "start_cold_knot_resolve", start)
+    monkeypatch.setattr(solver, "initial_start", init)
+    monkeypatch.setattr(uncertainty, "_solve_cold", cold)
+    for noise in (30.0, 0.0):
+        events.clear()
+        cold_solves.clear()
+        problem = SpringProblem(_vo(rig, noise), ExactSpringModel(rig),
+                                SolveConfig(post_solve_workers=2, consistency_check=False, **FAST))
+        result = problem.solve()
+        n_cold = sum(r["cold"] for r in result.info["knot_systematic"]["resolves"])
+        if noise > 0:
+            assert events[:2] == ["cold submitted", "initialisation"]
+            assert len(cold_solves) == 1 and cold_solves[0].startswith("post-solve") and n_cold == 1
+        else:
+            assert events[:2] == ["no cold", "initialisation"] and cold_solves == [] and n_cold == 0
+
+
 def test_values_pass_is_per_thread():
     """A thread's ``values_pass`` is not seen by another thread, and no two passes share a serial number."""
     import gtsam  # lazy import: only this test builds a Values by hand

@@ -10,6 +10,12 @@ global interpreter lock, so two threads on two cores finish two solves about 1.4
 the other. Each re-solve is deterministic and owns its problem, graph and factor caches: the results are
 the same as the serial run's (``tests/test_post_solve.py``); only the wall times differ.
 
+One of them needs no solution at all: the knot term's from-scratch solve of the coarser spacing (noisy VO,
+E12c) reads only the problem's inputs. The solver submits it before its own initialisation, so that it
+runs on the second core beside the main solve rather than after it
+(:func:`~springgraph.estimator.uncertainty.start_cold_knot_resolve`). If the main solve fails, the pool
+still waits for it to finish before the error is raised (a running thread cannot be stopped).
+
 With one worker (``post_solve_workers: 1``) nothing runs in a thread: :meth:`PostSolvePool.submit` defers
 the call until its result is asked for, so the re-solves run in the order the stages read them, with their
 nested progress bars, as before the pool existed.

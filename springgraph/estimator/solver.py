@@ -8,7 +8,8 @@
    solution and rescaled (``deflection``).
 4. The result: marginals, autocorrelation inflation, trajectories
    (:func:`build_result`), then the optional gravity profile and knot systematic term
-   (:mod:`~springgraph.estimator.uncertainty`), then the consistency checks
+   (:mod:`~springgraph.estimator.uncertainty`; on noisy VO its from-scratch solve starts with step 1,
+   on the post-solve pool's thread, since it needs no solution), then the consistency checks
    (:mod:`~springgraph.estimator.consistency`: ``reliable``). A degenerate solution (a sigma
    that could not be computed: singular marginals, e.g. a static camera) is
    ``reliable: false`` from the start (:func:`~springgraph.observability.degenerate_reasons`).
@@ -31,14 +32,17 @@ from springgraph.estimator.consistency import ModeStart, check_consistency, subm
 from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.scale_drift import solve_scale_drift
-from springgraph.estimator.post_solve import PostSolvePool
-from springgraph.estimator.uncertainty import add_gravity_profile, add_knot_systematic, autocorr_time
+from springgraph.estimator.post_solve import Deferred, PostSolvePool
+from springgraph.estimator.uncertainty import (add_gravity_profile, add_knot_systematic, autocorr_time,
+                                               start_cold_knot_resolve)
 from springgraph.factors import G, S
 from springgraph.lm import LMReport
 from springgraph.observability import UNRELIABLE_PREFIX, degenerate_reasons, observability_warnings, scale_gravity_sigmas
 from springgraph.trajectory import Trajectory
 
 if TYPE_CHECKING:  # type hints only: problem.py imports this module
+    from concurrent.futures import Future
+
     from springgraph.estimator.problem import SpringProblem
 
 __all__ = ["initial_start", "solve_problem", "build_result"]
@@ -80,6 +84,16 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
     ``yaw_reference`` (3, 3): the ``R_w_vo`` whose yaw the gauge prior holds; default: ``initial``'s
     ``G(0)``, or the initialisation start's. ``marginals``: see :func:`build_result`.
     """
+    with PostSolvePool(problem.config.post_solve_workers) as pool:
+        # the knot term's from-scratch solve needs no solution: it starts now, beside this one (post_solve.py)
+        cold = start_cold_knot_resolve(problem, pool)
+        return _solve_with_pool(problem, pool, cold, initial, yaw_reference, marginals)
+
+
+def _solve_with_pool(problem: "SpringProblem", pool: PostSolvePool, cold: "Future[SolveResult] | Deferred | None",
+                     initial: gtsam.Values | None, yaw_reference: np.ndarray | None, marginals: bool) -> SolveResult:
+    """:func:`solve_problem` with its post-solve ``pool`` and the knot term's from-scratch solve ``cold``
+    (None: it does not apply) already started."""
     cfg = problem.config
     t_all = time.perf_counter()
     if initial is None:
@@ -131,12 +145,11 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
     if cfg.gravity_profile:
         add_gravity_profile(problem, result)
     # the knot-spacing term and the consistency checks re-solve independently: side by side (post_solve.py)
-    with PostSolvePool(cfg.post_solve_workers) as pool:
-        pending = submit_checks(problem, result, pool) if cfg.consistency_check else None
-        if cfg.knot_systematic:
-            add_knot_systematic(problem, result, pool)
-        if cfg.consistency_check:
-            check_consistency(problem, result, pending)
+    pending = submit_checks(problem, result, pool) if cfg.consistency_check else None
+    if cfg.knot_systematic:
+        add_knot_systematic(problem, result, pool, cold)
+    if cfg.consistency_check:
+        check_consistency(problem, result, pending)
     if cfg.scale_model is ScaleModel.DRIFT:  # the log-scale history, with the systematic terms above
         result.info["scale_drift"] = problem.info["scale_drift"] = solve_scale_drift(problem, values, result)
     if cfg.refine == "collocation":  # an ambiguous answer's gravity modes re-solved without the broadband bias

@@ -24,7 +24,7 @@ import numpy as np
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
 from springgraph.estimator.graph import build_graph
-from springgraph.estimator.post_solve import PostSolvePool
+from springgraph.estimator.post_solve import Deferred, PostSolvePool
 from springgraph.factors import B, G
 from springgraph.lie import so3_exp
 from springgraph.observability import UNRELIABLE_PREFIX, observability_warnings
@@ -34,9 +34,12 @@ from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
+    from concurrent.futures import Future
+
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "set_sigmas", "solution_jerk_psds"]
+__all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "cold_knot_resolve_applies",
+           "start_cold_knot_resolve", "set_sigmas", "solution_jerk_psds"]
 
 
 def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
@@ -186,7 +189,8 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
                                           marginal_sigma_deg=marginal, profile_sigma_deg=prof, seconds=seconds)
 
 
-def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool | None = None) -> None:
+def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool | None = None,
+                        cold: "Future[SolveResult] | Deferred | None" = None) -> None:
     """Fold the estimate's sensitivity to the base knot spacing into its sigmas (in place).
 
     The base knot spacing is a modelling choice (docs/estimator.md, "Systematic sigma terms") to
@@ -204,33 +208,34 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: Pos
     and its scale collapses, a bias of that base rather than a spread of this one; its gravity
     change still counts. Skipped, and said so in ``info``, when user
     factors reference base controls (their meaning changes with the spacing). The re-solves run on
-    ``pool`` (estimator/post_solve.py; default: one after the other, here).
+    ``pool`` (estimator/post_solve.py; default: one after the other, here). ``cold``: the from-scratch
+    solve, already started by :func:`start_cold_knot_resolve` (it does not need this solution, so the
+    solver starts it beside the main solve); default: started here, when it applies.
     """
     cfg = problem.config
     t0 = time.perf_counter()
     info = dict(scale_sigma_stat=result.scale_sigma, gravity_sigma_stat_deg=result.gravity_sigma_deg)
-    b_chr = gtsam.Symbol(B(0)).chr()
-    if any(gtsam.Symbol(k).chr() == b_chr for f in problem.user_factors for k in f.keys()):
+    if _user_factors_on_base(problem):
         info["skipped"] = "user factors on base controls"
         result.info["knot_systematic"] = info
         return
     ratios = (cfg.knot_systematic_ratio, 1.0 / cfg.knot_systematic_ratio) if cfg.knot_systematic_fine \
         else (cfg.knot_systematic_ratio,)
     resolves = []
-    plan = [(r, _knot_resolve) for r in ratios]
-    if cfg.knot_systematic_cold and problem.camera_smoothing > 0:  # noisy VO: the coarser side from scratch too
-        plan.append((cfg.knot_systematic_ratio, _knot_resolve_cold))
     pool = pool or PostSolvePool(1)
+    if cold is None:  # the slowest (from scratch) first, so that the pool's other thread takes the warm ones beside it
+        cold = start_cold_knot_resolve(problem, pool)
     progress = pool.progress_for(problem)
-    with problem.progress.stage("estimator: knot systematic", total=len(plan), unit="re-solve") as bar:
-        # the slowest (from scratch) first, so that the pool's other thread takes the warm ones beside it
-        order = sorted(range(len(plan)), key=lambda i: plan[i][1] is not _knot_resolve_cold)
-        started = {i: pool.submit(plan[i][1], problem, result, problem.knots.dt * plan[i][0], progress) for i in order}
-        for i in range(len(plan)):
-            r = plan[i][0]
-            resolves.append(started[i].result())
-            bar.update(1, f"{r:.3g}x spacing{' from scratch' if resolves[-1]['cold'] else ''}: "
-                          f"scale {resolves[-1]['scale']:.6g}")
+    n_total = len(ratios) + (cold is not None)
+    with problem.progress.stage("estimator: knot systematic", total=n_total, unit="re-solve") as bar:
+        warm = [pool.submit(_knot_resolve, problem, result, problem.knots.dt * r, progress) for r in ratios]
+        for r, job in zip(ratios, warm):
+            resolves.append(job.result())
+            bar.update(1, f"{r:.3g}x spacing: scale {resolves[-1]['scale']:.6g}")
+        if cold is not None:
+            dt_cold = problem.knots.dt * cfg.knot_systematic_ratio
+            resolves.append(_changes(result, cold.result(), dt_cold, cold=True))
+            bar.update(1, f"{cfg.knot_systematic_ratio:.3g}x spacing from scratch: scale {resolves[-1]['scale']:.6g}")
     # noisy VO: the finer base's scale is the collapse a finer base shows under VO noise (E12d), not a spread
     fine_scale = cfg.knot_systematic_fine_scale_noisy or problem.camera_smoothing <= 0
     scale_sides = [i for i, r in enumerate(resolves) if fine_scale or r["knot_spacing"] > problem.knots.dt]
@@ -264,16 +269,38 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float, 
     return _changes(result, r_alt, dt_alt, cold=False)
 
 
-def _knot_resolve_cold(problem: "SpringProblem", result: SolveResult, dt_alt: float,
-                       progress: Progress | None = None) -> dict:
+def cold_knot_resolve_applies(problem: "SpringProblem") -> bool:
+    """Whether :func:`add_knot_systematic` solves the coarser spacing from scratch (E12c): the knot term is on,
+    ``knot_systematic_cold``, noisy VO (stage one smoothed the camera) and no user factor on base controls."""
+    cfg = problem.config
+    return bool(cfg.knot_systematic and cfg.knot_systematic_cold and problem.camera_smoothing > 0
+                and not _user_factors_on_base(problem))
+
+
+def start_cold_knot_resolve(problem: "SpringProblem", pool: PostSolvePool) -> "Future[SolveResult] | Deferred | None":
+    """Start the knot term's from-scratch solve on ``pool`` when it applies (:func:`cold_knot_resolve_applies`),
+    else None. It reads only the problem's inputs (VO, spring model, configuration, stage-one camera fit), not
+    the main solve's answer or the noise model that solve re-estimates, so it may run beside the main solve
+    (estimator/solver.py) with the same result as after it."""
+    if not cold_knot_resolve_applies(problem):
+        return None
+    dt_alt = problem.knots.dt * problem.config.knot_systematic_ratio
+    return pool.submit(_solve_cold, problem, dt_alt, pool.progress_for(problem))
+
+
+def _solve_cold(problem: "SpringProblem", dt_alt: float, progress: Progress | None = None) -> SolveResult:
     """Solve at base knot spacing ``dt_alt`` [s] from scratch (initialisation and noise re-estimation as
-    configured, no post-solve steps, no marginals); its changes from ``result``. The solve reports to
-    ``progress`` (default: the problem's)."""
+    configured, no post-solve steps, no marginals). The solve reports to ``progress`` (default: the problem's)."""
     alt_cfg = replace(problem.config, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False,
                       refine="none", consistency_check=False, information_shares=False,
                       scale_model=ScaleModel.CONSTANT)
-    r_alt = problem.variant(alt_cfg, progress=progress).solve(marginals=False)
-    return _changes(result, r_alt, dt_alt, cold=True)
+    return problem.variant(alt_cfg, progress=progress).solve(marginals=False)
+
+
+def _user_factors_on_base(problem: "SpringProblem") -> bool:
+    """Whether a user factor references a base control ``B(j)`` (its meaning changes with the knot spacing)."""
+    b_chr = gtsam.Symbol(B(0)).chr()
+    return any(gtsam.Symbol(k).chr() == b_chr for f in problem.user_factors for k in f.keys())
 
 
 def _changes(result: SolveResult, r_alt: SolveResult, dt_alt: float, cold: bool) -> dict:
