@@ -285,12 +285,14 @@ def case_bound(rig, effects: dict | None, motion, seconds: float, vo_rate_hz: fl
 
 def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
     """Solve time of one 30 Hz, 3 %-noise sequence of ``seconds`` s (pattern C, hand-held base): totals, per stage and per linearisation /
-    iteration [s], and the peak resident memory of the solve [MiB] (:class:`springgraph.memory.PeakRSS`:
-    the process peak and its rise above the start)."""
+    iteration [s] (``post_solve_s``: the knot term's and the consistency checks' re-solves, one wall time: they
+    overlap on the post-solve pool), the peak resident memory of the solve [MiB] (:class:`springgraph.memory.PeakRSS`:
+    the process peak and its rise above the start), and the answer (scale, its truth, gravity error [deg]), so that
+    two runs' answers can be compared."""
     sim = simulate(rig, "C", seconds=seconds, seed=seed, rate_hz=360.0, handheld=1.0)  # simulate's default base
     idx = np.arange(0, len(sim.camera), 12)
     swing = swing_rms(sim.arrays["e"])
-    vo, _ = make_vo(sim.camera.subset(idx), swing, 3.0, 0.0, np.random.default_rng(seed))
+    vo, truth = make_vo(sim.camera.subset(idx), swing, 3.0, 0.0, np.random.default_rng(seed))
     with PeakRSS() as memory:
         t0 = time.perf_counter()
         prob = SpringProblem(vo, model, config)
@@ -299,9 +301,12 @@ def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
         total = time.perf_counter() - t0
     tm = res.timings
     return dict(seconds=seconds, n_vo=len(vo), n_base_knots=res.info["n_base_knots"], n_factors=res.info["n_factors"],
+                scale=float(res.scale), scale_gt=float(truth["scale"]),  # to compare runs' answers
+                err_G_deg=gravity_error_deg(truth["gravity_vo"], res.gravity_vo),
                 total_s=total, build_s=t_build, camera_fit_s=tm.get("camera_fit", 0.0),
                 init_s=tm.get("initialisation", 0.0), lm_s=tm.get("lm_seconds", 0.0),
                 iterations=res.iterations, linearize_s=tm.get("linearize_mean"), iteration_s=tm.get("iteration_mean"),
                 marginals_s=tm.get("marginals", 0.0), knot_systematic_s=tm.get("knot_systematic", 0.0),
-                consistency_s=tm.get("consistency", 0.0), peak_rss_mb=memory.peak_mb,
+                consistency_s=tm.get("consistency", 0.0),
+                post_solve_s=tm.get("knot_systematic", 0.0) + tm.get("consistency", 0.0), peak_rss_mb=memory.peak_mb,
                 peak_rss_rise_mb=memory.delta_mb)

@@ -231,13 +231,14 @@ def run(args: argparse.Namespace) -> int:
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
     if args.bench == "timing":
         out = [timing_case(rig, model, float(x), cfg) for x in progress_bar(args.lengths.split(","), desc="bench timing", unit="case")]
-        lines = ["| length [s] | VO poses | base knots | factors | total [s] | camera fit | init | LM | knot re-solves "
-                 "| consistency | iterations | per linearisation [s] | per LM iteration [s] | peak RSS [MiB] (rise) |",
-                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        # the knot term's and the checks' re-solves overlap on the post-solve pool: one wall time for both
+        lines = ["| length [s] | VO poses | base knots | factors | total [s] | camera fit | init | LM | post-solve "
+                 "re-solves (wall) | iterations | per linearisation [s] | per LM iteration [s] | peak RSS [MiB] (rise) |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for d in out:
             lines.append(f"| {d['seconds']:g} | {d['n_vo']} | {d['n_base_knots']} | {d['n_factors']} | {d['total_s']:.1f} | "
-                         f"{d['camera_fit_s']:.1f} | {d['init_s']:.1f} | {d['lm_s']:.1f} | {d['knot_systematic_s']:.1f} | "
-                         f"{d['consistency_s']:.1f} | {d['iterations']} | {d['linearize_s']:.3f} | "
+                         f"{d['camera_fit_s']:.1f} | {d['init_s']:.1f} | {d['lm_s']:.1f} | {d['post_solve_s']:.1f} | "
+                         f"{d['iterations']} | {d['linearize_s']:.3f} | "
                          f"{d['iteration_s']:.3f} | {d['peak_rss_mb']:.0f} ({d['peak_rss_rise_mb']:+.0f}) |")
         table = "\n".join(lines) + "\n"
         with atomic_output_dir(args.out, overwrite=args.overwrite) as stage:
