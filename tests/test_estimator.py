@@ -15,7 +15,7 @@ from springgraph.cli.main import main
 from springgraph.errors import ConfigError
 from springgraph.estimator import Formulation, SolveConfig, SpringProblem, fit_camera_spline
 from springgraph.formats import write_tum
-from springgraph.lie import make_T
+from springgraph.lie import make_T, so3_exp
 from springgraph.models.exact import ExactSpringModel
 from springgraph.pose_jitter import swing_rms
 from springgraph.rig import load_rig
@@ -268,14 +268,21 @@ def test_knot_systematic_fine_side_scale_on_noisy_vo(rig, monkeypatch):
     def warm(p, r, dt_alt, progress=None):  # coarser: 0.01, finer: 0.05 (the largest scale change)
         return stand_in(0.01 if dt_alt > dt else 0.05, 1.0, False)(p, r, dt_alt)
 
+    def cold(p, dt_alt, progress=None):  # the solve from scratch: scale +0.02, gravity 3 deg off (the largest)
+        r = copy.deepcopy(solved)
+        g = np.asarray(solved.gravity_vo, float)
+        axis = np.cross(g, [1.0, 0.0, 0.0] if abs(g[0]) < 0.9 else [0.0, 1.0, 0.0])
+        r.scale, r.gravity_vo = solved.scale + 0.02, so3_exp(np.radians(3.0) * axis / np.linalg.norm(axis)) @ g
+        return r
+
     monkeypatch.setattr(uncertainty, "_knot_resolve", warm)
-    monkeypatch.setattr(uncertainty, "_knot_resolve_cold", stand_in(0.02, 3.0, True))  # the largest gravity change
+    monkeypatch.setattr(uncertainty, "_solve_cold", cold)
     for fine_scale, d_s, sides in ((False, 0.02, [0, 2]), (True, 0.05, [0, 1, 2])):
         problem.config = replace(problem.config, knot_systematic_fine_scale_noisy=fine_scale)
         res = copy.deepcopy(solved)
         uncertainty.add_knot_systematic(problem, res)
         ks = res.info["knot_systematic"]
-        assert ks["scale_delta"] == d_s and ks["gravity_delta_deg"] == 3.0
+        assert ks["scale_delta"] == pytest.approx(d_s, rel=1e-9) and ks["gravity_delta_deg"] == pytest.approx(3.0)
         assert ks["scale_delta_from"] == sides
         assert res.scale_sigma == pytest.approx(np.hypot(stat_s, d_s), rel=1e-12)
         assert res.gravity_sigma_deg == pytest.approx(np.hypot(stat_g, 3.0), rel=1e-12)

@@ -86,7 +86,7 @@ def solve_problem(problem: "SpringProblem", initial: gtsam.Values | None = None,
     """
     with PostSolvePool(problem.config.post_solve_workers) as pool:
         # the knot term's from-scratch solve needs no solution: it starts now, beside this one (post_solve.py)
-        cold = start_cold_knot_resolve(problem, pool)
+        cold = start_cold_knot_resolve(problem, pool) if problem.config.knot_systematic else None
         return _solve_with_pool(problem, pool, cold, initial, yaw_reference, marginals)
 
 

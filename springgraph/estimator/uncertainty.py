@@ -270,10 +270,9 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float, 
 
 
 def cold_knot_resolve_applies(problem: "SpringProblem") -> bool:
-    """Whether :func:`add_knot_systematic` solves the coarser spacing from scratch (E12c): the knot term is on,
+    """Whether :func:`add_knot_systematic` solves the coarser spacing from scratch (E12c):
     ``knot_systematic_cold``, noisy VO (stage one smoothed the camera) and no user factor on base controls."""
-    cfg = problem.config
-    return bool(cfg.knot_systematic and cfg.knot_systematic_cold and problem.camera_smoothing > 0
+    return bool(problem.config.knot_systematic_cold and problem.camera_smoothing > 0
                 and not _user_factors_on_base(problem))
 
 
