@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,16 +15,16 @@ from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.models.exact import ExactSpringModel
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
-from factors.batch import _Pass, values_pass
+from springgraph.factors.batch import _Pass, values_pass
 
-ROOT = Path(__file__).resolve().parents[1]
-FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15)
+FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15)  # a quick search
 
 
 @pytest.fixture(scope="module")
 def rig():
+    """The shipped rig; torch on one thread, as in the benches, so that the two solve threads share two cores."""
     torch.set_num_threads(1)
-    return load_rig(ROOT / "configs" / "rig.yaml")
+    return load_rig()
 
 
 def _vo(rig, noise: float):
