@@ -303,8 +303,11 @@ def _user_factors_on_base(problem: "SpringProblem") -> bool:
 
 
 def _changes(result: SolveResult, r_alt: SolveResult, dt_alt: float, cold: bool) -> dict:
-    """A knot-spacing re-solve's record: its spacing [s], scale, the changes ``|ds|`` and ``angle(g, g')``."""
+    """A knot-spacing re-solve's record: its spacing [s], scale, the changes ``|ds|`` and ``angle(g, g')``, and
+    for diagnosis its graph cost (comparable with ``result.cost`` for the warm re-solves, which keep the noise
+    model), base knot count and wall time [s]."""
     d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
     return dict(knot_spacing=float(dt_alt), scale=float(r_alt.scale), scale_delta=float(abs(r_alt.scale - result.scale)),
                 gravity_delta_deg=d_g, converged=bool(r_alt.converged), cold=cold,
-                cost=float(r_alt.cost), n_base_knots=int(r_alt.info.get("n_base_knots", 0)))
+                cost=float(r_alt.cost), n_base_knots=int(r_alt.info.get("n_base_knots", 0)),
+                seconds=float(r_alt.timings.get("total", float("nan"))))  # its own wall time (re-solves overlap)
