@@ -14,11 +14,16 @@ training epochs, discovery rounds) reports through a :class:`Progress`, in one o
 Library functions take ``progress: Progress | bool | None`` and call :func:`as_progress`
 (``True``: ``auto``; ``False`` / ``None``: ``off``; a callable ``f(message)``, the older
 estimator interface, is told each top-level stage's name).
+
+A Progress made with ``cancel`` (a :class:`threading.Event`) also stops the work it reports on: once the
+event is set, the next stage opened or updated raises :class:`Cancelled` (the post-solve pool's
+re-solves, whose result nobody will read after the main solve failed or was interrupted).
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from enum import StrEnum
@@ -26,9 +31,13 @@ from typing import Any, TextIO, TypeVar
 
 from tqdm import tqdm
 
-__all__ = ["ProgressMode", "Progress", "Stage", "as_progress", "progress_bar"]
+__all__ = ["ProgressMode", "Progress", "Stage", "Cancelled", "as_progress", "progress_bar"]
 
 T = TypeVar("T")
+
+
+class Cancelled(Exception):
+    """The work reporting to a cancelled :class:`Progress` was stopped: its result is no longer wanted."""
 
 
 class ProgressMode(StrEnum):
@@ -66,6 +75,7 @@ class Stage:
 
     def update(self, n: int = 1, note: str | None = None) -> None:
         """Count ``n`` more (items, iterations, starts); ``note`` replaces the stage's note."""
+        self.owner.check_cancelled()
         self.n += n
         if note is not None:
             self.text = note
@@ -76,6 +86,7 @@ class Stage:
 
     def note(self, text: str) -> None:
         """Replace the note shown with the stage (what it does now, a cost)."""
+        self.owner.check_cancelled()
         self.text = text
         if self._bar is not None:
             self._bar.set_postfix_str(text)
@@ -133,10 +144,12 @@ class Stage:
 
 class Progress:
     """Where long stages report (module docstring): ``mode`` ``auto`` | ``bars`` | ``lines`` | ``off``,
-    written to ``stream`` (default ``sys.stderr``); ``callback(name)`` is told each top-level stage."""
+    written to ``stream`` (default ``sys.stderr``); ``callback(name)`` is told each top-level stage;
+    ``cancel``: once set, opening or updating a stage raises :class:`Cancelled`."""
 
     def __init__(self, mode: ProgressMode | str = ProgressMode.AUTO, stream: TextIO | None = None,
-                 callback: Callable[[str], None] | None = None) -> None:
+                 callback: Callable[[str], None] | None = None, cancel: threading.Event | None = None) -> None:
+        self.cancel = cancel
         self.stream: TextIO = stream if stream is not None else sys.stderr
         mode = ProgressMode(mode)
         if mode is ProgressMode.AUTO:
@@ -155,8 +168,14 @@ class Progress:
         """False when nothing is printed."""
         return self.mode is not ProgressMode.OFF
 
+    def check_cancelled(self) -> None:
+        """Raise :class:`Cancelled` if this Progress's ``cancel`` event is set."""
+        if self.cancel is not None and self.cancel.is_set():
+            raise Cancelled("cancelled")
+
     def stage(self, name: str, total: int | None = None, unit: str = "step", leave: bool = True) -> Stage:
         """Open a stage (nested in the open one, if any); use it as a context manager."""
+        self.check_cancelled()
         return Stage(self, name, total, unit, leave)
 
     def iterate(self, iterable: Iterable[T], name: str, total: int | None = None, unit: str = "it") -> Iterator[T]:

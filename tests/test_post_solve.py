@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -35,6 +36,13 @@ def _vo(rig, noise: float):
     return vo
 
 
+def _without_times(knot_info: dict) -> dict:
+    """A knot-systematic record without its re-solves' wall times (which differ from run to run)."""
+    out = dict(knot_info)
+    out["resolves"] = [{k: v for k, v in r.items() if k != "seconds"} for r in knot_info["resolves"]]
+    return out
+
+
 @pytest.mark.parametrize("noise", [0.0, 30.0], ids=["clean VO (check 4 runs)", "noisy VO (cold knot re-solve)"])
 def test_two_workers_give_the_serial_answer(rig, noise):
     """Every re-solve (knot term: warm coarser, warm finer, and on noisy VO the cold coarser; consistency: the
@@ -50,15 +58,18 @@ def test_two_workers_give_the_serial_answer(rig, noise):
                                                                          b.reliable)
     assert np.array_equal(a.gravity_vo, b.gravity_vo)
     assert a.warnings == b.warnings
-    assert a.info["knot_systematic"] == b.info["knot_systematic"]
+    assert _without_times(a.info["knot_systematic"]) == _without_times(b.info["knot_systematic"])
     n_cold = sum(r["cold"] for r in a.info["knot_systematic"]["resolves"])
     assert n_cold == (1 if noise > 0 else 0)
     ca, cb = a.info["consistency"], b.info["consistency"]
     assert ca["gravity_mode"] == cb["gravity_mode"] and ca["reasons"] == cb["reasons"]
     assert (ca["spacing_mode"] is None) == (noise > 0)  # check 4: clean VO only
     if noise == 0:
-        assert {k: v for k, v in ca["spacing_mode"].items() if k != "coarser_consistency"} == \
-               {k: v for k, v in cb["spacing_mode"].items() if k != "coarser_consistency"}
+        sa, sb = ({k: v for k, v in c["spacing_mode"].items() if k != "coarser_consistency"} for c in (ca, cb))
+        for sm in (sa, sb):
+            fine = sm["finer_solution"] = dict(sm["finer_solution"])
+            fine["knot_systematic"] = _without_times(fine["knot_systematic"])
+        assert sa == sb
 
 
 def test_cold_knot_solve_starts_before_the_main_solve(rig, monkeypatch):
@@ -104,6 +115,71 @@ def test_cold_knot_solve_starts_before_the_main_solve(rig, monkeypatch):
             assert len(cold_solves) == 1 and cold_solves[0].startswith("post-solve") and n_cold == 1
         else:
             assert events[:2] == ["no cold", "initialisation"] and cold_solves == [] and n_cold == 0
+
+
+def test_a_failed_main_solve_cancels_the_running_cold_solve(rig, monkeypatch):
+    """When the main solve fails (here: its initialisation raises), the from-scratch solve already running beside
+    it is told to stop and ends with ``Cancelled`` at its next progress report, instead of running to the end
+    before the error reaches the caller."""
+    import springgraph.estimator.solver as solver  # lazy import: only this test wraps the solver's steps
+    import springgraph.estimator.uncertainty as uncertainty  # lazy import: as above
+    from springgraph.errors import EstimationError  # lazy import: the error this test provokes
+    from springgraph.progress import Cancelled  # lazy import: what the cold solve must end with
+
+    started, ended = threading.Event(), []
+    real_cold = uncertainty._solve_cold
+
+    def cold(*args, **kwargs):
+        started.set()
+        try:
+            return real_cold(*args, **kwargs)
+        except BaseException as e:
+            ended.append(type(e))
+            raise
+
+    real_init = solver.initial_start
+
+    def failing_init(problem):
+        if threading.current_thread() is not threading.main_thread():
+            return real_init(problem)  # the cold solve's own initialisation
+        assert started.wait(30)  # the cold solve is running
+        raise EstimationError("initialisation found no start (provoked)")
+
+    monkeypatch.setattr(uncertainty, "_solve_cold", cold)
+    monkeypatch.setattr(solver, "initial_start", failing_init)
+    problem = SpringProblem(_vo(rig, 30.0), ExactSpringModel(rig), SolveConfig(post_solve_workers=2, **FAST))
+    with pytest.raises(EstimationError, match="provoked"):
+        problem.solve()
+    assert ended == [Cancelled]
+
+
+def test_pool_cancels_running_calls_when_its_block_fails():
+    """A call on the pool that reports progress stops with ``Cancelled`` once the pool's block is left with an
+    error; a block left normally cancels nothing."""
+    from springgraph.progress import Cancelled  # lazy import: only these tests use it
+
+    def reporter(progress, seen):
+        t_end = time.perf_counter() + 30.0  # bounded: the test fails rather than hangs
+        try:
+            with progress.stage("work") as st:
+                while time.perf_counter() < t_end:
+                    st.update(1)
+                    time.sleep(0.005)
+        except Cancelled:
+            seen.append("cancelled")
+            raise
+        seen.append("ran out")
+
+    seen: list[str] = []
+    with pytest.raises(RuntimeError, match="main solve failed"):
+        with PostSolvePool(2) as pool:
+            pool.submit(reporter, pool.progress_for(None), seen)
+            time.sleep(0.05)
+            raise RuntimeError("main solve failed")
+    assert seen == ["cancelled"]
+    with PostSolvePool(2) as pool:
+        job = pool.submit(lambda p: p.stage("quick").update(1) or "done", pool.progress_for(None))
+    assert job.result() == "done"
 
 
 def test_values_pass_is_per_thread():

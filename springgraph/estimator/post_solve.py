@@ -13,8 +13,13 @@ the same as the serial run's (``tests/test_post_solve.py``); only the wall times
 One of them needs no solution at all: the knot term's from-scratch solve of the coarser spacing (noisy VO,
 E12c) reads only the problem's inputs. The solver submits it before its own initialisation, so that it
 runs on the second core beside the main solve rather than after it
-(:func:`~springgraph.estimator.uncertainty.start_cold_knot_resolve`). If the main solve fails, the pool
-still waits for it to finish before the error is raised (a running thread cannot be stopped).
+(:func:`~springgraph.estimator.uncertainty.start_cold_knot_resolve`).
+
+If the main solve fails or is interrupted (Ctrl-C), the pool's ``with`` block is left with the error: the
+pool then sets its cancel event, and every re-solve still running stops at its next progress report (an LM
+iteration, an initialisation start: their silent :class:`~springgraph.progress.Progress` raises
+:class:`~springgraph.progress.Cancelled`), so the error reaches the caller within about one iteration
+instead of after the re-solves.
 
 With one worker (``post_solve_workers: 1``) nothing runs in a thread: :meth:`PostSolvePool.submit` defers
 the call until its result is asked for, so the re-solves run in the order the stages read them, with their
@@ -23,11 +28,12 @@ nested progress bars, as before the pool existed.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from springgraph.progress import Progress, as_progress
+from springgraph.progress import Progress, ProgressMode
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
@@ -72,6 +78,7 @@ class PostSolvePool:
             raise ValueError(f"post_solve_workers must be >= 1, got {workers}")
         self.workers = int(workers)
         self._executor = ThreadPoolExecutor(self.workers, thread_name_prefix="post-solve") if workers > 1 else None
+        self._cancel = threading.Event()  # set when the pool's block is left with an error: the re-solves stop
 
     @property
     def concurrent(self) -> bool:
@@ -85,11 +92,15 @@ class PostSolvePool:
         return self._executor.submit(fn, *args, **kwargs)
 
     def progress_for(self, problem: "SpringProblem") -> Progress:
-        """Where a submitted re-solve of ``problem`` reports: ``problem.progress`` when deferred, else silent."""
-        return as_progress(None) if self.concurrent else problem.progress
+        """Where a submitted re-solve of ``problem`` reports: ``problem.progress`` when deferred, else silent,
+        and stopped (:class:`~springgraph.progress.Cancelled`) once the pool is cancelled."""
+        return Progress(ProgressMode.OFF, cancel=self._cancel) if self.concurrent else problem.progress
 
-    def close(self) -> None:
-        """Wait for the running calls, drop those not started (no stage reads them any more) and stop the threads."""
+    def close(self, cancel: bool = False) -> None:
+        """Wait for the running calls, drop those not started (no stage reads them any more) and stop the
+        threads; ``cancel``: first tell the running calls to stop (at their next progress report)."""
+        if cancel:
+            self._cancel.set()
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
@@ -97,5 +108,5 @@ class PostSolvePool:
     def __enter__(self) -> "PostSolvePool":
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+        self.close(cancel=exc_type is not None)
