@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,12 +73,15 @@ class ImpliedBaseScorer:
     times ``t_samples`` [s], the base knot grid ``knots`` and the ``config`` (``init_rate_hz``,
     ``physics_sigma_lin`` / ``physics_sigma_ang``). The scores use a subset of the samples: at
     ``rate_hz`` (default ``config.init_rate_hz``), at least 3 per base knot interval, at most
-    ``max_samples`` (a centred window).
+    ``max_samples`` (a centred window). ``check``: called before each batch of candidates is scored (e.g.
+    :meth:`springgraph.progress.Progress.check_cancelled`, which raises once the work is cancelled).
     """
 
     def __init__(self, model: nn.Module, camera_spline: SplitPoseSpline, t_samples: np.ndarray, knots: KnotGrid,
-                 config: SolveConfig, rate_hz: float | None = None, max_samples: int = 240) -> None:
+                 config: SolveConfig, rate_hz: float | None = None, max_samples: int = 240,
+                 check: Callable[[], None] | None = None) -> None:
         self.model = model
+        self.check = check
         dt_vo = float(np.median(np.diff(t_samples)))
         # at least 3 samples per base knot interval, so the spline projection is a real smoother
         rate = max(rate_hz or config.init_rate_hz, 3.0 / knots.dt)
@@ -136,6 +140,8 @@ class ImpliedBaseScorer:
         ``[dtheta; dp]`` (base frame) maps to physics residuals through the model
         Jacobian at the nominal deflection, whitened by the physics sigmas.
         """
+        if self.check is not None:
+            self.check()
         Tb, res = self.implied_base(U, s, self.R_vo_c, self.p_vo_c, self.a_vo, self.alpha_c)
         R, p = Tb[..., :3, :3], Tb[..., :3, 3]
         M, n = R.shape[:2]
@@ -160,7 +166,7 @@ class InitialStart:
 
 
 def initial_candidates(model: nn.Module, camera_spline: SplitPoseSpline, t_samples: np.ndarray, knots: KnotGrid,
-                       config: SolveConfig) -> tuple[list[InitialStart], dict]:
+                       config: SolveConfig, check: Callable[[], None] | None = None) -> tuple[list[InitialStart], dict]:
     """LM starts, best first, and a summary ``info`` (module docstring); inputs as :class:`ImpliedBaseScorer`.
 
     Coordinate search: quasi-static gravity grid; scale scan over decades; then
@@ -168,7 +174,7 @@ def initial_candidates(model: nn.Module, camera_spline: SplitPoseSpline, t_sampl
     (finer log grids) with the full dynamic target.
     """
     cfg = config
-    sc = ImpliedBaseScorer(model, camera_spline, t_samples, knots, config)
+    sc = ImpliedBaseScorer(model, camera_spline, t_samples, knots, config, check=check)
     U = fibonacci_sphere(cfg.gravity_candidates)
     g_scores = sc.score(U, None)
     u = U[int(np.argmin(g_scores))]

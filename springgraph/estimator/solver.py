@@ -58,7 +58,7 @@ def initial_start(problem: "SpringProblem") -> tuple[gtsam.Values, np.ndarray]:
     with problem.progress.stage("estimator: initialisation", unit="start") as bar:
         bar.note("gravity and scale search")
         cands, init_info = initial_candidates(problem.model, problem.camera_spline, problem.t_samples, problem.knots,
-                                              cfg)
+                                              cfg, check=problem.progress.check_cancelled)  # a cancelled re-solve stops
         problem.info["init"] = init_info
         bar.set_total(len(cands))
         for i, c in enumerate(cands):
