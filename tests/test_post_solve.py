@@ -153,6 +153,29 @@ def test_a_failed_main_solve_cancels_the_running_cold_solve(rig, monkeypatch):
     assert ended == [Cancelled]
 
 
+def test_initialisation_search_stops_when_cancelled(rig):
+    """The gravity and scale search asks its ``check`` before each batch of candidates: a cancelled one stops
+    there (a cancelled re-solve does not finish its search first)."""
+    import springgraph.estimator.initialisation as init  # lazy import: only this test calls the search directly
+    from springgraph.progress import Cancelled  # lazy import: what the check raises
+
+    problem = SpringProblem(_vo(rig, 30.0), ExactSpringModel(rig), SolveConfig(**FAST))
+    calls = []
+
+    def check():
+        calls.append(1)
+        if len(calls) == 2:
+            raise Cancelled("cancelled")
+
+    with pytest.raises(Cancelled):
+        init.initial_candidates(problem.model, problem.camera_spline, problem.t_samples, problem.knots,
+                                problem.config, check=check)
+    assert len(calls) == 2
+    starts, _ = init.initial_candidates(problem.model, problem.camera_spline, problem.t_samples, problem.knots,
+                                        problem.config, check=lambda: None)
+    assert starts
+
+
 def test_pool_cancels_running_calls_when_its_block_fails():
     """A call on the pool that reports progress stops with ``Cancelled`` once the pool's block is left with an
     error; a block left normally cancels nothing."""
