@@ -91,8 +91,9 @@ def vo_file(tmp_path_factory):
     return path
 
 
-def _cheap_start(model, camera_spline, t_samples, knots, config):
-    """Stands in for the initialisation's search (slow with the exact model): one start, base = camera."""
+def _cheap_start(model, camera_spline, t_samples, knots, config, check=None):
+    """Stands in for the initialisation's search (slow with the exact model): one start, base = camera
+    (``check``: the cancellation hook, which a search this short does not need)."""
     T = camera_spline.pose(np.clip(knots.control_times(), *camera_spline.valid_range()))
     return [InitialStart(scale=1.0, R_w_vo=np.eye(3), base_T=T)], {}
 
