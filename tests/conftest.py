@@ -14,3 +14,18 @@ def sim_recording(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "rec_D"
     simulator.write_simulation(res, out)
     return out, rig, res
+
+
+@pytest.fixture
+def cheap_initialisation(monkeypatch):
+    """The solver's initialisation search (slow with the exact model) replaced by one start: scale 1, base = camera."""
+    import numpy as np  # lazy import: as the fixture above, nothing is imported at collection
+    from springgraph.estimator import solver  # lazy import: likewise
+    from springgraph.estimator.initialisation import InitialStart  # lazy import: likewise
+
+    def cheap_start(model, camera_spline, t_samples, knots, config, check=None):
+        """``check``: the cancellation hook, which a search this short does not need."""
+        T = camera_spline.pose(np.clip(knots.control_times(), *camera_spline.valid_range()))
+        return [InitialStart(scale=1.0, R_w_vo=np.eye(3), base_T=T)], {}
+
+    monkeypatch.setattr(solver, "initial_candidates", cheap_start)

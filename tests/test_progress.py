@@ -12,8 +12,6 @@ import torch
 import yaml
 
 from springgraph.cli.main import main
-from springgraph.estimator import solver
-from springgraph.estimator.initialisation import InitialStart
 from springgraph.formats import write_tum
 from springgraph.progress import Progress, ProgressMode, as_progress, progress_bar
 from springgraph.resources import config_path
@@ -91,16 +89,8 @@ def vo_file(tmp_path_factory):
     return path
 
 
-def _cheap_start(model, camera_spline, t_samples, knots, config, check=None):
-    """Stands in for the initialisation's search (slow with the exact model): one start, base = camera
-    (``check``: the cancellation hook, which a search this short does not need)."""
-    T = camera_spline.pose(np.clip(knots.control_times(), *camera_spline.valid_range()))
-    return [InitialStart(scale=1.0, R_w_vo=np.eye(3), base_T=T)], {}
-
-
-def test_cli_solve_progress_is_a_few_lines_when_not_a_terminal(vo_file, tmp_path, monkeypatch, capsys):
+def test_cli_solve_progress_is_a_few_lines_when_not_a_terminal(vo_file, tmp_path, capsys, cheap_initialisation):
     """``solve --trajectory``: every estimator stage, LM with its cost, one line each in a log (stderr captured)."""
-    monkeypatch.setattr(solver, "initial_candidates", _cheap_start)
     cfg = dict(gravity_candidates=4, scale_grid=3, n_starts=1, start_iterations=2, max_iterations=4,
                knot_systematic=False, consistency_check=False, camera_smoothing=None)
     (tmp_path / "solve.yaml").write_text(yaml.safe_dump(cfg))

@@ -14,9 +14,7 @@ import yaml
 from springgraph.cli.main import main
 from springgraph.errors import ConfigError, EstimationError
 from springgraph.estimator import SolveConfig, SpringProblem
-from springgraph.estimator import solver
 from springgraph.estimator.camera_fit import coarse_inliers
-from springgraph.estimator.initialisation import InitialStart
 from springgraph.estimator.segments import default_max_gap, select_vo_segment, split_at_gaps
 from springgraph.formats import write_tum
 from springgraph.models.exact import ExactSpringModel
@@ -48,13 +46,6 @@ def _with_gap(vo: Trajectory, at: int, gap: float) -> Trajectory:
     t = vo.t.copy()
     t[at:] += gap
     return Trajectory(t, vo.T, vo.name)
-
-
-def _cheap_start(model, camera_spline, t_samples, knots, config, check=None):
-    """Stands in for the initialisation's search (slow with the exact model): one start, base = camera
-    (``check``: the cancellation hook, which a search this short does not need)."""
-    T = camera_spline.pose(np.clip(knots.control_times(), *camera_spline.valid_range()))
-    return [InitialStart(scale=1.0, R_w_vo=np.eye(3), base_T=T)], {}
 
 
 def test_split_at_gaps_and_the_default_threshold():
@@ -102,10 +93,9 @@ def test_a_1000s_gap_is_bounded_by_the_data_not_the_span(rig, camera_30hz):
     assert "longest 1000 s" in problem.vo_segments.warnings[0]
 
 
-def test_cli_solve_pools_the_segments_and_reports_them_in_result_json(camera_30hz, tmp_path, monkeypatch, capsys):
+def test_cli_solve_pools_the_segments_and_reports_them_in_result_json(camera_30hz, tmp_path, capsys, cheap_initialisation):
     """``solve --trajectory`` on VO with a 20 s gap: both segments solved and pooled, each one's own estimate in
     ``segments``, the pooled one at the top, trajectories over both; ``vo_segments: longest`` keeps one."""
-    monkeypatch.setattr(solver, "initial_candidates", _cheap_start)
     write_tum(tmp_path / "vo.tum", _with_gap(camera_30hz, 75, 20.0))
     (tmp_path / "solve.yaml").write_text(yaml.safe_dump(TINY))
     args = ["solve", "--trajectory", str(tmp_path / "vo.tum"), "--exact-rig", str(config_path("rig.yaml")),
