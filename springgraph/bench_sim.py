@@ -308,5 +308,6 @@ def timing_case(rig, model, seconds: float, config=None, seed: int = 1) -> dict:
                 iterations=res.iterations, linearize_s=tm.get("linearize_mean"), iteration_s=tm.get("iteration_mean"),
                 marginals_s=tm.get("marginals", 0.0), knot_systematic_s=tm.get("knot_systematic", 0.0),
                 consistency_s=tm.get("consistency", 0.0),
-                post_solve_s=tm.get("knot_systematic", 0.0) + tm.get("consistency", 0.0), peak_rss_mb=memory.peak_mb,
+                post_solve_s=sum(tm.get(k, 0.0) for k in ("knot_systematic", "smoothing_systematic", "consistency")),
+                peak_rss_mb=memory.peak_mb,
                 peak_rss_rise_mb=memory.delta_mb)

@@ -207,7 +207,9 @@ def test_knot_systematic_solves_the_coarser_base_from_scratch_on_noisy_vo(rig, m
         return real(self, initial, *args, **kwargs)
 
     monkeypatch.setattr(problem_module.SpringProblem, "solve", counting)
-    problem = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, **FAST))
+    # the smoothing term (E12e, tests/test_smoothing_systematic.py) off: the knot term's sigma alone
+    problem = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(consistency_check=False, smoothing_systematic=False,
+                                                                   **FAST))
     assert problem.camera_smoothing > 0
     res = problem.solve()
     ks = res.info["knot_systematic"]

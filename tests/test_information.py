@@ -17,7 +17,7 @@ from springgraph.rig import load_rig
 from springgraph.simulator import simulate
 
 FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15,
-            knot_systematic=False, consistency_check=False)
+            knot_systematic=False, smoothing_systematic=False, consistency_check=False)
 
 
 @pytest.fixture(scope="module")

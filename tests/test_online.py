@@ -25,7 +25,7 @@ from springgraph.simulator import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=100,
-            consistency_check=False, knot_systematic=False)
+            consistency_check=False, knot_systematic=False, smoothing_systematic=False)
 
 
 @pytest.fixture(scope="module")

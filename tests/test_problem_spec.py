@@ -22,7 +22,7 @@ from springgraph.spline_fit import fit_pose_spline
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15,
-            knot_systematic=False)
+            knot_systematic=False, smoothing_systematic=False)
 
 
 @pytest.fixture(scope="module")

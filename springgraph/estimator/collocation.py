@@ -58,7 +58,8 @@ def collocation_config(config: SolveConfig, frame_dt: float) -> SolveConfig:
     return replace(config, formulation=Formulation.JOINT, camera_knot_spacing=frame_dt / KNOTS_PER_FRAME,
                    physics_sample_rate=KNOTS_PER_FRAME / frame_dt, base_knot_spacing=config.refine_base_knot_spacing,
                    jerk_psd_trans="auto", jerk_psd_rot="auto", reweight=True, reweight_rounds=5,
-                   physics_sigma_floor=config.physics_sigma_floor or (0.01, 0.1), knot_systematic=False,
+                   physics_sigma_floor=config.physics_sigma_floor or (0.01, 0.1),
+                   knot_systematic=False, smoothing_systematic=False,
                    gravity_profile=False, consistency_check=False, information_shares=False,
                    scale_model=ScaleModel.CONSTANT, refine="none")
 

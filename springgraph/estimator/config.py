@@ -80,6 +80,7 @@ SOLVE_RANGES: dict[str, Range] = {
     "scale_knot_spacing": Range(1.0, 1e4, unit="s"), "scale_drift_sigma": _POS,
     "base_knot_factor": Range(0.0, 10.0, lo_open=True), "base_knot_factor_noisy": Range(0.0, 10.0, lo_open=True),
     "knot_systematic_ratio": Range(1.0, 10.0, lo_open=True),
+    "smoothing_systematic_factor": Range(1.0, 100.0, lo_open=True),
     "post_solve_workers": Range(1, 64),
     "gravity_profile_iterations": Range(1, 1e5),
     "consistency_alpha": Range(0.0, 1.0, lo_open=True, hi_open=True), "consistency_knot_z": _POS,
@@ -127,6 +128,8 @@ class SolveConfig:
     knot_systematic_fine: bool = True  # also re-solve at 1 / knot_systematic_ratio x the spacing; the larger change counts
     knot_systematic_cold: bool = True  # noisy VO: the coarser re-solve from scratch (init included), not warm (E12c)
     knot_systematic_fine_scale_noisy: bool = False  # noisy VO: the finer re-solve's scale change enters the scale sigma (E12d)
+    smoothing_systematic: bool = True  # noisy VO: re-solve with the camera spline smoothed more; the change is a systematic sigma (E12e)
+    smoothing_systematic_factor: float = 3.0  # that re-solve's camera_smoothing_factor, relative to the solve's
     post_solve_workers: int = 2  # threads for the knot-term and consistency re-solves (post_solve.py); 1: one by one
     gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30

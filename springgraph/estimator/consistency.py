@@ -106,7 +106,8 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult, progress: 
     ``threshold``.
     """
     cfg = problem.config
-    alt_cfg = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False,
+    alt_cfg = replace(cfg, knot_systematic=False, smoothing_systematic=False,
+                      gravity_profile=False, refine="none", reweight=False,
                       consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                       **solution_jerk_psds(problem))
@@ -193,7 +194,8 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult, progress: 
     cfg = problem.config
     if not spacing_mode_applies(problem):
         return None
-    alt_cfg = replace(cfg, base_knot_factor=cfg.base_knot_factor_noisy, knot_systematic=False, gravity_profile=False,
+    alt_cfg = replace(cfg, base_knot_factor=cfg.base_knot_factor_noisy,
+                      knot_systematic=False, smoothing_systematic=False, gravity_profile=False,
                       refine="none", consistency_check=False, information_shares=False)
     alt = problem.variant(alt_cfg, progress=progress)
     r_alt = alt.solve()

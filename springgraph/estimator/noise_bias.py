@@ -109,7 +109,8 @@ def simex_scale(problem: SpringProblem, result: SolveResult, replicas: int = 4, 
     cfg = problem.config
     sig = sigmas or vo_noise_sigmas(problem.vo, problem.camera_fit, problem.camera_dt, cfg.camera_order)
     lam = problem.camera_fit.info["camera_fit"]["smoothness"]
-    sub_cfg = replace(cfg, knot_systematic=False, consistency_check=False, information_shares=False,
+    sub_cfg = replace(cfg, knot_systematic=False, smoothing_systematic=False,
+                      consistency_check=False, information_shares=False,
                       gravity_profile=False, base_knot_spacing=problem.knots.dt)
     rng = np.random.default_rng(seed)
     scales = []

@@ -153,7 +153,7 @@ class Stream:
         self.seconds_online = 0.0  # wall s spent in updates after the start
         self.seconds_startup = 0.0  # wall s of the start's batch solve
         self.t_started = float("nan")  # s: VO stamp at which the start ran
-        self.systematic = (0.0, 0.0)  # the start's knot-spacing term: (relative scale, gravity deg)
+        self.systematic = (0.0, 0.0)  # the start's systematic terms: (relative scale, gravity deg)
 
     # ------------------------------------------------------------------ input
     @property
@@ -238,9 +238,11 @@ class Stream:
             problem = problem.spacing_alternative[0]  # start the smoother from that problem and its solution
         values = problem.solution
         kn = problem.knots
-        # systematic terms of the start (knot spacing, E12), held fixed: relative for the scale, deg for gravity
-        knot = result.info.get("knot_systematic", {})
-        self.systematic = (float(knot.get("scale_delta", 0.0)) / result.scale, float(knot.get("gravity_delta_deg", 0.0)))
+        # systematic terms of the start (knot spacing E12, camera smoothing E12e), held fixed, in quadrature:
+        # relative for the scale, deg for gravity
+        terms = [result.info.get(k, {}) for k in ("knot_systematic", "smoothing_systematic")]
+        self.systematic = (float(np.hypot.reduce([t.get("scale_delta", 0.0) for t in terms])) / result.scale,
+                           float(np.hypot.reduce([t.get("gravity_delta_deg", 0.0) for t in terms])))
         graph = OnlineGraph(self.model, cfg, result.physics_sigmas, kn.t0, kn.dt, kn.order, self.lag,
                             self.smoother_iterations, self.smoother)
         extra = gtsam.NonlinearFactorGraph()

@@ -33,6 +33,7 @@ from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.scale_drift import solve_scale_drift
 from springgraph.estimator.post_solve import Deferred, PostSolvePool
+from springgraph.estimator.smoothing_systematic import add_smoothing_systematic, submit_smoothing_resolve
 from springgraph.estimator.uncertainty import (add_gravity_profile, add_knot_systematic, autocorr_time,
                                                start_cold_knot_resolve)
 from springgraph.factors import G, S
@@ -146,8 +147,10 @@ def _solve_with_pool(problem: "SpringProblem", pool: PostSolvePool, cold: "Futur
         add_gravity_profile(problem, result)
     # the knot-spacing term and the consistency checks re-solve independently: side by side (post_solve.py)
     pending = submit_checks(problem, result, pool) if cfg.consistency_check else None
+    smoothing = submit_smoothing_resolve(problem, result, pool)  # E12e, beside the knot term's re-solves
     if cfg.knot_systematic:
         add_knot_systematic(problem, result, pool, cold)
+    add_smoothing_systematic(problem, result, smoothing)
     if cfg.consistency_check:
         check_consistency(problem, result, pending)
     if cfg.scale_model is ScaleModel.DRIFT:  # the log-scale history, with the systematic terms above

@@ -39,7 +39,7 @@ if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which impor
     from springgraph.estimator.problem import SpringProblem
 
 __all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "cold_knot_resolve_applies",
-           "start_cold_knot_resolve", "set_sigmas", "solution_jerk_psds"]
+           "record_stage", "start_cold_knot_resolve", "set_sigmas", "solution_jerk_psds"]
 
 
 def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
@@ -81,7 +81,7 @@ def set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: float
         [w for w in rest if not w.startswith(UNRELIABLE_PREFIX)]
 
 
-def _record_stage(problem: "SpringProblem", result: SolveResult, name: str, t0: float) -> float:
+def record_stage(problem: "SpringProblem", result: SolveResult, name: str, t0: float) -> float:
     """Time of the post-solve stage ``name`` begun at ``t0`` into both timings, added to the total; returns it."""
     dt = time.perf_counter() - t0
     problem.timings[name] = result.timings[name] = dt
@@ -134,7 +134,8 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
     """:func:`add_gravity_profile`'s work; ``bar`` counts the profile points."""
     cfg = problem.config
     t0 = time.perf_counter()
-    cfg_fixed = replace(cfg, knot_systematic=False, gravity_profile=False, refine="none", reweight=False,
+    cfg_fixed = replace(cfg, knot_systematic=False, smoothing_systematic=False,
+                        gravity_profile=False, refine="none", reweight=False,
                         consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                         physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
                         **solution_jerk_psds(problem))
@@ -184,7 +185,7 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
     prof = max(a["total_deg"] for a in axes) * result.sigma_inflation
     marginal = result.gravity_sigma_deg
     set_sigmas(problem, result, result.scale_sigma, max(marginal, prof))
-    seconds = _record_stage(problem, result, "gravity_profile", t0)
+    seconds = record_stage(problem, result, "gravity_profile", t0)
     result.info["gravity_profile"] = dict(delta_deg=float(np.degrees(delta)), cost_0=c0, axes=axes,
                                           marginal_sigma_deg=marginal, profile_sigma_deg=prof, seconds=seconds)
 
@@ -247,7 +248,7 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: Pos
                 scale_delta_from=scale_sides,
                 gravity_delta_deg=d_g, alt_converged=all(r["converged"] for r in resolves), resolves=resolves)
     result.info["knot_systematic"] = info
-    _record_stage(problem, result, "knot_systematic", t0)
+    record_stage(problem, result, "knot_systematic", t0)
 
 
 def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float, progress: Progress | None = None) -> dict:
@@ -255,7 +256,8 @@ def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float, 
     re-solve reports to ``progress`` (default: the problem's)."""
     cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
-    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False, refine="none",
+    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, smoothing_systematic=False,
+                      gravity_profile=False, refine="none",
                       reweight=False,
                       consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
                       physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
@@ -290,7 +292,8 @@ def start_cold_knot_resolve(problem: "SpringProblem", pool: PostSolvePool) -> "F
 def _solve_cold(problem: "SpringProblem", dt_alt: float, progress: Progress | None = None) -> SolveResult:
     """Solve at base knot spacing ``dt_alt`` [s] from scratch (initialisation and noise re-estimation as
     configured, no post-solve steps, no marginals). The solve reports to ``progress`` (default: the problem's)."""
-    alt_cfg = replace(problem.config, base_knot_spacing=dt_alt, knot_systematic=False, gravity_profile=False,
+    alt_cfg = replace(problem.config, base_knot_spacing=dt_alt, knot_systematic=False, smoothing_systematic=False,
+                      gravity_profile=False,
                       refine="none", consistency_check=False, information_shares=False,
                       scale_model=ScaleModel.CONSTANT)
     return problem.variant(alt_cfg, progress=progress).solve(marginals=False)
