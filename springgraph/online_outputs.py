@@ -1,12 +1,13 @@
 """What ``springgraph solve --online`` writes: ``online.csv``, ``online.png`` and ``result.json`` (all or nothing).
 
-``online.csv``, one row per estimate of the stream (after the start, on every update, and the final one)::
+``online.csv``, one row per estimate of the stream (after the start, on every update and batch re-seed, and the
+final one)::
 
     t,scale,scale_sigma,gravity_x,gravity_y,gravity_z,gravity_sigma_deg,converged
 
 ``t`` [s] the newest VO stamp used, ``scale`` and ``scale_sigma`` [m per VO unit], ``gravity_x/y/z`` the
 unit gravity direction in the VO frame (``gravity_vo``), ``gravity_sigma_deg`` [deg] (both sigmas with
-the start's knot-spacing term, :mod:`springgraph.estimator.online`), ``converged`` 0 or 1. With ground
+the latest batch's systematic terms, :mod:`springgraph.estimator.online`), ``converged`` 0 or 1. With ground
 truth two more columns: ``err_s`` (relative scale error, signed) and ``err_G_deg`` [deg].
 
 ``online.png``: with ground truth, the scale error [%] and the gravity error [deg] against time with their
@@ -85,21 +86,25 @@ def online_figure(history: Sequence[OnlineEstimate], truth: tuple[float, np.ndar
 def write_online_outputs(out_dir: str | os.PathLike, stream: Stream, truth: tuple[float, np.ndarray] | None = None,
                          plots: bool = True, overwrite: bool = False, extra_json: dict | None = None) -> list[str]:
     """Write ``online.csv``, ``online.png`` (unless ``plots`` is off) and ``result.json`` (the final estimate, the
-    stream's settings and timings, the start's warnings, errors with ``truth``) into ``out_dir``, all or
+    stream's settings and timings, the start, the batch re-seeds, the latest batch's warnings, errors with
+    ``truth``) into ``out_dir``, all or
     nothing; returns the warnings of plots that failed (also in ``result.json``)."""
     final = stream.estimate()
-    start = stream.startup_result
+    start, latest = stream.startup_result, stream.batch_result
     summary = dict(mode="online", **final.to_dict(),
                    settings=dict(lag=stream.lag, update_every=stream.update_every, startup=stream.startup,
                                  settle=stream.settle, camera_window=stream.camera_window, smoother=stream.smoother,
-                                 smoother_iterations=stream.smoother_iterations),
+                                 smoother_iterations=stream.smoother_iterations, reseed=stream.reseed,
+                                 reseed_delay=stream.reseed_delay),
                    systematic=dict(scale_rel=stream.systematic[0], gravity_deg=stream.systematic[1]),
                    timings=dict(startup=stream.seconds_startup, online=stream.seconds_online,
+                                waiting_for_reseeds=stream.seconds_waiting,
                                 realtime_factor=stream.realtime_factor, started_at_vo_time=stream.t_started),
                    start=dict(scale=start.scale, scale_sigma=start.scale_sigma, gravity_vo=start.gravity_vo,
                               gravity_sigma_deg=start.gravity_sigma_deg, knot_spacing=start.knot_spacing,
                               physics_sigmas=start.physics_sigmas, reliable=start.reliable),
-                   warnings=list(start.warnings))
+                   reseeds=list(stream.reseeds),
+                   warnings=list(latest.warnings))
     if truth:
         err_g = gravity_error_deg(truth[1], final.gravity_vo)
         summary["metrics"] = dict(scale_gt=truth[0], gravity_vo_gt=truth[1], err_s=abs(final.scale / truth[0] - 1),

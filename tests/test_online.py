@@ -22,6 +22,7 @@ from springgraph.models.exact import ExactSpringModel
 from springgraph.pose_jitter import swing_rms
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
+from springgraph.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=100,
@@ -118,8 +119,10 @@ def test_marginalisation_keeps_the_sigmas(rig):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known limitation (docs/estimator.md, 'Online mode'): the linearised "
-                   "marginal factors hold gravity near the start's estimate; measured here: err_G 13.2 deg, "
-                   "3.6 sigma (scale covered: 3.3 % at sigma 9.7 %)")
+                   "marginal factors hold gravity near the latest batch's estimate; measured here before the "
+                   "batch re-seeds: err_G 13.2 deg, 3.6 sigma; with them (the 8 s batch installed at the end): "
+                   "err_G 6.8 deg inside 3 sigma, but its sigma 10.3 deg is just above this test's 10 deg "
+                   "(scale: 3.1 % at sigma 3.8 %)")
 def test_online_sigmas_cover_the_truth(rig):
     """9 s, 3 % VO noise, 1.5 s lag (marginalising): the truth inside 3 sigma (with the start's knot-spacing
     term, which the statistical sigma alone does not cover on this data), and the sigmas not vacuous (scale
@@ -162,12 +165,58 @@ def test_online_coverage_over_seeds(rig, handheld):
     assert all(r[2] < 0.5 and r[4] < 20.0 for r in rows), rows
 
 
+def test_reseed_installs_a_batch_of_all_vo_so_far(rig):
+    """A 3 s start on 7 s of VO with ``reseed`` 2: at 6 s of span all VO so far is solved as a batch on the
+    re-seed thread; due at 9 s, it is installed at the end (``finish`` waits for it). The installed answer is a
+    plain batch solve of those 6 s, bit for bit, and the smoother is rebuilt from it. A re-seed that fails is
+    recorded and leaves the stream as it was: the same final estimate as a stream without re-seeds."""
+    model = ExactSpringModel(rig, damping=True)
+    vo, _ = _vo(rig, 7.0, seed=2)
+    cfg = SolveConfig(**FAST)
+    finals = {}
+    for name, reseed in (("reseed", 2.0), ("none", None), ("failing", 2.0)):
+        stream = Stream(model, cfg, lag=3.0, update_every=2.0, startup=3.0, reseed=reseed)
+        if name == "failing":
+            real = stream._batch
+
+            def failing(vo_part, progress, real=real):
+                if progress is None:  # the re-seed thread's batch (the start reports to the stream's progress)
+                    raise EstimationError("stand-in: no initial solution")
+                return real(vo_part, progress)
+
+            stream._batch = failing
+        _run(stream, vo)
+        finals[name] = (stream, stream.finish())
+    stream, est = finals["reseed"]
+    (rec,) = stream.reseeds
+    assert rec["installed"] and rec["span"] == pytest.approx(6.0, abs=0.04)
+    assert rec["t_installed"] == vo.t[-1]  # due at 9 s, after the end: installed by finish
+    sel = vo.t <= rec["t_end"]
+    direct = SpringProblem(Trajectory(vo.t[sel], vo.T[sel], "vo"), model,
+                           replace(cfg, gravity_profile=False, information_shares=False)).solve()
+    assert rec["scale"] == direct.scale and rec["gravity_vo"] == direct.gravity_vo.tolist()
+    assert stream.batch_result is not stream.startup_result and stream.batch_result.scale == direct.scale
+    none_stream, none_est = finals["none"]
+    assert none_stream.reseeds == [] and none_stream.batch_result is none_stream.startup_result
+    assert est.scale != none_est.scale  # the re-seed changed the answer
+    fail_stream, fail_est = finals["failing"]
+    (failed,) = fail_stream.reseeds
+    assert not failed["installed"] and "stand-in" in failed["error"]
+    assert fail_est.scale == none_est.scale and np.array_equal(fail_est.gravity_vo, none_est.gravity_vo)
+    assert fail_est.scale_sigma == none_est.scale_sigma
+
+
 def test_stream_validates_its_input(rig):
     model = ExactSpringModel(rig)
     with pytest.raises(ConfigError, match="two_stage"):
         Stream(model, SolveConfig(formulation=Formulation.JOINT))
     with pytest.raises(ConfigError, match="lag"):
         Stream(model, lag=-1.0)
+    for bad in (1.0, 0.5, -2.0, float("nan")):
+        with pytest.raises(ConfigError, match="reseed"):
+            Stream(model, reseed=bad)
+    with pytest.raises(ConfigError, match="reseed_delay"):
+        Stream(model, reseed_delay=-0.1)
     st = Stream(model)
     with pytest.raises(EstimationError, match="no estimate yet"):
         st.estimate()

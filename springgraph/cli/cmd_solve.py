@@ -66,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="smoother update interval in VO time (default %(default)s s)")
     online.add_argument("--startup", type=float, default=5.0, metavar="S",
                         help="VO seconds solved as a batch before the smoother starts (default %(default)s s)")
+    online.add_argument("--reseed", type=float, default=2.0, metavar="R",
+                        help="re-solve all VO so far as a batch, beside the stream, each time its span grows R x "
+                             "(default %(default)s: at 10, 20, 40 s after a 5 s start; 0: never)")
+    online.add_argument("--reseed-delay", type=float, default=0.5, metavar="F",
+                        help="install each such batch F x its span of VO after its end (default %(default)s; the "
+                             "stream waits for a batch not done by then)")
     add_overwrite_argument(parser)
 
 
@@ -98,7 +104,8 @@ def run_online(args: argparse.Namespace) -> int:
     truth = vo_frame_truth(vo, read_trajectory(Path(args.gt) / "camera.tum")) if args.gt else None
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     progress = Progress.off() if args.quiet else Progress()
-    stream = Stream(model, cfg, lag=args.lag, update_every=args.update_every, startup=args.startup, progress=progress)
+    stream = Stream(model, cfg, lag=args.lag, update_every=args.update_every, startup=args.startup,
+                    reseed=args.reseed, reseed_delay=args.reseed_delay, progress=progress)
     with progress.stage("online: VO poses", total=len(vo), unit="pose") as bar:
         for t, T in zip(vo.t, vo.T):
             stream.push(t, T)
@@ -106,14 +113,19 @@ def run_online(args: argparse.Namespace) -> int:
     e = stream.finish()
     warnings = write_online_outputs(args.out, stream, truth, plots=not args.no_plots, overwrite=args.overwrite)
     if not e.reliable:
-        print("UNRELIABLE RESULT (reliable: false): the start's batch solve was unreliable or a sigma is undetermined")
+        print("UNRELIABLE RESULT (reliable: false): the latest batch solve was unreliable or a sigma is undetermined")
     print(f"online: scale {e.scale:.6g} +- {format_sigma(e.scale_sigma)} m/VO unit, gravity_vo "
           f"{np.round(e.gravity_vo, 4).tolist()} +- {format_sigma(e.gravity_sigma_deg)} deg, converged {e.converged}")
     print(f"online: {len(stream.history)} estimates, {stream.realtime_factor:.2f}x real time after the start "
           f"({stream.seconds_startup:.1f} s for the start's {stream.t_started - vo.t[0]:.1f} s of VO)")
     if truth:
         print(f"err_s {e.scale / truth[0] - 1:+.4g}, err_G {gravity_error_deg(truth[1], e.gravity_vo):.3g} deg")
-    for w in list(stream.startup_result.warnings) + warnings:
+    if stream.reseeds:
+        spans = ", ".join(f"{r['span']:.1f}" for r in stream.reseeds if r["installed"]) or "none"
+        failed = "".join(f"; the re-seed of {r['span']:.1f} s failed: {r['error']}" for r in stream.reseeds
+                         if not r["installed"])
+        print(f"online: batch re-seeds installed at VO spans of {spans} s{failed}")
+    for w in list(stream.batch_result.warnings) + warnings:
         print(f"warning: {w}")
     return exit_status(e.reliable, args.strict)
 

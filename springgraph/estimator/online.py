@@ -11,25 +11,36 @@ the base controls they read are created (anchored on the local camera spline, st
 previous control's relative pose), and the smoother optimises and marginalises what is older than
 ``lag``. Scale and gravity (``S(0)``, ``G(0)``) are never marginalised.
 
+Re-seeds (``reseed``, default 2): the smoother's marginal factors keep the Hessian of old samples at the
+estimate of their time, and under VO noise the cost is flat in gravity, so the marginalised data hold
+gravity near the start's estimate. So whenever the VO since the first pose has grown ``reseed`` x since the
+last batch solve (at 10, 20, 40 s ... after a 5 s start), all of it is solved again as a batch on a
+background thread, beside the stream. The batch is installed when the VO reaches ``reseed_delay`` x its
+span after its end (the 20 s batch at 30 s): the smoother is rebuilt from it and catches up with the VO
+since, in one update. If the batch is not done by then the stream waits for it, so the estimates depend
+on the VO alone, not on the machine's speed. The re-seeds are the batch refinements that visual-inertial
+initialisation runs at growing times (ORB-SLAM3's inertial-only optimisations at 5 and 15 s).
+
 Sigmas: the statistical ones (``*_stat``) are the smoother graph's marginal covariance (marginal
 factors of what was marginalised included), inflated by the residual autocorrelation time of the
 samples in the window, as the batch's marginals (E10, E11). The reported ones add in quadrature the
-knot-spacing systematic term (E12) of the start's batch solve (``knot_systematic`` of the config), held
-fixed from then on: relative for the scale, in degrees for gravity. A model error does not average
-out with more data, so this term does not shrink; it is computed on the start's window only. The
+systematic terms (knot spacing E12, camera smoothing E12e) of the latest installed batch solve, held
+fixed until the next: relative for the scale, in degrees for gravity. A model error does not average
+out with more data, so these terms do not shrink between batches. The
 gravity-mode term (E16) and the gravity profile (E13) are not carried over.
 
 ``converged`` (:meth:`Stream.estimate`): the scale's relative sigma is below the config's
 ``scale_rel_warn``, the gravity sigma below its ``gravity_warn_deg`` (the batch's thresholds of "weakly
 observable", docs/estimator.md, "Observability warnings"), and the last ``converge_window`` estimates lie within
 one sigma (their own, now) of the newest: ``|log(s_j / s)| <= sigma_log_s`` and ``angle(g_j, g) <=
-gravity_sigma``. ``reliable``: the start's batch solve was reliable (its consistency checks) and both
-sigmas are finite.
+gravity_sigma``. ``reliable``: the latest installed batch solve was reliable (its consistency checks) and
+both sigmas are finite.
 """
 
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Callable
 
@@ -37,7 +48,7 @@ import gtsam
 import numpy as np
 from torch import nn
 
-from springgraph.errors import ConfigError, EstimationError, TrajectoryError, fmt_num
+from springgraph.errors import ConfigError, EstimationError, SpringgraphError, TrajectoryError, fmt_num
 from springgraph.estimator.camera_fit import fit_camera_spline
 from springgraph.estimator.config import Formulation, PhysicsNoise, SolveConfig, SolveResult
 from springgraph.estimator.online_graph import OnlineGraph
@@ -114,13 +125,16 @@ class Stream:
     ``camera_window`` (the local camera fit's span at least). ``smoother``: ``"isam2"`` (GTSAM's
     ``IncrementalFixedLagSmoother``, Gauss-Newton, ``smoother_iterations`` steps per update) or
     ``"batch"`` (``BatchFixedLagSmoother``, at most ``smoother_iterations`` LM iterations per update).
-    ``converge_window``: estimates in the ``converged`` rule. ``progress``: where the start's batch solve
-    reports (:mod:`springgraph.progress`; default silent).
+    ``converge_window``: estimates in the ``converged`` rule. ``reseed``: the growth of the VO span that
+    triggers a batch re-solve of all VO so far (above 1; None or 0: never), installed ``reseed_delay`` x its
+    span of VO later (module docstring). ``progress``: where the start's batch solve reports
+    (:mod:`springgraph.progress`; default silent; the re-seeds on their thread are silent).
     """
 
     def __init__(self, model: nn.Module, config: SolveConfig | None = None, lag: float = 3.0,
                  update_every: float = 2.0, startup: float = 5.0, settle: float = 0.5, camera_window: float = 2.0,
                  smoother_iterations: int = 4, converge_window: int = 3, smoother: str = "isam2",
+                 reseed: float | None = 2.0, reseed_delay: float = 0.5,
                  progress: Progress | Callable[[str], None] | None = None) -> None:
         cfg = config or SolveConfig()
         if cfg.formulation is not Formulation.TWO_STAGE or cfg.physics_noise is not PhysicsNoise.DIAGONAL:
@@ -140,20 +154,32 @@ class Stream:
         if smoother not in ("batch", "isam2"):
             raise ConfigError(f"smoother must be 'batch' or 'isam2', got {smoother!r}")
         self.smoother = smoother
+        if reseed is not None and reseed != 0 and not (np.isfinite(reseed) and reseed > 1):
+            raise ConfigError(f"reseed must be above 1 (the VO span's growth), or 0 / None for none, got {fmt_num(reseed)}")
+        if not (np.isfinite(reseed_delay) and reseed_delay >= 0):
+            raise ConfigError(f"reseed_delay must be a non-negative fraction of the batch's span, got {fmt_num(reseed_delay)}")
+        self.reseed = float(reseed) if reseed else None
+        self.reseed_delay = float(reseed_delay)
+        self.reseeds: list[dict] = []  # installed (or failed) batch re-solves: VO span, wall times, answer
+        self._reseed_job: dict | None = None  # the batch re-solve in flight: future, VO end, install time
+        self._executor: ThreadPoolExecutor | None = None
+        self._next_reseed = float("inf")  # s of VO span at which the next batch re-solve starts
         self.converge = (float(cfg.scale_rel_warn), float(cfg.gravity_warn_deg), int(converge_window))
         self.progress: Progress = as_progress(progress)
         self._t: list[float] = []
         self._T: list[np.ndarray] = []
         self.graph: OnlineGraph | None = None
         self.startup_result: SolveResult | None = None
+        self.batch_result: SolveResult | None = None  # the latest installed batch solve (the start's, or a re-seed's)
         self.history: list[OnlineEstimate] = []
         self._t_done = -np.inf  # s: newest physics sample made
         self._t_update = -np.inf  # s: VO stamp of the last update
         self._camera: dict = {}
         self.seconds_online = 0.0  # wall s spent in updates after the start
         self.seconds_startup = 0.0  # wall s of the start's batch solve
+        self.seconds_waiting = 0.0  # wall s (within seconds_online) waiting for a re-seed batch at its install time
         self.t_started = float("nan")  # s: VO stamp at which the start ran
-        self.systematic = (0.0, 0.0)  # the start's systematic terms: (relative scale, gravity deg)
+        self.systematic = (0.0, 0.0)  # the latest batch's systematic terms: (relative scale, gravity deg)
 
     # ------------------------------------------------------------------ input
     @property
@@ -187,8 +213,13 @@ class Stream:
         if not self.started:
             if t - self._t[0] >= self.startup:
                 self._start()
-        elif t - self._t_update >= self.update_every - 1e-9:
+            return
+        if t - self._t_update >= self.update_every - 1e-9:
             self._timed_update(t - self.settle)
+        if self._reseed_job is not None and t >= self._reseed_job["t_install"] - 1e-9:
+            self._timed(self._install_reseed)
+        if self._reseed_job is None and t - self._t[0] >= self._next_reseed - 1e-9:
+            self._submit_reseed()
 
     def finish(self, refine: int = 10) -> OnlineEstimate:
         """Use the VO up to ``edge_trim`` before the newest pose (the end of the recording), run the smoother
@@ -197,12 +228,22 @@ class Stream:
         if not self.started:
             self._start()
         else:
+            if self._reseed_job is not None:  # the batch in flight: installed now (the stream waits for it)
+                self._timed(self._install_reseed)
             self._timed_update(self._t[-1] - self.config.edge_trim)
             if refine > 0:
                 self.graph.refine(refine)
                 self.history.pop()
                 self._record()
+        self.close()
         return self.estimate()
+
+    def close(self) -> None:
+        """Stop the re-seed thread (a batch in flight is dropped); :meth:`finish` calls it."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+        self._reseed_job = None
 
     def estimate(self) -> OnlineEstimate:
         """The newest estimate; EstimationError before the start (``startup`` seconds of VO)."""
@@ -227,19 +268,36 @@ class Stream:
     def _start(self) -> None:
         """The batch solve of the buffered VO, its graph and solution handed to the smoother."""
         t_wall = time.perf_counter()
+        problem, result = self._batch(self._vo(), self.progress)
+        self.startup_result = result
+        self._install(problem, result)
+        self._t_update = self.t_started = self._t[-1]
+        self.seconds_startup = time.perf_counter() - t_wall
+        if self.reseed is not None:
+            self._next_reseed = (self._t[-1] - self._t[0]) * self.reseed
+        self._record()
+
+    def _batch(self, vo: Trajectory, progress: Progress | None) -> tuple[SpringProblem, SolveResult]:
+        """The batch solve of ``vo`` (the config's, without gravity profile and information shares); where its
+        consistency check 4 reports the coarser base's answer, that problem (its knots and solution)."""
         cfg = replace(self.config, gravity_profile=False, information_shares=False)
-        vo = self._vo()
-        problem = SpringProblem(vo, self.model, cfg, progress=self.progress)
+        problem = SpringProblem(vo, self.model, cfg, progress=progress)
         if problem.vo.t[-1] != vo.t[-1]:
             raise EstimationError("the VO of the start has a gap: the online mode needs continuous VO")
         result = problem.solve()
         spacing = result.info.get("consistency", {}).get("spacing_mode") or {}
         if spacing.get("reported") == "coarser base":  # consistency check 4 reported the coarser base's answer
             problem = problem.spacing_alternative[0]  # start the smoother from that problem and its solution
+        return problem, result
+
+    def _install(self, problem: SpringProblem, result: SolveResult) -> None:
+        """A new smoother from the batch ``problem``'s graph and solution (``result`` its answer); no estimate
+        recorded."""
+        cfg = replace(self.config, gravity_profile=False, information_shares=False)
         values = problem.solution
         kn = problem.knots
-        # systematic terms of the start (knot spacing E12, camera smoothing E12e), held fixed, in quadrature:
-        # relative for the scale, deg for gravity
+        # systematic terms of this batch (knot spacing E12, camera smoothing E12e), held fixed until the next, in
+        # quadrature: relative for the scale, deg for gravity
         terms = [result.info.get(k, {}) for k in ("knot_systematic", "smoothing_systematic")]
         self.systematic = (float(np.hypot.reduce([t.get("scale_delta", 0.0) for t in terms])) / result.scale,
                            float(np.hypot.reduce([t.get("gravity_delta_deg", 0.0) for t in terms])))
@@ -261,11 +319,54 @@ class Stream:
         graph.update(t_s, problem.camera_spline.evaluate(t_s), float(t_s[-1]), (problem.anchors, rel), extra, theta)
         self._camera = dict(dt=problem.camera_dt, smoothness=problem.camera_fit.info["camera_fit"].get("smoothness"),
                             sigmas=problem.vo_sigmas)
-        self.graph, self.startup_result = graph, result
+        self.graph, self.batch_result = graph, result
         self._t_done = float(t_s[-1])
-        self._t_update = self.t_started = self._t[-1]
-        self.seconds_startup = time.perf_counter() - t_wall
-        self._record()
+
+    def _timed(self, step: Callable[[], None]) -> None:
+        """Run ``step``, its wall time counted in :attr:`seconds_online`."""
+        t_wall = time.perf_counter()
+        step()
+        self.seconds_online += time.perf_counter() - t_wall
+
+    def _submit_reseed(self) -> None:
+        """Start the batch re-solve of all VO so far on the re-seed thread; its install time in VO [s]."""
+        vo = self._vo()
+        span = float(vo.t[-1] - vo.t[0])
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="springgraph-reseed")
+        future = self._executor.submit(self._timed_batch, vo)
+        self._reseed_job = dict(future=future, t_end=float(vo.t[-1]), span=span,
+                                t_install=float(vo.t[-1]) + self.reseed_delay * span)
+        self._next_reseed = span * self.reseed
+
+    def _timed_batch(self, vo: Trajectory) -> tuple[SpringProblem, SolveResult, float]:
+        t_wall = time.perf_counter()
+        problem, result = self._batch(vo, None)
+        return problem, result, time.perf_counter() - t_wall
+
+    def _install_reseed(self) -> None:
+        """Install the batch re-solve in flight (waiting for it if need be) and catch up with the VO since its
+        end; a failed batch keeps the smoother and is recorded in :attr:`reseeds`."""
+        job, self._reseed_job = self._reseed_job, None
+        t_wait = time.perf_counter()
+        record = dict(span=job["span"], t_end=job["t_end"], t_installed=float(self._t[-1]))
+        try:
+            problem, result, seconds = job["future"].result()
+        except SpringgraphError as exc:  # e.g. no initial solution: the smoother goes on as it was
+            self.reseeds.append(dict(record, installed=False, error=str(exc)))
+            return
+        waited = time.perf_counter() - t_wait
+        self.seconds_waiting += waited
+        record.update(installed=True, batch_seconds=seconds, waited_seconds=waited,
+                      scale=float(result.scale), scale_sigma=float(result.scale_sigma),
+                      gravity_vo=np.asarray(result.gravity_vo, float).tolist(),
+                      gravity_sigma_deg=float(result.gravity_sigma_deg), reliable=bool(result.reliable))
+        n_before = len(self.history)
+        self._install(problem, result)
+        self._update(self._t[-1] - self.settle)  # catch up: the VO since the batch's end, in one update
+        if len(self.history) == n_before:  # nothing new to catch up with: the batch's own estimate
+            self._record()
+        self.reseeds.append(record)
 
     def _timed_update(self, t_settled: float) -> None:
         t_wall = time.perf_counter()
@@ -307,7 +408,7 @@ class Stream:
         for e in recent:
             if abs(np.log(e.scale / s)) > lsig or gravity_error_deg(sg["gravity_vo"], e.gravity_vo) > gs:
                 conv = False
-        reliable = bool(self.startup_result.reliable and np.isfinite(ss) and np.isfinite(gs))
+        reliable = bool(self.batch_result.reliable and np.isfinite(ss) and np.isfinite(gs))
         self.history.append(OnlineEstimate(t=float(self._t[-1]), scale=s, scale_sigma=float(ss), R_w_vo=sg["R_w_vo"],
                                            gravity_vo=sg["gravity_vo"], gravity_sigma_deg=float(gs), converged=conv,
                                            reliable=reliable, n_frames=len(self._t), n_samples=self.graph.n_samples,
