@@ -1,7 +1,7 @@
 """Benchmark: the online mode (``springgraph.estimator.online.Stream``) against the batch solve on the same VO.
 
 Run: ``python benchmarks/bench_online.py [--seconds 30] [--noise 3] [--seeds 1 2 3] [--bases smooth handheld]
-[--lag 3] [--update-every 2] [--no-batch]``.
+[--lag 3] [--update-every 2] [--reseed 2] [--reseed-delay 0.5] [--no-batch]``.
 
 Per base (pattern C, default rig, exact damped spring model; ``smooth`` or the simulator's ``handheld``
 footfalls) and seed: one simulated recording, its camera at 30 Hz as VO (the bench's ``make_vo``: noise
@@ -35,6 +35,8 @@ def main() -> int:
     ap.add_argument("--bases", nargs="+", default=["smooth", "handheld"], choices=["smooth", "handheld"])
     ap.add_argument("--lag", type=float, default=3.0)
     ap.add_argument("--update-every", type=float, default=2.0)
+    ap.add_argument("--reseed", type=float, default=2.0, help="Stream's reseed (0: no batch re-seeds)")
+    ap.add_argument("--reseed-delay", type=float, default=0.5, help="Stream's reseed_delay")
     ap.add_argument("--every", type=float, default=4.0, help="print the estimate every this many VO seconds")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch solves")
     args = ap.parse_args()
@@ -68,7 +70,8 @@ def main() -> int:
             n_tr = 1e3 * math.sqrt(3) * truth["sigma_trans"]
             print(f"\n{base}, seed {seed}: swing RMS {1e3 * swing[1]:.2f} mm, {math.degrees(swing[0]):.3f} deg; VO noise "
                   f"{n_tr:.3f} mm, {n_rot:.4f} deg (RMS norm) = {args.noise:g} % of the swing", flush=True)
-            stream = Stream(model, SolveConfig(), lag=args.lag, update_every=args.update_every)
+            stream = Stream(model, SolveConfig(), lag=args.lag, update_every=args.update_every, reseed=args.reseed,
+                            reseed_delay=args.reseed_delay)
             next_print = 0.0
             print("   t [s]   err_s %  sigma %   err_G deg  sigma deg  converged")
             for t, T in zip(vo.t, vo.T):
@@ -90,7 +93,18 @@ def main() -> int:
                   f"{100 * e.scale_sigma_stat / e.scale:.2f} %), err_G {err_g:.2f} deg sigma {e.gravity_sigma_deg:.2f} "
                   f"(stat {e.gravity_sigma_stat_deg:.2f}), converged {e.converged}, reliable {e.reliable}")
             print(f"  real time: start {stream.seconds_startup:.1f} s wall at {stream.t_started:.1f} s of VO, then "
-                  f"{stream.seconds_online:.1f} s wall for the rest: {rtf:.2f}x real time", flush=True)
+                  f"{stream.seconds_online:.1f} s wall for the rest: {rtf:.2f}x real time (of which "
+                  f"{stream.seconds_waiting:.1f} s waiting for re-seeds, which VO arriving in real time would not "
+                  f"wait for where a batch takes less wall time than its delay)", flush=True)
+            for r in stream.reseeds:
+                if r["installed"]:
+                    budget = r["t_installed"] - r["t_end"]
+                    print(f"  re-seed: {r['span']:.1f} s of VO, batch {r['batch_seconds']:.1f} s wall against "
+                          f"{budget:.1f} s of VO until its install ({r['batch_seconds'] / max(budget, 1e-9):.2f}x; below "
+                          f"0.5x keeps 2x real time), err_s {100 * (r['scale'] / truth['scale'] - 1):+.2f} %, err_G "
+                          f"{gravity_error_deg(truth['gravity_vo'], np.asarray(r['gravity_vo'])):.2f} deg", flush=True)
+                else:
+                    print(f"  re-seed of {r['span']:.1f} s failed: {r['error']}", flush=True)
             row = dict(err_s=err_s, err_g=err_g, cov_s=abs(err_s) <= 3 * e.scale_sigma / e.scale,
                        cov_g=err_g <= 3 * e.gravity_sigma_deg)
             if not args.no_batch:

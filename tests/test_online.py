@@ -206,6 +206,26 @@ def test_reseed_installs_a_batch_of_all_vo_so_far(rig):
     assert fail_est.scale_sigma == none_est.scale_sigma
 
 
+def test_batch_systematic_is_what_the_batch_added_to_its_statistical_sigmas():
+    """The stream carries ``sqrt(sigma^2 - sigma_stat^2)`` of its latest batch (relative for the scale): all the
+    batch's systematic terms and its mode widening, with the statistical sigma from the knot term's record,
+    else the smoothing term's, else none added."""
+    from types import SimpleNamespace  # lazy import: only this test builds a stand-in result
+
+    from springgraph.estimator.online import batch_systematic  # lazy import: only this test calls it directly
+
+    def result(info):
+        return SimpleNamespace(scale=2.0, scale_sigma=0.10, gravity_sigma_deg=5.0, info=info)
+
+    knot = dict(scale_sigma_stat=0.06, gravity_sigma_stat_deg=3.0)
+    d_s, d_g = batch_systematic(result(dict(knot_systematic=knot)))
+    assert d_s == pytest.approx(0.08 / 2.0) and d_g == pytest.approx(4.0)
+    d_s, d_g = batch_systematic(result(dict(smoothing_systematic=dict(scale_sigma_before=0.08,
+                                                                         gravity_sigma_before_deg=4.0))))
+    assert d_s == pytest.approx(0.06 / 2.0) and d_g == pytest.approx(3.0)
+    assert batch_systematic(result({})) == (0.0, 0.0)
+
+
 def test_stream_validates_its_input(rig):
     model = ExactSpringModel(rig)
     with pytest.raises(ConfigError, match="two_stage"):

@@ -23,11 +23,11 @@ initialisation runs at growing times (ORB-SLAM3's inertial-only optimisations at
 
 Sigmas: the statistical ones (``*_stat``) are the smoother graph's marginal covariance (marginal
 factors of what was marginalised included), inflated by the residual autocorrelation time of the
-samples in the window, as the batch's marginals (E10, E11). The reported ones add in quadrature the
-systematic terms (knot spacing E12, camera smoothing E12e) of the latest installed batch solve, held
-fixed until the next: relative for the scale, in degrees for gravity. A model error does not average
-out with more data, so these terms do not shrink between batches. The
-gravity-mode term (E16) and the gravity profile (E13) are not carried over.
+samples in the window, as the batch's marginals (E10, E11). The reported ones add in quadrature what the
+latest installed batch solve added to its own statistical sigmas (:func:`batch_systematic`: its systematic
+terms, knot spacing E12 and camera smoothing E12e, and its gravity-mode widening E16), held fixed until
+the next batch: relative for the scale, in degrees for gravity. A model error does not average out with
+more data, so this part does not shrink between batches. The gravity profile (E13) is not run.
 
 ``converged`` (:meth:`Stream.estimate`): the scale's relative sigma is below the config's
 ``scale_rel_warn``, the gravity sigma below its ``gravity_warn_deg`` (the batch's thresholds of "weakly
@@ -59,7 +59,7 @@ from springgraph.metrics import gravity_error_deg
 from springgraph.progress import Progress, as_progress
 from springgraph.trajectory import Trajectory
 
-__all__ = ["OnlineEstimate", "Stream"]
+__all__ = ["OnlineEstimate", "Stream", "batch_systematic"]
 
 FIT_TOL = 1e-6
 """Tolerance of the local camera fits' rotation solves (rad; the batch's stage one uses 1e-10): 10x faster."""
@@ -92,6 +92,19 @@ class OnlineEstimate:
         d = asdict(self)
         d.update(R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist())
         return d
+
+
+def batch_systematic(result: SolveResult) -> tuple[float, float]:
+    """What a batch solve added to its statistical sigmas: ``sqrt(sigma^2 - sigma_stat^2)`` for the scale
+    (relative) and gravity [deg]. That is its systematic terms (knot spacing E12, camera smoothing E12e) and
+    the consistency checks' widening for another gravity mode (E16), whatever the config ran; the statistical
+    sigma is the knot term's ``scale_sigma_stat`` (or, without it, the smoothing term's sigma before it)."""
+    knot, smooth = result.info.get("knot_systematic", {}), result.info.get("smoothing_systematic", {})
+    stat_s = knot.get("scale_sigma_stat", smooth.get("scale_sigma_before", result.scale_sigma))
+    stat_g = knot.get("gravity_sigma_stat_deg", smooth.get("gravity_sigma_before_deg", result.gravity_sigma_deg))
+    d_s = float(np.sqrt(max(result.scale_sigma ** 2 - stat_s ** 2, 0.0))) / result.scale
+    d_g = float(np.sqrt(max(result.gravity_sigma_deg ** 2 - stat_g ** 2, 0.0)))
+    return d_s, d_g
 
 
 def _check_pose(t: float, T: np.ndarray) -> tuple[float, np.ndarray]:
@@ -179,7 +192,7 @@ class Stream:
         self.seconds_startup = 0.0  # wall s of the start's batch solve
         self.seconds_waiting = 0.0  # wall s (within seconds_online) waiting for a re-seed batch at its install time
         self.t_started = float("nan")  # s: VO stamp at which the start ran
-        self.systematic = (0.0, 0.0)  # the latest batch's systematic terms: (relative scale, gravity deg)
+        self.systematic = (0.0, 0.0)  # the latest batch's systematic part (batch_systematic): (relative scale, deg)
 
     # ------------------------------------------------------------------ input
     @property
@@ -296,11 +309,7 @@ class Stream:
         cfg = replace(self.config, gravity_profile=False, information_shares=False)
         values = problem.solution
         kn = problem.knots
-        # systematic terms of this batch (knot spacing E12, camera smoothing E12e), held fixed until the next, in
-        # quadrature: relative for the scale, deg for gravity
-        terms = [result.info.get(k, {}) for k in ("knot_systematic", "smoothing_systematic")]
-        self.systematic = (float(np.hypot.reduce([t.get("scale_delta", 0.0) for t in terms])) / result.scale,
-                           float(np.hypot.reduce([t.get("gravity_delta_deg", 0.0) for t in terms])))
+        self.systematic = batch_systematic(result)  # held fixed until the next batch
         graph = OnlineGraph(self.model, cfg, result.physics_sigmas, kn.t0, kn.dt, kn.order, self.lag,
                             self.smoother_iterations, self.smoother)
         extra = gtsam.NonlinearFactorGraph()
