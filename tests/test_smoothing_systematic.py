@@ -31,15 +31,15 @@ def _vo(rig, noise: float):
 
 
 def test_noisy_vo_adds_the_more_smoothed_resolve_in_quadrature(rig):
-    """On noisy VO the camera spline is refitted at 10x GCV's weight in both channels, the problem re-solved on
+    """On noisy VO the camera spline is refitted at 3x GCV's weight in both channels, the problem re-solved on
     it at the same base knots, and its changes of scale and gravity join the knot term's in quadrature."""
     problem = SpringProblem(_vo(rig, 30.0), ExactSpringModel(rig), SolveConfig(consistency_check=False, **FAST))
     assert problem.camera_smoothing > 0
     res = problem.solve()
     ks, ss = res.info["knot_systematic"], res.info["smoothing_systematic"]
-    assert ss["factor"] == 10.0 and ss["converged"]
+    assert ss["factor"] == 3.0 and ss["converged"]
     main_weights = np.asarray(problem.camera_fit.info["camera_fit"]["smoothness"], float)
-    np.testing.assert_allclose(ss["camera_smoothing"], 10.0 * main_weights, rtol=1e-12)
+    np.testing.assert_allclose(ss["camera_smoothing"], 3.0 * main_weights, rtol=1e-12)
     assert ss["scale_delta"] == pytest.approx(abs(ss["scale"] - res.scale), rel=1e-12)
     assert ss["scale_delta"] > 0 and ss["gravity_delta_deg"] > 0  # another input: another answer
     # the knot term first, then this one: sigma^2 = stat^2 + knot^2 + smoothing^2 (E12e)

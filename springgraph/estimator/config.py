@@ -129,7 +129,7 @@ class SolveConfig:
     knot_systematic_cold: bool = True  # noisy VO: the coarser re-solve from scratch (init included), not warm (E12c)
     knot_systematic_fine_scale_noisy: bool = False  # noisy VO: the finer re-solve's scale change enters the scale sigma (E12d)
     smoothing_systematic: bool = True  # noisy VO: re-solve with the camera spline smoothed more; the change is a systematic sigma (E12e)
-    smoothing_systematic_factor: float = 10.0  # that re-solve's camera_smoothing_factor, relative to the solve's (a decade)
+    smoothing_systematic_factor: float = 3.0  # that re-solve's camera_smoothing_factor, relative to the solve's
     post_solve_workers: int = 2  # threads for the knot-term and consistency re-solves (post_solve.py); 1: one by one
     gravity_profile: bool = False  # gravity sigma from the profile likelihood (5 or more extra LM solves), never below the marginal
     gravity_profile_iterations: int = 30
