@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 from typing import Callable
 
 import gtsam
@@ -51,6 +51,7 @@ from torch import nn
 from springgraph.errors import ConfigError, EstimationError, SpringgraphError, TrajectoryError, fmt_num
 from springgraph.estimator.camera_fit import fit_camera_spline
 from springgraph.estimator.config import Formulation, PhysicsNoise, SolveConfig, SolveResult
+from springgraph.estimator.online_estimate import OnlineEstimate, batch_systematic
 from springgraph.estimator.online_graph import OnlineGraph
 from springgraph.estimator.problem import SpringProblem
 from springgraph.factors import B, G, S
@@ -63,48 +64,6 @@ __all__ = ["OnlineEstimate", "Stream", "batch_systematic"]
 
 FIT_TOL = 1e-6
 """Tolerance of the local camera fits' rotation solves (rad; the batch's stage one uses 1e-10): 10x faster."""
-
-
-@dataclass(frozen=True)
-class OnlineEstimate:
-    """The stream's estimate after the VO up to ``t`` [s]: ``scale`` [m per VO unit], ``R_w_vo`` (3, 3),
-    ``gravity_vo`` (unit, VO frame), sigmas (``scale_sigma`` [m per VO unit], ``gravity_sigma_deg`` [deg]:
-    the statistical ones ``*_stat`` and the start's systematic term in quadrature, module docstring),
-    the flags of the module docstring, ``n_frames`` VO poses pushed, ``n_samples`` physics samples used
-    (marginalised ones included)."""
-
-    t: float
-    scale: float
-    scale_sigma: float
-    R_w_vo: np.ndarray
-    gravity_vo: np.ndarray
-    gravity_sigma_deg: float
-    converged: bool
-    reliable: bool
-    n_frames: int
-    n_samples: int
-    scale_sigma_stat: float = float("nan")
-    gravity_sigma_stat_deg: float = float("nan")
-    sigma_inflation: float = 1.0  # sqrt(tau) of the window's physics residuals, in the *_stat sigmas
-
-    def to_dict(self) -> dict:
-        """Plain-JSON form (lists for arrays)."""
-        d = asdict(self)
-        d.update(R_w_vo=np.asarray(self.R_w_vo).tolist(), gravity_vo=np.asarray(self.gravity_vo).tolist())
-        return d
-
-
-def batch_systematic(result: SolveResult) -> tuple[float, float]:
-    """What a batch solve added to its statistical sigmas: ``sqrt(sigma^2 - sigma_stat^2)`` for the scale
-    (relative) and gravity [deg]. That is its systematic terms (knot spacing E12, camera smoothing E12e) and
-    the consistency checks' widening for another gravity mode (E16), whatever the config ran; the statistical
-    sigma is the knot term's ``scale_sigma_stat`` (or, without it, the smoothing term's sigma before it)."""
-    knot, smooth = result.info.get("knot_systematic", {}), result.info.get("smoothing_systematic", {})
-    stat_s = knot.get("scale_sigma_stat", smooth.get("scale_sigma_before", result.scale_sigma))
-    stat_g = knot.get("gravity_sigma_stat_deg", smooth.get("gravity_sigma_before_deg", result.gravity_sigma_deg))
-    d_s = float(np.sqrt(max(result.scale_sigma ** 2 - stat_s ** 2, 0.0))) / result.scale
-    d_g = float(np.sqrt(max(result.gravity_sigma_deg ** 2 - stat_g ** 2, 0.0)))
-    return d_s, d_g
 
 
 def _check_pose(t: float, T: np.ndarray) -> tuple[float, np.ndarray]:
