@@ -95,7 +95,7 @@ def write_online_outputs(out_dir: str | os.PathLike, stream: Stream, truth: tupl
                    settings=dict(lag=stream.lag, update_every=stream.update_every, startup=stream.startup,
                                  settle=stream.settle, camera_window=stream.camera_window, smoother=stream.smoother,
                                  smoother_iterations=stream.smoother_iterations, reseed=stream.reseed,
-                                 reseed_delay=stream.reseed_delay),
+                                 reseed_delay=stream.reseed_delay, reseed_wait=stream.reseed_wait),
                    systematic=dict(scale_rel=stream.systematic[0], gravity_deg=stream.systematic[1]),
                    timings=dict(startup=stream.seconds_startup, online=stream.seconds_online,
                                 waiting_for_reseeds=stream.seconds_waiting,

@@ -206,6 +206,39 @@ def test_reseed_installs_a_batch_of_all_vo_so_far(rig):
     assert fail_est.scale_sigma == none_est.scale_sigma
 
 
+def test_reseed_without_waiting_installs_when_done(rig):
+    """``reseed_wait: false``: a batch not done at its install time does not hold the stream up; it is installed
+    at the first pose after it is done. The batch is a stand-in held by an event (it returns the start's
+    problem and answer), so the timing is the test's."""
+    import threading  # lazy import: only this test holds a batch back
+
+    model = ExactSpringModel(rig, damping=True)
+    vo, _ = _vo(rig, 7.0, seed=2)
+    stream = Stream(model, SolveConfig(**FAST), lag=3.0, update_every=1.0, startup=3.0, reseed=2.0,
+                    reseed_delay=0.0, reseed_wait=False)
+    real, start, release = stream._batch, [], threading.Event()
+
+    def keep_start(vo_part, progress):
+        start.append(real(vo_part, progress))
+        return start[-1]
+
+    def held(vo_part):
+        release.wait(timeout=60.0)
+        return (*start[0], 0.0)
+
+    stream._batch, stream._timed_batch = keep_start, held
+    n = int(np.searchsorted(vo.t, vo.t[0] + 6.5))
+    for t, T in zip(vo.t[:n], vo.T[:n]):  # past the 6 s batch's install time (reseed_delay 0)
+        stream.push(t, T)
+    assert stream._reseed_job is not None and stream.reseeds == []  # not done: not waited for
+    n_estimates = len(stream.history)
+    release.set()
+    stream._reseed_job["future"].result(timeout=60.0)
+    stream.push(vo.t[n], vo.T[n])
+    (rec,) = stream.reseeds
+    assert rec["installed"] and rec["waited_seconds"] < 0.5 and len(stream.history) > n_estimates
+
+
 def test_batch_systematic_is_what_the_batch_added_to_its_statistical_sigmas():
     """The stream carries ``sqrt(sigma^2 - sigma_stat^2)`` of its latest batch (relative for the scale): all the
     batch's systematic terms and its mode widening, with the statistical sigma from the knot term's record,

@@ -72,6 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     online.add_argument("--reseed-delay", type=float, default=0.5, metavar="F",
                         help="install each such batch F x its span of VO after its end (default %(default)s; the "
                              "stream waits for a batch not done by then)")
+    online.add_argument("--reseed-no-wait", action="store_true",
+                        help="install a batch when it is done instead of waiting for it (for live VO: no lag, but "
+                             "the answers then depend on the machine's speed)")
     add_overwrite_argument(parser)
 
 
@@ -105,7 +108,8 @@ def run_online(args: argparse.Namespace) -> int:
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     progress = Progress.off() if args.quiet else Progress()
     stream = Stream(model, cfg, lag=args.lag, update_every=args.update_every, startup=args.startup,
-                    reseed=args.reseed, reseed_delay=args.reseed_delay, progress=progress)
+                    reseed=args.reseed, reseed_delay=args.reseed_delay, reseed_wait=not args.reseed_no_wait,
+                    progress=progress)
     with progress.stage("online: VO poses", total=len(vo), unit="pose") as bar:
         for t, T in zip(vo.t, vo.T):
             stream.push(t, T)

@@ -18,7 +18,8 @@ last batch solve (at 10, 20, 40 s ... after a 5 s start), all of it is solved ag
 background thread, beside the stream. The batch is installed when the VO reaches ``reseed_delay`` x its
 span after its end (the 20 s batch at 30 s): the smoother is rebuilt from it and catches up with the VO
 since, in one update. If the batch is not done by then the stream waits for it, so the estimates depend
-on the VO alone, not on the machine's speed. The re-seeds are the batch refinements that visual-inertial
+on the VO alone, not on the machine's speed (``reseed_wait: false``: installed when done, no waiting,
+for live streams). The re-seeds are the batch refinements that visual-inertial
 initialisation runs at growing times (ORB-SLAM3's inertial-only optimisations at 5 and 15 s).
 
 Sigmas: the statistical ones (``*_stat``) are the smoother graph's marginal covariance (marginal
@@ -99,14 +100,16 @@ class Stream:
     ``"batch"`` (``BatchFixedLagSmoother``, at most ``smoother_iterations`` LM iterations per update).
     ``converge_window``: estimates in the ``converged`` rule. ``reseed``: the growth of the VO span that
     triggers a batch re-solve of all VO so far (above 1; None or 0: never), installed ``reseed_delay`` x its
-    span of VO later (module docstring). ``progress``: where the start's batch solve reports
+    span of VO later (module docstring); with ``reseed_wait`` false a batch not done by then is installed
+    once it is, without waiting (a live stream stays current, but its answers then depend on the machine's
+    speed). ``progress``: where the start's batch solve reports
     (:mod:`springgraph.progress`; default silent; the re-seeds on their thread are silent).
     """
 
     def __init__(self, model: nn.Module, config: SolveConfig | None = None, lag: float = 3.0,
                  update_every: float = 2.0, startup: float = 5.0, settle: float = 0.5, camera_window: float = 2.0,
                  smoother_iterations: int = 4, converge_window: int = 3, smoother: str = "isam2",
-                 reseed: float | None = 2.0, reseed_delay: float = 0.5,
+                 reseed: float | None = 2.0, reseed_delay: float = 0.5, reseed_wait: bool = True,
                  progress: Progress | Callable[[str], None] | None = None) -> None:
         cfg = config or SolveConfig()
         if cfg.formulation is not Formulation.TWO_STAGE or cfg.physics_noise is not PhysicsNoise.DIAGONAL:
@@ -132,6 +135,7 @@ class Stream:
             raise ConfigError(f"reseed_delay must be a non-negative fraction of the batch's span, got {fmt_num(reseed_delay)}")
         self.reseed = float(reseed) if reseed else None
         self.reseed_delay = float(reseed_delay)
+        self.reseed_wait = bool(reseed_wait)
         self.reseeds: list[dict] = []  # installed (or failed) batch re-solves: VO span, wall times, answer
         self._reseed_job: dict | None = None  # the batch re-solve in flight: future, VO end, install time
         self._executor: ThreadPoolExecutor | None = None
@@ -188,7 +192,8 @@ class Stream:
             return
         if t - self._t_update >= self.update_every - 1e-9:
             self._timed_update(t - self.settle)
-        if self._reseed_job is not None and t >= self._reseed_job["t_install"] - 1e-9:
+        job = self._reseed_job
+        if job is not None and t >= job["t_install"] - 1e-9 and (self.reseed_wait or job["future"].done()):
             self._timed(self._install_reseed)
         if self._reseed_job is None and t - self._t[0] >= self._next_reseed - 1e-9:
             self._submit_reseed()
