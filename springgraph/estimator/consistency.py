@@ -69,7 +69,7 @@ from scipy.stats import t as student_t
 from springgraph.estimator.config import ScaleModel, SolveResult
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.post_solve import PostSolvePool
-from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, set_sigmas, solution_jerk_psds
+from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, frozen_noise_config, set_sigmas
 from springgraph.huber_gn import huber_loss
 from springgraph.metrics import gravity_error_deg
 from springgraph.observability import UNRELIABLE_PREFIX
@@ -106,11 +106,7 @@ def gravity_mode_check(problem: "SpringProblem", result: SolveResult, progress: 
     ``threshold``.
     """
     cfg = problem.config
-    alt_cfg = replace(cfg, knot_systematic=False, smoothing_systematic=False,
-                      gravity_profile=False, refine="none", reweight=False,
-                      consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
-                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
-                      **solution_jerk_psds(problem))
+    alt_cfg = frozen_noise_config(problem, result)
     alt = problem.variant(alt_cfg, progress=progress)
     up_alt = np.asarray(result.gravity_vo, float)  # the solution's down becomes the start's up
     starts = starts_for_up(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt_cfg, up_alt)

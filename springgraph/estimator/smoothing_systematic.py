@@ -22,17 +22,15 @@ argument as E12d's for the finer base). On clean VO (no smoothing) the term does
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from springgraph.estimator.config import Formulation, ScaleModel, SolveResult
+from springgraph.estimator.config import Formulation, SolveResult
 from springgraph.estimator.post_solve import Deferred, PostSolvePool
-from springgraph.estimator.uncertainty import record_stage, set_sigmas, solution_jerk_psds
+from springgraph.estimator.uncertainty import (frozen_noise_config, gravity_change_deg, record_stage, set_sigmas,
+                                               warm_resolve)
 from springgraph.progress import Progress
-from springgraph.spline_fit import fit_pose_spline
-from springgraph.trajectory import Trajectory
 
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from concurrent.futures import Future
@@ -64,19 +62,10 @@ def _smoothing_resolve(problem: "SpringProblem", result: SolveResult, progress: 
     gravity [deg], and for diagnosis the graph cost, the new weight and the wall time [s]."""
     cfg = problem.config
     factor = cfg.smoothing_systematic_factor
-    alt_cfg = replace(cfg, camera_smoothing_factor=cfg.camera_smoothing_factor * factor,
-                      base_knot_spacing=problem.knots.dt, knot_systematic=False, smoothing_systematic=False,
-                      gravity_profile=False, refine="none", reweight=False, consistency_check=False,
-                      information_shares=False, scale_model=ScaleModel.CONSTANT,
-                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
-                      **solution_jerk_psds(problem))
-    alt = problem.variant(alt_cfg, reuse_camera_fit=False, progress=progress)  # a new stage-one fit
-    base = result.base
-    sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
-    sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
-    r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl),  # yaw reference: result.R_w_vo
-                      marginals=False)  # only the estimates are read
-    d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
+    alt_cfg = frozen_noise_config(problem, result, camera_smoothing_factor=cfg.camera_smoothing_factor * factor,
+                                  base_knot_spacing=problem.knots.dt)
+    alt, r_alt = warm_resolve(problem, result, alt_cfg, reuse_camera_fit=False, progress=progress)  # a new stage one
+    d_g = gravity_change_deg(r_alt, result)
     smoothing = alt.camera_fit.info.get("camera_fit", {}).get("smoothness")
     return dict(factor=float(factor), scale=float(r_alt.scale), scale_delta=float(abs(r_alt.scale - result.scale)),
                 gravity_delta_deg=d_g, converged=bool(r_alt.converged), cost=float(r_alt.cost),

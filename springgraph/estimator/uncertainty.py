@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import gtsam
 import numpy as np
 
-from springgraph.estimator.config import ScaleModel, SolveResult
+from springgraph.estimator.config import ScaleModel, SolveConfig, SolveResult
 from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
 from springgraph.estimator.graph import build_graph
 from springgraph.estimator.post_solve import Deferred, PostSolvePool
@@ -39,7 +39,8 @@ if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which impor
     from springgraph.estimator.problem import SpringProblem
 
 __all__ = ["autocorr_time", "add_gravity_profile", "add_knot_systematic", "cold_knot_resolve_applies",
-           "record_stage", "start_cold_knot_resolve", "set_sigmas", "solution_jerk_psds"]
+           "frozen_noise_config", "gravity_change_deg", "record_stage", "set_sigmas", "solution_jerk_psds",
+           "start_cold_knot_resolve", "warm_resolve"]
 
 
 def autocorr_time(x: np.ndarray, max_lag: int = 50) -> float:
@@ -79,6 +80,34 @@ def set_sigmas(problem: "SpringProblem", result: SolveResult, scale_sigma: float
     result.warnings = reasons + observability_warnings(result.scale, result.scale_sigma, result.gravity_sigma_deg,
                                                        cfg.scale_rel_warn, cfg.gravity_warn_deg) + \
         [w for w in rest if not w.startswith(UNRELIABLE_PREFIX)]
+
+
+def frozen_noise_config(problem: "SpringProblem", result: SolveResult, **overrides) -> SolveConfig:
+    """The config of a re-solve of ``problem`` that keeps ``result``'s noise model (physics sigmas, jerk PSDs;
+    no re-estimation rounds) and runs no post-solve step of its own, with ``overrides`` (e.g. another knot
+    spacing): what the systematic terms, the gravity profile and the gravity-mode check re-solve."""
+    return replace(problem.config, knot_systematic=False, smoothing_systematic=False, gravity_profile=False,
+                   refine="none", reweight=False, consistency_check=False, information_shares=False,
+                   scale_model=ScaleModel.CONSTANT,
+                   physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
+                   **{**solution_jerk_psds(problem), **overrides})
+
+
+def warm_resolve(problem: "SpringProblem", result: SolveResult, alt_cfg: SolveConfig, reuse_camera_fit: bool = True,
+                 progress: Progress | None = None) -> tuple["SpringProblem", SolveResult]:
+    """``problem`` under ``alt_cfg`` (a new stage-one fit unless ``reuse_camera_fit``) solved from ``result``: its
+    scale, gravity (and yaw reference) and its base refitted to the variant's knots; no marginals (only the
+    estimates are read). Returns the variant and its answer; it reports to ``progress`` (default: the problem's)."""
+    alt = problem.variant(alt_cfg, reuse_camera_fit=reuse_camera_fit, progress=progress)
+    base = result.base
+    sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
+    sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, problem.config.order, max_nfev=5)
+    return alt, alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl), marginals=False)
+
+
+def gravity_change_deg(a: SolveResult, b: SolveResult) -> float:
+    """Angle between two answers' gravity directions [deg] (the systematic terms' ``angle(g, g')``)."""
+    return float(np.degrees(np.arccos(np.clip(a.gravity_vo @ b.gravity_vo, -1.0, 1.0))))
 
 
 def record_stage(problem: "SpringProblem", result: SolveResult, name: str, t0: float) -> float:
@@ -134,11 +163,7 @@ def _gravity_profile(problem: "SpringProblem", result: SolveResult, bar: Stage) 
     """:func:`add_gravity_profile`'s work; ``bar`` counts the profile points."""
     cfg = problem.config
     t0 = time.perf_counter()
-    cfg_fixed = replace(cfg, knot_systematic=False, smoothing_systematic=False,
-                        gravity_profile=False, refine="none", reweight=False,
-                        consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
-                        physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
-                        **solution_jerk_psds(problem))
+    cfg_fixed = frozen_noise_config(problem, result)
     alt = problem.variant(cfg_fixed)  # one problem and one implied-base scorer for every profile point
     scorer = ImpliedBaseScorer(alt.model, alt.camera_spline, alt.t_samples, alt.knots, alt.config)
     cam = alt.camera_spline.evaluate(alt.t_samples)
@@ -254,20 +279,9 @@ def add_knot_systematic(problem: "SpringProblem", result: SolveResult, pool: Pos
 def _knot_resolve(problem: "SpringProblem", result: SolveResult, dt_alt: float, progress: Progress | None = None) -> dict:
     """Re-solve at base knot spacing ``dt_alt`` [s] from ``result`` with its noise model; the changes. The
     re-solve reports to ``progress`` (default: the problem's)."""
-    cfg = problem.config
     # same noise model as the final solve (no re-estimation rounds): only the knot spacing differs
-    alt_cfg = replace(cfg, base_knot_spacing=dt_alt, knot_systematic=False, smoothing_systematic=False,
-                      gravity_profile=False, refine="none",
-                      reweight=False,
-                      consistency_check=False, information_shares=False, scale_model=ScaleModel.CONSTANT,
-                      physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
-                      **solution_jerk_psds(problem))
-    alt = problem.variant(alt_cfg, progress=progress)
-    base = result.base
-    sel = (base.t >= alt.t_samples[0]) & (base.t <= alt.t_samples[-1])
-    sp = fit_pose_spline(Trajectory(base.t[sel], base.T[sel]), alt.knots.dt, cfg.order, max_nfev=5)
-    r_alt = alt.solve(alt.values_from(result.scale, result.R_w_vo, sp.T_ctrl),  # yaw reference: result.R_w_vo
-                      marginals=False)  # only the estimates are read
+    _, r_alt = warm_resolve(problem, result, frozen_noise_config(problem, result, base_knot_spacing=dt_alt),
+                            progress=progress)
     return _changes(result, r_alt, dt_alt, cold=False)
 
 
@@ -309,7 +323,7 @@ def _changes(result: SolveResult, r_alt: SolveResult, dt_alt: float, cold: bool)
     """A knot-spacing re-solve's record: its spacing [s], scale, the changes ``|ds|`` and ``angle(g, g')``, and
     for diagnosis its graph cost (comparable with ``result.cost`` for the warm re-solves, which keep the noise
     model), base knot count and wall time [s]."""
-    d_g = float(np.degrees(np.arccos(np.clip(r_alt.gravity_vo @ result.gravity_vo, -1.0, 1.0))))
+    d_g = gravity_change_deg(r_alt, result)
     return dict(knot_spacing=float(dt_alt), scale=float(r_alt.scale), scale_delta=float(abs(r_alt.scale - result.scale)),
                 gravity_delta_deg=d_g, converged=bool(r_alt.converged), cold=cold,
                 cost=float(r_alt.cost), n_base_knots=int(r_alt.info.get("n_base_knots", 0)),
