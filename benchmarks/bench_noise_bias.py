@@ -136,7 +136,7 @@ def run_case(rig, model, seed: int, noise: float, seconds: float, config: dict, 
         p_vo = T_true[:, :3, 3] @ R_vo_w.T / s
         clean = Trajectory(vo.t, make_T(R_vo_w @ T_true[:, :3, :3], p_vo + np.mean(vo.positions - p_vo, 0)), "vo")
         spline, info = fit_camera_spline(clean, dt, cfg.camera_order, None, smoothness=lam)  # no noise: no Huber
-        camera_fit = CameraFit(spline, (info["sigma_rot"], info["sigma_trans"]), max(lam) if lam else 0.0,
+        camera_fit = CameraFit(spline, (info["sigma_rot"], info["sigma_trans"]), float(np.max(lam)) if lam is not None else 0.0,
                                {"camera_fit": info})
     elif oracle != "none":
         # lazy import: only the oracle experiment runs stage one here
