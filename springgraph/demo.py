@@ -24,6 +24,7 @@ from springgraph.atomic import atomic_output_dir
 from springgraph.demo_advice import weakly_observable, what_would_help
 from springgraph.demo_settings import DemoSettings
 from springgraph.errors import SpringgraphError
+from springgraph.estimator import SolveConfig
 from springgraph.formats import CameraIntrinsics
 from springgraph.outputs import check_output_dir, check_rerun_output
 from springgraph.pipeline import (ground_truth_metrics_from_dir, read_ground_truth, solve_video, summary_lines,
@@ -87,7 +88,8 @@ def run_demo(out_dir: str | Path, settings: DemoSettings | None = None, rig_path
             timings["render"] = time.perf_counter() - t0
 
             t0 = time.perf_counter()
-            solved = solve_video(rendered.video_path, rendered.intrinsics_path, model, vo_method=s.vo_method,
+            solved = solve_video(rendered.video_path, rendered.intrinsics_path, model,
+                                 config=SolveConfig(dense_gravity=s.dense_gravity), vo_method=s.vo_method,
                                  cache_dir=stage / "vo_cache", progress=progress)
             # a cached VO result carries the timings of the run that made it: count it as free here
             timings["vo"] = 0.0 if solved.vo.from_cache else float(sum(solved.vo.timings.values()))

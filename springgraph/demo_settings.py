@@ -25,6 +25,7 @@ class DemoSettings:
     focal_px: float = 250.0
     fps: float = 30.0  # the bench's VO rate; at 20 fps the rig's ~9 Hz lateral-tilt modes sit at Nyquist
     vo_method: str = "klt_ba"  # the best front end of the VO bench (docs/BENCH.md, "VO pose jitter"), 40 frames/s
+    dense_gravity: bool = True  # E12f: gravity from a dense base (docs/BENCH.md, "Dense-base gravity"): 12 -> 0.6 deg median
 
     def __post_init__(self) -> None:
         """Refuse a clip length outside :data:`DEMO_SECONDS` before anything is simulated (ConfigError)."""

@@ -104,6 +104,7 @@ SOLVE_RANGES: dict[str, Range] = {
     "physics_sample_rate": Range(0.0, 1e4, unit="Hz"),  # 0 / None: samples at the VO stamps
     "max_vo_gap": Range(0.0, None, lo_open=True, unit="s"), "min_vo_segment": Range(0.0, None, unit="s"),
     "refine_base_knot_spacing": Range(0.005, 1.0, unit="s"), "refine_psd_ratio": Range(1.0, 1e6, lo_open=True),
+    "dense_gravity_knot_spacing": Range(0.005, 1.0, unit="s"),
     "scale_rel_warn": _POS, "gravity_warn_deg": Range(0.0, None, lo_open=True, unit="deg"),
 }
 
@@ -186,6 +187,8 @@ class SolveConfig:
     refine: str = "none"  # "collocation": re-solve the answer's gravity modes by collocation (estimator/collocation.py)
     refine_base_knot_spacing: float = 0.05  # s, the collocation base grid (held by the estimated jerk prior)
     refine_psd_ratio: float = 10.0  # collocation: re-solve at this x the estimated jerk PSDs; the change is a systematic sigma
+    dense_gravity: bool = False  # gravity from a dense base under a jerk prior (estimator/dense_gravity.py, E12f; experimental)
+    dense_gravity_knot_spacing: float = 0.05  # s, that dense base's knots
     scale_rel_warn: float = SCALE_REL_SIGMA_WARN
     gravity_warn_deg: float = GRAVITY_SIGMA_WARN_DEG
 
@@ -199,6 +202,9 @@ class SolveConfig:
         self.scale_model = _as_enum(ScaleModel, self.scale_model, "scale_model")
         if self.scale_model is ScaleModel.DRIFT and self.formulation is not Formulation.TWO_STAGE:
             raise ConfigError("scale_model: drift needs formulation: two_stage")
+        if self.dense_gravity and (self.formulation is not Formulation.TWO_STAGE or self.scale_model is ScaleModel.DRIFT
+                                   or self.refine != "none"):
+            raise ConfigError("dense_gravity needs formulation: two_stage, scale_model: constant and refine: none")
         for name, v in (("jerk_psd_trans", self.jerk_psd_trans), ("jerk_psd_rot", self.jerk_psd_rot)):
             if isinstance(v, str) and v != "auto":
                 raise ConfigError(f"{name} must be a number, 'auto' or null, got {v!r}")

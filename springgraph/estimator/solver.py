@@ -14,6 +14,8 @@
    that could not be computed: singular marginals, e.g. a static camera) is
    ``reliable: false`` from the start (:func:`~springgraph.observability.degenerate_reasons`).
 5. With ``scale_model: drift``, the log-scale history (:mod:`~springgraph.estimator.scale_drift`).
+6. With ``dense_gravity``, gravity from a dense base under a jerk prior and the scale re-solved given it
+   (:mod:`~springgraph.estimator.dense_gravity`, E12f).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from springgraph.estimator.information import information_shares
 from springgraph.estimator.initialisation import initial_candidates
 from springgraph.estimator.scale_drift import solve_scale_drift
 from springgraph.estimator.post_solve import Deferred, PostSolvePool
+from springgraph.estimator.dense_gravity import apply_dense_gravity
 from springgraph.estimator.smoothing_systematic import add_smoothing_systematic, submit_smoothing_resolve
 from springgraph.estimator.uncertainty import (add_gravity_profile, add_knot_systematic, autocorr_time,
                                                start_cold_knot_resolve)
@@ -155,6 +158,8 @@ def _solve_with_pool(problem: "SpringProblem", pool: PostSolvePool, cold: "Futur
         check_consistency(problem, result, pending)
     if cfg.scale_model is ScaleModel.DRIFT:  # the log-scale history, with the systematic terms above
         result.info["scale_drift"] = problem.info["scale_drift"] = solve_scale_drift(problem, values, result)
+    if cfg.dense_gravity:  # gravity from a dense base under a jerk prior, the scale re-solved given it (E12f)
+        result = apply_dense_gravity(problem, result)
     if cfg.refine == "collocation":  # an ambiguous answer's gravity modes re-solved without the broadband bias
         result = _refine_ambiguous(problem, result, values)
     return result
