@@ -75,3 +75,19 @@ def test_base_psds_are_floored_and_need_a_few_knots():
     assert base_jerk_psds(still, 0.5, 3.0, 0.05) == (PSD_FLOOR, PSD_FLOOR)
     with pytest.raises(SpringgraphError, match="too short"):
         base_jerk_psds(still, 0.5, 0.8, 0.05)
+
+
+def test_a_dense_gravity_beyond_three_sigma_is_not_used(case, monkeypatch):
+    """Two base models that disagree beyond the answer's own gravity sigma keep the knot answer, with a warning
+    (a right answer once went to the flipped mode in the dense solve: 92 sigma). Here the gate is made tight."""
+    import springgraph.estimator.dense_gravity as dense_gravity
+
+    rig, vo, _ = case
+    plain = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(**FAST)).solve()
+    monkeypatch.setattr(dense_gravity, "GATE_SIGMAS", 1e-3)
+    res = SpringProblem(vo, ExactSpringModel(rig), SolveConfig(dense_gravity=True, **FAST)).solve()
+    dg = res.info["dense_gravity"]
+    assert not dg["applied"] and "beyond 0.001 sigma" in dg["reason"]
+    assert res.scale == plain.scale and np.array_equal(res.gravity_vo, plain.gravity_vo)
+    assert res.scale_sigma == plain.scale_sigma and res.gravity_sigma_deg == plain.gravity_sigma_deg
+    assert any(w.startswith("dense_gravity not applied") for w in res.warnings)

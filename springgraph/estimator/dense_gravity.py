@@ -21,6 +21,10 @@ does not (docs/BENCH.md, "A dense base under a jerk prior"). So, after the solve
    terms do. The gravity's is the larger of the answer's and the dense solve's statistical one. That is
    conservative: the dense solve's own sigma alone was too small on recorded bases (3.5 sigma off).
 
+The dense gravity is used only within :data:`GATE_SIGMAS` (3) of the answer's gravity sigma: beyond, the
+two base models disagree by more than the answer says it knows, and the answer stays (a warning says so).
+On noise-free VO of the footfall base a right answer (2 deg) went to the flipped mode (177 deg) in the
+dense solve: 92 sigma. Over issue 12's grid and the video clips the largest move was 2.1 sigma.
 The checks (``reliable``, warnings) stay those of the knot answer. A failed step leaves the answer as it
 was, with the reason in ``info.dense_gravity``.
 """
@@ -47,6 +51,7 @@ if TYPE_CHECKING:
 
 PSD_FLOOR = 1e-2  # m^2/s^5, rad^2/s^5: no stiffer than the jerk prior's floor (SolveConfig.jerk_psd_floor)
 HOLD_SIGMA_RAD = 1e-4  # the prior holding G(0) at the dense base's gravity
+GATE_SIGMAS = 3.0  # the dense base's gravity is used only within this many of the answer's gravity sigmas
 
 
 def base_jerk_psds(base: SplitPoseSpline, t0: float, t1: float, h: float) -> tuple[float, float]:
@@ -82,6 +87,15 @@ def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveR
         lo, hi = base.valid_range()
         start = dense.values_from(result.scale, result.R_w_vo, base.pose(np.clip(dense.knots.control_times(), lo, hi)))
         r_dense = dense.solve(start, yaw_reference=result.R_w_vo)
+        moved_deg = gravity_change_deg(result, r_dense)
+        if not moved_deg <= GATE_SIGMAS * result.gravity_sigma_deg:  # the two base models disagree: keep the answer
+            why = (f"the dense base's gravity is {moved_deg:.1f} deg from the answer's, beyond {GATE_SIGMAS:g} sigma "
+                   f"({result.gravity_sigma_deg:.2g} deg)")
+            result.info["dense_gravity"] = dict(applied=False, reason=why, jerk_psds=[q_t, q_r],
+                                                dense_gravity_vo=np.asarray(r_dense.gravity_vo).tolist())
+            result.warnings.append(f"dense_gravity not applied: {why}; the knot-base answer is reported")
+            record_stage(problem, result, "dense_gravity", t0)
+            return result
         held_problem = problem.variant(_quiet(cfg))
         held_problem.add_factor(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(np.asarray(r_dense.R_w_vo)),
                                                       gtsam.noiseModel.Isotropic.Sigma(3, HOLD_SIGMA_RAD)))
@@ -95,7 +109,7 @@ def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveR
         record_stage(problem, result, "dense_gravity", t0)
         return result
     d_log_s = float(np.log(held.scale / result.scale))
-    moved_deg = gravity_change_deg(result, held)
+    moved_deg = gravity_change_deg(result, held)  # the held answer's (within 1e-4 rad of the dense one's)
     sigma_rel = float(np.hypot(result.scale_sigma / result.scale, d_log_s))
     sigma_g = float(max(result.gravity_sigma_deg, r_dense.gravity_sigma_deg))
     knot_answer = dict(scale=float(result.scale), scale_sigma=float(result.scale_sigma),
