@@ -36,24 +36,14 @@ import torch
 
 from springgraph.bench_sim import parse_bases, simulate_vo_case
 from springgraph.estimator import SolveConfig, SpringProblem
+from springgraph.estimator.dense_gravity import base_jerk_psds
 from springgraph.factors import G
-from springgraph.lie import so3_log
 from springgraph.metrics import gravity_error_deg
 from springgraph.models.exact import ExactSpringModel
 from springgraph.progress import progress_bar
 from springgraph.rig import load_rig
 
 QUIET = dict(knot_systematic=False, smoothing_systematic=False, consistency_check=False, information_shares=False)
-PSD_FLOOR = 1e-2  # m^2/s^5, rad^2/s^5: the config's jerk_psd_floor
-
-
-def jerk_psds(base_spline, t0: float, t1: float, h: float) -> tuple[float, float]:
-    """White-noise-on-jerk PSDs ``(q_trans [m^2/s^5], q_rot [rad^2/s^5])`` of a base spline over ``[t0, t1]`` [s],
-    from the mean squared third differences of its positions and rotation vectors at step ``h`` [s] (E7b's form)."""
-    T = base_spline.pose(np.arange(t0, t1, h))
-    rv = np.array([so3_log(T[0, :3, :3].T @ R) for R in T[:, :3, :3]])
-    q = lambda x: float(np.mean(np.diff(x, 3, axis=0) ** 2) / (11 / 20 * h ** 5))
-    return q(T[:, :3, 3]), q(rv)
 
 
 def run_case(rig, model, kind, seed: int, noise: float, seconds: float, knots: float, psd_factor: float,
@@ -65,8 +55,7 @@ def run_case(rig, model, kind, seed: int, noise: float, seconds: float, knots: f
     first = SpringProblem(vo, model, SolveConfig(**QUIET))
     res1 = first.solve()
     base = first.base_spline(first.solution)
-    q_t, q_r = jerk_psds(base, float(first.t_samples[0]), float(first.t_samples[-1]), knots)
-    q_t, q_r = max(q_t * psd_factor, PSD_FLOOR), max(q_r * psd_factor, PSD_FLOOR)
+    q_t, q_r = base_jerk_psds(base, float(first.t_samples[0]), float(first.t_samples[-1]), knots, psd_factor)
     dense = SpringProblem(vo, model, SolveConfig(base_knot_spacing=knots, jerk_psd_trans=q_t, jerk_psd_rot=q_r,
                                                  **QUIET))
     lo, hi = base.valid_range()

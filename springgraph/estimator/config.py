@@ -3,7 +3,7 @@ result schema (:class:`SolveResult`). Units: s, m, rad; VO quantities in VO unit
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from pathlib import Path
 
@@ -233,6 +233,13 @@ class SolveConfig:
                 check_range(options[name], allowed, name)
         if self.scale_max <= self.scale_min:
             raise ConfigError(f"scale_max = {fmt_num(self.scale_max)} must be above scale_min = {fmt_num(self.scale_min)}")
+
+    def without_post_solve(self, **overrides) -> "SolveConfig":
+        """This config with no post-solve step of its own (sigma terms, checks, shares, refinements, dense-base
+        gravity), with ``overrides``: what every internal re-solve runs."""
+        return replace(self, **{**dict(knot_systematic=False, smoothing_systematic=False, gravity_profile=False,
+                                       refine="none", consistency_check=False, information_shares=False,
+                                       dense_gravity=False), **overrides})
 
     @classmethod
     def from_dict(cls, d: dict | None, where: str = "solve config") -> "SolveConfig":

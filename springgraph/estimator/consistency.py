@@ -59,7 +59,7 @@ Each check's numbers are in ``result.info["consistency"]``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -190,9 +190,7 @@ def spacing_mode_check(problem: "SpringProblem", result: SolveResult, progress: 
     cfg = problem.config
     if not spacing_mode_applies(problem):
         return None
-    alt_cfg = replace(cfg, base_knot_factor=cfg.base_knot_factor_noisy,
-                      knot_systematic=False, smoothing_systematic=False, gravity_profile=False,
-                      refine="none", consistency_check=False, information_shares=False)
+    alt_cfg = cfg.without_post_solve(base_knot_factor=cfg.base_knot_factor_noisy)
     alt = problem.variant(alt_cfg, progress=progress)
     r_alt = alt.solve()
     alt.progress = problem.progress  # its post-solve steps, should it be reported, run in the caller's thread

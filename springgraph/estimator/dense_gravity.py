@@ -39,7 +39,7 @@ import gtsam
 import numpy as np
 
 from springgraph.errors import SpringgraphError
-from springgraph.estimator.config import SolveConfig, SolveResult
+from springgraph.estimator.config import SolveResult
 from springgraph.estimator.uncertainty import gravity_change_deg, record_stage, set_sigmas
 from springgraph.factors import G
 from springgraph.lie import so3_log
@@ -54,21 +54,23 @@ HOLD_SIGMA_RAD = 1e-4  # the prior holding G(0) at the dense base's gravity
 GATE_SIGMAS = 3.0  # the dense base's gravity is used only within this many of the answer's gravity sigmas
 
 
-def base_jerk_psds(base: SplitPoseSpline, t0: float, t1: float, h: float) -> tuple[float, float]:
+def base_jerk_psds(base: SplitPoseSpline, t0: float, t1: float, h: float,
+                   factor: float = 1.0) -> tuple[float, float]:
     """White-noise-on-jerk PSDs ``(q_trans [m^2/s^5], q_rot [rad^2/s^5])`` of ``base`` over ``[t0, t1]`` [s] at
-    step ``h`` [s] (E12f), each floored at :data:`PSD_FLOOR`."""
+    step ``h`` [s] (E12f), times ``factor`` (a benchmark's probe), each floored at :data:`PSD_FLOOR`."""
     T = base.pose(np.arange(t0, t1, h))
     if len(T) < 8:
         raise SpringgraphError(f"dense_gravity: {t1 - t0:.2f} s is too short for third differences at {h} s")
     rv = np.array([so3_log(T[0, :3, :3].T @ R) for R in T[:, :3, :3]])
-    q = lambda x: max(float(np.mean(np.diff(x, 3, axis=0) ** 2) / (11 / 20 * h ** 5)), PSD_FLOOR)
+    q = lambda x: max(factor * float(np.mean(np.diff(x, 3, axis=0) ** 2) / (11 / 20 * h ** 5)), PSD_FLOOR)
     return q(T[:, :3, 3]), q(rv)
 
 
-def _quiet(config: SolveConfig, **overrides) -> SolveConfig:
-    """``config`` without post-solve steps of its own (sigma terms, checks, refinements, this one)."""
-    return replace(config, knot_systematic=False, smoothing_systematic=False, gravity_profile=False, refine="none",
-                   consistency_check=False, information_shares=False, dense_gravity=False, **overrides)
+def _not_applied(problem: "SpringProblem", result: SolveResult, t0: float, reason: str, **extra) -> SolveResult:
+    """``result`` as it was, with why E12f did not apply in ``info.dense_gravity`` and the stage's time."""
+    result.info["dense_gravity"] = dict(applied=False, reason=reason, **extra)
+    record_stage(problem, result, "dense_gravity", t0)
+    return result
 
 
 def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveResult:
@@ -83,7 +85,7 @@ def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveR
     try:
         base = problem.base_spline(problem.solution)
         q_t, q_r = base_jerk_psds(base, float(problem.t_samples[0]), float(problem.t_samples[-1]), h)
-        dense = problem.variant(_quiet(cfg, base_knot_spacing=h, jerk_psd_trans=q_t, jerk_psd_rot=q_r))
+        dense = problem.variant(cfg.without_post_solve(base_knot_spacing=h, jerk_psd_trans=q_t, jerk_psd_rot=q_r))
         lo, hi = base.valid_range()
         start = dense.values_from(result.scale, result.R_w_vo, base.pose(np.clip(dense.knots.control_times(), lo, hi)))
         r_dense = dense.solve(start, yaw_reference=result.R_w_vo)
@@ -91,23 +93,17 @@ def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveR
         if not moved_deg <= GATE_SIGMAS * result.gravity_sigma_deg:  # the two base models disagree: keep the answer
             why = (f"the dense base's gravity is {moved_deg:.1f} deg from the answer's, beyond {GATE_SIGMAS:g} sigma "
                    f"({result.gravity_sigma_deg:.2g} deg)")
-            result.info["dense_gravity"] = dict(applied=False, reason=why, jerk_psds=[q_t, q_r],
-                                                dense_gravity_vo=np.asarray(r_dense.gravity_vo).tolist())
             result.warnings.append(f"dense_gravity not applied: {why}; the knot-base answer is reported")
-            record_stage(problem, result, "dense_gravity", t0)
-            return result
-        held_problem = problem.variant(_quiet(cfg))
+            return _not_applied(problem, result, t0, why, jerk_psds=[q_t, q_r],
+                                dense_gravity_vo=np.asarray(r_dense.gravity_vo).tolist())
+        held_problem = problem.variant(cfg.without_post_solve())
         held_problem.add_factor(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(np.asarray(r_dense.R_w_vo)),
                                                       gtsam.noiseModel.Isotropic.Sigma(3, HOLD_SIGMA_RAD)))
         held = held_problem.solve(problem.solution, yaw_reference=np.asarray(r_dense.R_w_vo), marginals=False)
     except (SpringgraphError, RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
-        result.info["dense_gravity"] = dict(applied=False, reason=f"{type(exc).__name__}: {exc}")
-        record_stage(problem, result, "dense_gravity", t0)
-        return result
+        return _not_applied(problem, result, t0, f"{type(exc).__name__}: {exc}")
     if not (held.scale > 0 and np.all(np.isfinite(held.gravity_vo)) and np.isfinite(r_dense.gravity_sigma_deg)):
-        result.info["dense_gravity"] = dict(applied=False, reason="a re-solve gave no finite answer")
-        record_stage(problem, result, "dense_gravity", t0)
-        return result
+        return _not_applied(problem, result, t0, "a re-solve gave no finite answer")
     d_log_s = float(np.log(held.scale / result.scale))
     moved_deg = gravity_change_deg(result, held)  # the held answer's (within 1e-4 rad of the dense one's)
     sigma_rel = float(np.hypot(result.scale_sigma / result.scale, d_log_s))

@@ -16,7 +16,6 @@ camera's motion, which does not grow with the noise at a fixed smoothing (measur
 
 from __future__ import annotations
 
-from dataclasses import replace
 
 import numpy as np
 
@@ -109,9 +108,7 @@ def simex_scale(problem: SpringProblem, result: SolveResult, replicas: int = 4, 
     cfg = problem.config
     sig = sigmas or vo_noise_sigmas(problem.vo, problem.camera_fit, problem.camera_dt, cfg.camera_order)
     lam = problem.camera_fit.info["camera_fit"]["smoothness"]
-    sub_cfg = replace(cfg, knot_systematic=False, smoothing_systematic=False,
-                      consistency_check=False, information_shares=False,
-                      gravity_profile=False, base_knot_spacing=problem.knots.dt)
+    sub_cfg = cfg.without_post_solve(base_knot_spacing=problem.knots.dt)
     rng = np.random.default_rng(seed)
     scales = []
     source = problem.camera_spline.to_trajectory(problem.vo.t, "vo") if from_fit else problem.vo

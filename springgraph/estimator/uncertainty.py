@@ -86,11 +86,10 @@ def frozen_noise_config(problem: "SpringProblem", result: SolveResult, **overrid
     """The config of a re-solve of ``problem`` that keeps ``result``'s noise model (physics sigmas, jerk PSDs;
     no re-estimation rounds) and runs no post-solve step of its own, with ``overrides`` (e.g. another knot
     spacing): what the systematic terms, the gravity profile and the gravity-mode check re-solve."""
-    return replace(problem.config, knot_systematic=False, smoothing_systematic=False, gravity_profile=False,
-                   refine="none", reweight=False, consistency_check=False, information_shares=False,
-                   scale_model=ScaleModel.CONSTANT,
-                   physics_sigma_lin=result.physics_sigmas[0], physics_sigma_ang=result.physics_sigmas[1],
-                   **{**solution_jerk_psds(problem), **overrides})
+    return problem.config.without_post_solve(reweight=False, scale_model=ScaleModel.CONSTANT,
+                                             physics_sigma_lin=result.physics_sigmas[0],
+                                             physics_sigma_ang=result.physics_sigmas[1],
+                                             **{**solution_jerk_psds(problem), **overrides})
 
 
 def warm_resolve(problem: "SpringProblem", result: SolveResult, alt_cfg: SolveConfig, reuse_camera_fit: bool = True,
@@ -306,10 +305,7 @@ def start_cold_knot_resolve(problem: "SpringProblem", pool: PostSolvePool) -> "F
 def _solve_cold(problem: "SpringProblem", dt_alt: float, progress: Progress | None = None) -> SolveResult:
     """Solve at base knot spacing ``dt_alt`` [s] from scratch (initialisation and noise re-estimation as
     configured, no post-solve steps, no marginals). The solve reports to ``progress`` (default: the problem's)."""
-    alt_cfg = replace(problem.config, base_knot_spacing=dt_alt, knot_systematic=False, smoothing_systematic=False,
-                      gravity_profile=False,
-                      refine="none", consistency_check=False, information_shares=False,
-                      scale_model=ScaleModel.CONSTANT)
+    alt_cfg = problem.config.without_post_solve(base_knot_spacing=dt_alt, scale_model=ScaleModel.CONSTANT)
     return problem.variant(alt_cfg, progress=progress).solve(marginals=False)
 
 
