@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 from scipy import signal
@@ -52,11 +53,19 @@ class KinematicsConfig:
     filter_order: int = 4
 
 
+@lru_cache(maxsize=64)
+def _butter_sos(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
+    """Second-order sections of the Butterworth low-pass (designed once per setting: the design costs more
+    than filtering a recording, and the workflow filters thousands of times with a few settings)."""
+    sos = signal.butter(order, cutoff_hz, fs=fs, output="sos")
+    return sos
+
+
 def lowpass(x: np.ndarray, fs: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0 (``filtfilt``, gain ``|H|^2``)."""
     if cutoff_hz >= 0.5 * fs:
         return np.asarray(x, dtype=float)
-    sos = signal.butter(order, cutoff_hz, fs=fs, output="sos")
+    sos = _butter_sos(int(order), float(cutoff_hz), float(fs)).copy()  # a copy: scipy's filter wants a writable buffer
     return signal.sosfiltfilt(sos, np.asarray(x, dtype=float), axis=0)
 
 
