@@ -161,11 +161,14 @@ def _se3_Q(omega: np.ndarray, v: np.ndarray) -> np.ndarray:
         (2 * ts - 3 * np.sin(ts) + ts * np.cos(ts)) / (2 * ts**5),
     )
     c2, c3, c4 = c2[..., None, None], c3[..., None, None], c4[..., None, None]
+    # each matrix product once (8 instead of 16; the same to rounding, ~1e-16)
+    WV, VW, WW = Wp @ V, V @ Wp, Wp @ Wp
+    WVW, WWV = WV @ Wp, WW @ V
     return (
         c1 * V
-        + c2 * (Wp @ V + V @ Wp + Wp @ V @ Wp)
-        + c3 * (Wp @ Wp @ V + V @ Wp @ Wp - 3 * Wp @ V @ Wp)
-        + c4 * (Wp @ V @ Wp @ Wp + Wp @ Wp @ V @ Wp)
+        + c2 * (WV + VW + WVW)
+        + c3 * (WWV + VW @ Wp - 3 * WVW)
+        + c4 * (WVW @ Wp + WWV @ Wp)
     )
 
 

@@ -91,25 +91,22 @@ def _make_rhs(phys: Physics, batched: bool) -> Callable:
     log_coeffs = _log_coeffs_batch if batched else _log_coeffs
     eps = COULOMB_RATE_SCALE
 
-    def cr(a0, a1, a2, b0, b1, b2):
-        return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
     def q_apply(f0, f1, f2, r0, r1, r2, c2, c3, c4, x0, x1, x2):
         """Barfoot's Q(phi, rho) x (SE(3) left-Jacobian block), via cross products."""
-        a = cr(f0, f1, f2, x0, x1, x2)          # phi x
-        aa = cr(f0, f1, f2, *a)                 # phi phi x
-        b = cr(r0, r1, r2, x0, x1, x2)          # rho x
-        ra = cr(r0, r1, r2, *a)                 # rho phi x
-        raa = cr(r0, r1, r2, *aa)               # rho phi phi x
-        fb = cr(f0, f1, f2, *b)                 # phi rho x
-        ffb = cr(f0, f1, f2, *fb)               # phi phi rho x
-        fra = cr(f0, f1, f2, *ra)               # phi rho phi x
-        fraa = cr(f0, f1, f2, *raa)             # phi rho phi phi x
-        ffra = cr(f0, f1, f2, *fra)             # phi phi rho phi x
-        return tuple(
-            0.5 * b[i] + c2 * (fb[i] + ra[i] + fra[i]) + c3 * (ffb[i] + raa[i] - 3.0 * fra[i]) + c4 * (fraa[i] + ffra[i])
-            for i in range(3)
-        )
+        # the cross products written out (a call per product costs more than its arithmetic)
+        a0 = f1 * x2 - f2 * x1; a1 = f2 * x0 - f0 * x2; a2 = f0 * x1 - f1 * x0  # phi x
+        aa0 = f1 * a2 - f2 * a1; aa1 = f2 * a0 - f0 * a2; aa2 = f0 * a1 - f1 * a0  # phi phi x
+        b0 = r1 * x2 - r2 * x1; b1 = r2 * x0 - r0 * x2; b2 = r0 * x1 - r1 * x0  # rho x
+        ra0 = r1 * a2 - r2 * a1; ra1 = r2 * a0 - r0 * a2; ra2 = r0 * a1 - r1 * a0  # rho phi x
+        raa0 = r1 * aa2 - r2 * aa1; raa1 = r2 * aa0 - r0 * aa2; raa2 = r0 * aa1 - r1 * aa0  # rho phi phi x
+        fb0 = f1 * b2 - f2 * b1; fb1 = f2 * b0 - f0 * b2; fb2 = f0 * b1 - f1 * b0  # phi rho x
+        ffb0 = f1 * fb2 - f2 * fb1; ffb1 = f2 * fb0 - f0 * fb2; ffb2 = f0 * fb1 - f1 * fb0  # phi phi rho x
+        fra0 = f1 * ra2 - f2 * ra1; fra1 = f2 * ra0 - f0 * ra2; fra2 = f0 * ra1 - f1 * ra0  # phi rho phi x
+        fraa0 = f1 * raa2 - f2 * raa1; fraa1 = f2 * raa0 - f0 * raa2; fraa2 = f0 * raa1 - f1 * raa0  # phi rho phi phi x
+        ffra0 = f1 * fra2 - f2 * fra1; ffra1 = f2 * fra0 - f0 * fra2; ffra2 = f0 * fra1 - f1 * fra0  # phi phi rho phi x
+        return (0.5 * b0 + c2 * (fb0 + ra0 + fra0) + c3 * (ffb0 + raa0 - 3.0 * fra0) + c4 * (fraa0 + ffra0),
+                0.5 * b1 + c2 * (fb1 + ra1 + fra1) + c3 * (ffb1 + raa1 - 3.0 * fra1) + c4 * (fraa1 + ffra1),
+                0.5 * b2 + c2 * (fb2 + ra2 + fra2) + c3 * (ffb2 + raa2 - 3.0 * fra2) + c4 * (fraa2 + ffra2))
 
     def rhs(x, B):
         qx, qy, qz, qw, px, py, pz, vx, vy, vz, wx, wy, wz = x
@@ -135,8 +132,8 @@ def _make_rhs(phys: Physics, batched: bool) -> Callable:
         w0, w1, w2 = 0.5 * (R21 - R12), 0.5 * (R02 - R20), 0.5 * (R10 - R01)
         f0, f1, f2 = f * w0, f * w1, f * w2
         # rho = J_l^-1(phi) p = p - 1/2 phi x p + D phi x (phi x p)
-        h0, h1, h2 = cr(f0, f1, f2, p0, p1, p2)
-        k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+        h0 = f1 * p2 - f2 * p1; h1 = f2 * p0 - f0 * p2; h2 = f0 * p1 - f1 * p0
+        k0 = f1 * h2 - f2 * h1; k1 = f2 * h0 - f0 * h2; k2 = f0 * h1 - f1 * h0
         q0, q1, q2 = p0 - 0.5 * h0 + D * k0, p1 - 0.5 * h1 + D * k1, p2 - 0.5 * h2 + D * k2
         e = (f0 - e0[0], f1 - e0[1], f2 - e0[2], q0 - e0[3], q1 - e0[4], q2 - e0[5])
         g = [K[i][0] * e[0] + K[i][1] * e[1] + K[i][2] * e[2] + K[i][3] * e[3] + K[i][4] * e[4] + K[i][5] * e[5] for i in range(6)]
@@ -150,11 +147,11 @@ def _make_rhs(phys: Physics, batched: bool) -> Callable:
             vb0 = r00 * vx + r10 * vy + r20 * vz
             vb1 = r01 * vx + r11 * vy + r21 * vz
             vb2 = r02 * vx + r12 * vy + r22 * vz
-            c0_, c1_, c2_ = cr(wx, wy, wz, tx, ty, tz)
+            c0_ = wy * tz - wz * ty; c1_ = wz * tx - wx * tz; c2_ = wx * ty - wy * tx
             vb0 += c0_; vb1 += c1_; vb2 += c2_
             wt0 = a00 * wx + a10 * wy + a20 * wz; wt1 = a01 * wx + a11 * wy + a21 * wz; wt2 = a02 * wx + a12 * wy + a22 * wz
             vt0 = a00 * vb0 + a10 * vb1 + a20 * vb2; vt1 = a01 * vb0 + a11 * vb1 + a21 * vb2; vt2 = a02 * vb0 + a12 * vb1 + a22 * vb2
-            o0, o1, o2 = cr(ox, oy, oz, p0, p1, p2)
+            o0 = oy * p2 - oz * p1; o1 = oz * p0 - ox * p2; o2 = ox * p1 - oy * p0
             o0 += ux; o1 += uy; o2 += uz
             V0 = wt0 - (R00 * ox + R10 * oy + R20 * oz)
             V1 = wt1 - (R01 * ox + R11 * oy + R21 * oz)
@@ -163,14 +160,14 @@ def _make_rhs(phys: Physics, batched: bool) -> Callable:
             V4 = vt1 - (R01 * o0 + R11 * o1 + R21 * o2)
             V5 = vt2 - (R02 * o0 + R12 * o1 + R22 * o2)
             # e_dot = J_r^-1(xi) V: A = J_r^-1(phi) = I + 1/2 [phi] + D [phi]^2
-            h0, h1, h2 = cr(f0, f1, f2, V0, V1, V2)
-            k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+            h0 = f1 * V2 - f2 * V1; h1 = f2 * V0 - f0 * V2; h2 = f0 * V1 - f1 * V0
+            k0 = f1 * h2 - f2 * h1; k1 = f2 * h0 - f0 * h2; k2 = f0 * h1 - f1 * h0
             d0, d1, d2 = V0 + 0.5 * h0 + D * k0, V1 + 0.5 * h1 + D * k1, V2 + 0.5 * h2 + D * k2
             # e_dot_v = A (V_v - Q^T e_dot_w), Q^T = Q(-phi, -rho)
             s0, s1, s2 = q_apply(-f0, -f1, -f2, -q0, -q1, -q2, c2, c3, c4, d0, d1, d2)
             y0, y1, y2 = V3 - s0, V4 - s1, V5 - s2
-            h0, h1, h2 = cr(f0, f1, f2, y0, y1, y2)
-            k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+            h0 = f1 * y2 - f2 * y1; h1 = f2 * y0 - f0 * y2; h2 = f0 * y1 - f1 * y0
+            k0 = f1 * h2 - f2 * h1; k1 = f2 * h0 - f0 * h2; k2 = f0 * h1 - f1 * h0
             ed = (d0, d1, d2, y0 + 0.5 * h0 + D * k0, y1 + 0.5 * h1 + D * k1, y2 + 0.5 * h2 + D * k2)
             if beta:
                 for i in range(6):
@@ -181,17 +178,17 @@ def _make_rhs(phys: Physics, batched: bool) -> Callable:
                 g[1] += coul * tanh(ed[1] / eps)
                 g[2] += coul * tanh(ed[2] / eps)
         # W = -J_r^-T g: W_v = -A^T g_v, W_w = -A^T (g_w - Q A^T g_v); A^T = I - 1/2 [phi] + D [phi]^2
-        h0, h1, h2 = cr(f0, f1, f2, g[3], g[4], g[5])
-        k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+        h0 = f1 * g[5] - f2 * g[4]; h1 = f2 * g[3] - f0 * g[5]; h2 = f0 * g[4] - f1 * g[3]
+        k0 = f1 * h2 - f2 * h1; k1 = f2 * h0 - f0 * h2; k2 = f0 * h1 - f1 * h0
         n0, n1, n2 = g[3] - 0.5 * h0 + D * k0, g[4] - 0.5 * h1 + D * k1, g[5] - 0.5 * h2 + D * k2
         s0, s1, s2 = q_apply(f0, f1, f2, q0, q1, q2, c2, c3, c4, n0, n1, n2)
         y0, y1, y2 = g[0] - s0, g[1] - s1, g[2] - s2
-        h0, h1, h2 = cr(f0, f1, f2, y0, y1, y2)
-        k0, k1, k2 = cr(f0, f1, f2, h0, h1, h2)
+        h0 = f1 * y2 - f2 * y1; h1 = f2 * y0 - f0 * y2; h2 = f0 * y1 - f1 * y0
+        k0 = f1 * h2 - f2 * h1; k1 = f2 * h0 - f0 * h2; k2 = f0 * h1 - f1 * h0
         Tw0, Tw1, Tw2 = -(y0 - 0.5 * h0 + D * k0), -(y1 - 0.5 * h1 + D * k1), -(y2 - 0.5 * h2 + D * k2)
         # to the COM: f_k = R_k_tip f_tip, tau_k = R_k_tip tau_tip + t x f_k
         fk0 = -(a00 * n0 + a01 * n1 + a02 * n2); fk1 = -(a10 * n0 + a11 * n1 + a12 * n2); fk2 = -(a20 * n0 + a21 * n1 + a22 * n2)
-        c0_, c1_, c2_ = cr(tx, ty, tz, fk0, fk1, fk2)
+        c0_ = ty * fk2 - tz * fk1; c1_ = tz * fk0 - tx * fk2; c2_ = tx * fk1 - ty * fk0
         tk0 = a00 * Tw0 + a01 * Tw1 + a02 * Tw2 + c0_
         tk1 = a10 * Tw0 + a11 * Tw1 + a12 * Tw2 + c1_
         tk2 = a20 * Tw0 + a21 * Tw1 + a22 * Tw2 + c2_
@@ -203,7 +200,7 @@ def _make_rhs(phys: Physics, batched: bool) -> Callable:
             Fx -= sp * vx; Fy -= sp * vy; Fz -= sp * vz
         # Euler: J dw = tau - w x J w
         Jw0 = j00 * wx + j01 * wy + j02 * wz; Jw1 = j10 * wx + j11 * wy + j12 * wz; Jw2 = j20 * wx + j21 * wy + j22 * wz
-        c0_, c1_, c2_ = cr(wx, wy, wz, Jw0, Jw1, Jw2)
+        c0_ = wy * Jw2 - wz * Jw1; c1_ = wz * Jw0 - wx * Jw2; c2_ = wx * Jw1 - wy * Jw0
         u0, u1, u2 = tk0 - c0_, tk1 - c1_, tk2 - c2_
         out = (
             0.5 * (qw * wx + qy * wz - qz * wy),
