@@ -14,9 +14,9 @@ from springgraph.metrics import gravity_error_deg
 from springgraph.models.exact import ExactSpringModel
 from springgraph.rig import load_rig
 from springgraph.spline import SplitPoseSpline
+from search_settings import QUICK_SEARCH, NO_POST_SOLVE
 
-FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=60,
-            consistency_check=False, knot_systematic=False, smoothing_systematic=False)
+FAST = dict(QUICK_SEARCH, **NO_POST_SOLVE, max_iterations=60)
 
 
 @pytest.fixture(scope="module")

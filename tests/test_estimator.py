@@ -22,9 +22,10 @@ from springgraph.rig import load_rig
 from springgraph.simulator import simulate
 from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
+from search_settings import QUICK_SEARCH
 
 ROOT = Path(__file__).resolve().parents[1]
-FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15)
+FAST = dict(QUICK_SEARCH, max_iterations=15)
 
 
 @pytest.fixture(scope="module")

@@ -15,9 +15,9 @@ from springgraph.models.exact import ExactSpringModel
 from springgraph.plots import render_png, trajectory_figure
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
+from search_settings import QUICK_SEARCH, NO_POST_SOLVE
 
-FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15,
-            knot_systematic=False, smoothing_systematic=False, consistency_check=False)
+FAST = dict(QUICK_SEARCH, **NO_POST_SOLVE, max_iterations=15)
 
 
 @pytest.fixture(scope="module")

@@ -23,10 +23,10 @@ from springgraph.pose_jitter import swing_rms
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
 from springgraph.trajectory import Trajectory
+from search_settings import QUICK_SEARCH, NO_POST_SOLVE
 
 ROOT = Path(__file__).resolve().parents[1]
-FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=100,
-            consistency_check=False, knot_systematic=False, smoothing_systematic=False)
+FAST = dict(QUICK_SEARCH, **NO_POST_SOLVE, max_iterations=100)
 
 
 @pytest.fixture(scope="module")

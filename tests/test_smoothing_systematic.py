@@ -12,8 +12,9 @@ from springgraph.estimator import SolveConfig, SpringProblem
 from springgraph.models.exact import ExactSpringModel
 from springgraph.rig import load_rig
 from springgraph.simulator import simulate
+from search_settings import QUICK_SEARCH
 
-FAST = dict(gravity_candidates=8, scale_grid=7, n_starts=1, start_iterations=3, max_iterations=15)  # a quick search
+FAST = dict(QUICK_SEARCH, max_iterations=15)
 
 
 @pytest.fixture(scope="module")
