@@ -1,13 +1,13 @@
 """Benchmark: the online mode (``springgraph.estimator.online.Stream``) against the batch solve on the same VO.
 
 Run: ``python benchmarks/bench_online.py [--seconds 30] [--noise 3] [--seeds 1 2 3] [--bases smooth handheld]
-[--lag 3] [--update-every 2] [--reseed 2] [--reseed-delay 0.5] [--no-batch]``.
+[--lag 3] [--update-every 2] [--reseed 2] [--reseed-delay 0.5] [--dense-gravity] [--no-batch]``.
 
 Per base (pattern C, default rig, exact damped spring model; ``smooth`` or the simulator's ``handheld``
 footfalls) and seed: one simulated recording, its camera at 30 Hz as VO (the bench's ``make_vo``: noise
 level p % of the swing, a random Sim(3), no outliers, seeded ``[17, seed]``). The VO noise is printed in
 mm / deg (RMS norm of the per-pose noise vector) and in % of the swing. The VO is pushed pose by pose into
-a ``Stream`` (default config); printed every ``--every`` s: scale error and sigma, gravity error and
+a ``Stream`` (default config; ``--dense-gravity``: with E12f); printed every ``--every`` s: scale error and sigma, gravity error and
 sigma, the converged flag. Then the real-time factor (VO seconds per wall second in the updates after
 the start; the start's batch solve reported apart), the final errors (after ``finish``) next to the
 batch ``SpringProblem`` solve's (default config) on the same VO, and the 3-sigma coverage of the
@@ -38,6 +38,8 @@ def main() -> int:
     ap.add_argument("--reseed", type=float, default=2.0, help="Stream's reseed (0: no batch re-seeds)")
     ap.add_argument("--reseed-delay", type=float, default=0.5, help="Stream's reseed_delay")
     ap.add_argument("--every", type=float, default=4.0, help="print the estimate every this many VO seconds")
+    ap.add_argument("--dense-gravity", action="store_true",
+                    help="dense_gravity: true (E12f) in the stream's batches and in the batch solve")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch solves")
     args = ap.parse_args()
 
@@ -54,10 +56,11 @@ def main() -> int:
     from springgraph.simulator import simulate  # lazy import: after the thread settings and --help
 
     torch.set_num_threads(1)
+    config = SolveConfig(dense_gravity=args.dense_gravity)
     rig = load_rig()
     model = ExactSpringModel(rig, damping=True)
     print(f"online mode: {args.seconds:g} s, pattern C, 30 Hz VO, noise {args.noise:g} % of the swing, lag "
-          f"{args.lag:g} s, update every {args.update_every:g} s, seeds {args.seeds}", flush=True)
+          f"{args.lag:g} s, update every {args.update_every:g} s, seeds {args.seeds}, dense_gravity {args.dense_gravity}", flush=True)
     for base in args.bases:
         hh = 1.0 if base == "handheld" else 0.0
         finals, all_cov_s, all_cov_g, rtfs = [], [], [], []
@@ -70,7 +73,7 @@ def main() -> int:
             n_tr = 1e3 * math.sqrt(3) * truth["sigma_trans"]
             print(f"\n{base}, seed {seed}: swing RMS {1e3 * swing[1]:.2f} mm, {math.degrees(swing[0]):.3f} deg; VO noise "
                   f"{n_tr:.3f} mm, {n_rot:.4f} deg (RMS norm) = {args.noise:g} % of the swing", flush=True)
-            stream = Stream(model, SolveConfig(), lag=args.lag, update_every=args.update_every, reseed=args.reseed,
+            stream = Stream(model, config, lag=args.lag, update_every=args.update_every, reseed=args.reseed,
                             reseed_delay=args.reseed_delay)
             next_print = 0.0
             print("   t [s]   err_s %  sigma %   err_G deg  sigma deg  converged")
@@ -109,7 +112,7 @@ def main() -> int:
                        cov_g=err_g <= 3 * e.gravity_sigma_deg)
             if not args.no_batch:
                 t0 = time.perf_counter()
-                res = SpringProblem(vo, model, SolveConfig()).solve()
+                res = SpringProblem(vo, model, config).solve()
                 b_s, b_g = res.scale / truth["scale"] - 1, gravity_error_deg(truth["gravity_vo"], res.gravity_vo)
                 row.update(batch_s=b_s, batch_g=b_g)
                 print(f"  batch ({time.perf_counter() - t0:.0f} s): err_s {100 * b_s:+.2f} % sigma "

@@ -68,6 +68,24 @@ def test_off_by_default_and_only_with_the_two_stage_constant_scale_solve(case):
         SolveConfig(dense_gravity=True, dense_gravity_knot_spacing=2.0)
 
 
+def test_solve_flag_overrides_the_config_either_way(tmp_path):
+    """``solve --dense-gravity`` / ``--no-dense-gravity`` over the config file's setting (or the default); with
+    ``--refine collocation`` it is refused as the config is."""
+    import argparse
+
+    from springgraph.cli.cmd_solve import solve_config
+
+    def cfg(flag, config=None, refine=None):
+        return solve_config(argparse.Namespace(config=config, max_vo_gap=None, refine=refine, dense_gravity=flag))
+
+    on = tmp_path / "solve.yaml"
+    on.write_text("dense_gravity: true\n", encoding="utf-8")
+    assert cfg(None).dense_gravity is False and cfg(True).dense_gravity is True
+    assert cfg(None, str(on)).dense_gravity is True and cfg(False, str(on)).dense_gravity is False
+    with pytest.raises(ConfigError, match="dense_gravity"):
+        cfg(True, refine="collocation")
+
+
 def test_base_psds_are_floored_and_need_a_few_knots():
     """A still base gives the floor; a span shorter than seven dense knots is refused before any solve."""
     K = 40

@@ -206,6 +206,28 @@ def test_reseed_installs_a_batch_of_all_vo_so_far(rig):
     assert fail_est.scale_sigma == none_est.scale_sigma
 
 
+def test_stream_holds_the_gravity_of_a_dense_base_batch(rig):
+    """``dense_gravity: true`` (E12f): the start's batch takes its gravity from a dense base and solves the rest
+    with ``G(0)`` held there; the smoother holds it the same way through its updates (without the hold its knot
+    base pulls gravity back towards the knot answer: here 4.8 deg within 3 s of updates), and reports the
+    batch's gravity sigma."""
+    model = ExactSpringModel(rig, damping=True)
+    vo, truth = _vo(rig, 8.0, seed=1)
+    stream = Stream(model, SolveConfig(**FAST, dense_gravity=True), lag=3.0, update_every=2.0, startup=5.0,
+                    reseed=None)
+    _run(stream, vo)
+    est = stream.finish()
+    batch = stream.batch_result
+    dg = batch.info["dense_gravity"]
+    assert dg["applied"] and stream.gravity_held and len(stream.history) >= 3  # updates after the start
+    assert gravity_error_deg(batch.gravity_vo, est.gravity_vo) < 0.01  # held to 1e-4 rad
+    knot_err = gravity_error_deg(truth["gravity_vo"], np.asarray(dg["knot_answer"]["gravity_vo"]))
+    assert gravity_error_deg(truth["gravity_vo"], est.gravity_vo) < 0.25 * knot_err  # measured: 1.5 against 11.2 deg
+    assert est.gravity_sigma_deg == batch.gravity_sigma_deg
+    assert est.gravity_sigma_stat_deg == dg["dense"]["gravity_sigma_deg"]
+    assert np.isfinite(est.scale_sigma) and est.reliable == batch.reliable
+
+
 def test_reseed_without_waiting_installs_when_done(rig):
     """``reseed_wait: false``: a batch not done at its install time does not hold the stream up; it is installed
     at the first pose after it is done. The batch is a stand-in held by an event (it returns the start's

@@ -51,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="collocation: re-solve a flagged (ambiguous) gravity by collocation from both modes "
                              "(experimental, minutes per 10 s; docs/estimator.md, \"Collocation refinement\"; "
                              "default: config refine, else none)")
+    parser.add_argument("--dense-gravity", action=argparse.BooleanOptionalAction, default=None,
+                        help="gravity from a dense base under a jerk prior, then the scale given it (E12f, "
+                             "experimental; 3-7 s more at 10-30 s of VO; docs/estimator.md, \"Dense-base gravity\"; "
+                             "default: config dense_gravity, else off; `springgraph demo` has it on)")
     parser.add_argument("--quiet", "-q", "--no-progress", dest="quiet", action="store_true",
                         help="no progress output (stderr); on a terminal bars, otherwise one line per stage")
     parser.add_argument("--strict", action="store_true",
@@ -135,7 +139,8 @@ def run_online(args: argparse.Namespace) -> int:
 
 
 def solve_config(args: argparse.Namespace) -> SolveConfig:
-    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap`` and ``--refine`` on top."""
+    """The estimator settings: ``--config`` (or the defaults) with ``--max-vo-gap``, ``--refine`` and
+    ``--dense-gravity`` on top."""
     from springgraph.estimator import SolveConfig  # lazy import: after the output check (module docstring)
 
     cfg = SolveConfig.from_yaml(args.config) if args.config else SolveConfig()
@@ -143,6 +148,8 @@ def solve_config(args: argparse.Namespace) -> SolveConfig:
         cfg = SolveConfig.from_dict({**cfg.to_dict(), "max_vo_gap": args.max_vo_gap}, "--max-vo-gap")
     if getattr(args, "refine", None) is not None:
         cfg = SolveConfig.from_dict({**cfg.to_dict(), "refine": args.refine}, "--refine")
+    if getattr(args, "dense_gravity", None) is not None:
+        cfg = SolveConfig.from_dict({**cfg.to_dict(), "dense_gravity": args.dense_gravity}, "--dense-gravity")
     return cfg
 
 

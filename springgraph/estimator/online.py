@@ -52,6 +52,7 @@ from torch import nn
 from springgraph.errors import ConfigError, EstimationError, SpringgraphError, TrajectoryError, fmt_num
 from springgraph.estimator.camera_fit import fit_camera_spline
 from springgraph.estimator.config import Formulation, PhysicsNoise, SolveConfig, SolveResult
+from springgraph.estimator.dense_gravity import HOLD_SIGMA_RAD
 from springgraph.estimator.online_estimate import OnlineEstimate, batch_systematic
 from springgraph.estimator.online_graph import OnlineGraph
 from springgraph.estimator.problem import SpringProblem
@@ -156,6 +157,7 @@ class Stream:
         self.seconds_waiting = 0.0  # wall s (within seconds_online) waiting for a re-seed batch at its install time
         self.t_started = float("nan")  # s: VO stamp at which the start ran
         self.systematic = (0.0, 0.0)  # the latest batch's systematic part (batch_systematic): (relative scale, deg)
+        self.gravity_held = False  # the latest batch's gravity is a dense base's (E12f), held in the smoother
 
     # ------------------------------------------------------------------ input
     @property
@@ -278,6 +280,12 @@ class Stream:
                             self.smoother_iterations, self.smoother)
         extra = gtsam.NonlinearFactorGraph()
         extra.add(yaw_prior(G(0), problem.spec.yaw_R0, cfg.yaw_sigma)[1])
+        # E12f (dense_gravity): the batch took its gravity from a dense base and solved the rest with G(0) held
+        # there; the smoother holds it the same way until the next batch, or its knot base pulls it back
+        self.gravity_held = bool((result.info.get("dense_gravity") or {}).get("applied"))
+        if self.gravity_held:
+            extra.add(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(np.asarray(result.R_w_vo)),
+                                            gtsam.noiseModel.Isotropic.Sigma(3, HOLD_SIGMA_RAD)))
         if cfg.scale_prior is not None:
             extra.add(scale_prior(S(0), cfg.scale_prior, cfg.scale_prior_sigma_rel))
         theta = gtsam.Values()
@@ -372,6 +380,9 @@ class Stream:
         sg = self.graph.scale_gravity(self.config.correlation_inflation)
         s, ss_stat, gs_stat = sg["scale"], sg["scale_sigma"], sg["gravity_sigma_deg"]
         ss, gs = float(np.hypot(ss_stat, self.systematic[0] * s)), float(np.hypot(gs_stat, self.systematic[1]))
+        if self.gravity_held:  # the batch's gravity, so the batch's sigmas (its statistical one the dense base's)
+            gs = float(self.batch_result.gravity_sigma_deg)
+            gs_stat = float(self.batch_result.info["dense_gravity"]["dense"]["gravity_sigma_deg"])
         lsig = ss / s
         rel_max, g_max, n_win = self.converge
         conv = bool(np.isfinite(ss) and np.isfinite(gs) and ss / s < rel_max and gs < g_max)
