@@ -52,6 +52,8 @@ reasons first in ``result.warnings``:
    the finer spacing can follow part of the spring's own motion and lands in the flipped mode
    where the coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing"), or in the
    right mode with the scale 20-80 % low (docs/BENCH.md, "Check 4 on the scale").
+5. **Scale of the two halves** (``consistency_halves``, estimator/halves_check.py): each half of the VO solved
+   from scratch; scales more than a factor 2 apart mean the VO's scale changes along the recording.
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -67,6 +69,7 @@ from scipy.stats import chi2, norm
 from scipy.stats import t as student_t
 
 from springgraph.estimator.config import ScaleModel, SolveResult
+from springgraph.estimator.halves_check import halves_check, halves_check_applies, halves_reason, widen_for_halves
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, frozen_noise_config, set_sigmas
@@ -300,6 +303,7 @@ class PendingChecks:
 
     mode: object  # .result() -> gravity_mode_check's dict
     spacing: object | None  # .result() -> spacing_mode_check's dict
+    halves: object | None = None  # .result() -> halves_check's dict (check 5, estimator/halves_check.py)
 
 
 def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool) -> PendingChecks:
@@ -310,7 +314,8 @@ def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolve
     mode = pool.submit(gravity_mode_check, problem, result, progress)
     spacing = pool.submit(spacing_mode_check, problem, result, progress) \
         if cfg.consistency_spacing_mode and spacing_mode_applies(problem) else None
-    return PendingChecks(mode, spacing)
+    halves = pool.submit(halves_check, problem, progress) if halves_check_applies(problem) else None
+    return PendingChecks(mode, spacing, halves)
 
 
 def check_consistency(problem: "SpringProblem", result: SolveResult, pending: PendingChecks | None = None) -> None:
@@ -350,6 +355,10 @@ def check_consistency(problem: "SpringProblem", result: SolveResult, pending: Pe
             spacing["finer_reasons"] = reasons  # the finer answer's; the reported verdict is the coarser answer's own
             result.info["consistency"] = info
             adopt_coarser_solution(problem, result, spacing, mode)
+            why = _halves(problem, result, pending, info)
+            if why is not None:
+                result.reliable = False
+                result.warnings.insert(0, UNRELIABLE_PREFIX + why)
             info["reasons"] = [w[len(UNRELIABLE_PREFIX):] for w in result.warnings if w.startswith(UNRELIABLE_PREFIX)]
             result.timings["consistency"] = time.perf_counter() - t0
             return
@@ -367,8 +376,25 @@ def check_consistency(problem: "SpringProblem", result: SolveResult, pending: Pe
         if cfg.consistency_knot_z is not None and max(z_s, z_g) > cfg.consistency_knot_z:
             reasons.append(f"the answer depends on the base knot spacing: a {cfg.knot_systematic_ratio:g}x coarser "
                            f"base moves scale by {z_s:.1f} and gravity by {z_g:.1f} statistical sigmas")
+    why = _halves(problem, result, pending, info)
+    if why is not None:
+        reasons.append(why)
     info["reasons"] = reasons
     result.reliable = result.reliable and not reasons  # a degenerate result (build_result) stays unreliable
     result.warnings[:0] = [UNRELIABLE_PREFIX + r for r in reasons]
     result.info["consistency"] = info
     result.timings["consistency"] = time.perf_counter() - t0
+
+
+def _halves(problem: "SpringProblem", result: SolveResult, pending: PendingChecks, info: dict) -> str | None:
+    """Check 5 (estimator/halves_check.py) on the reported answer: its record in ``info``; on failure the scale
+    sigma widened and the reason returned."""
+    if pending.halves is None:
+        return None
+    with problem.progress.stage("estimator: consistency re-solves (the two halves, from scratch)") as bar:
+        halves = info["halves"] = pending.halves.result()
+        bar.note(halves.get("skipped") or f"ln(s2 / s1) {halves['log_ratio']:+.2f}")
+    if halves["passed"]:
+        return None
+    widen_for_halves(problem, result, halves)
+    return halves_reason(halves)
