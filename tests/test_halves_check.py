@@ -42,9 +42,9 @@ def _scale_jump(vo: Trajectory, t_jump: float, factor: float) -> Trajectory:
 
 
 def test_a_vo_scale_jump_is_reported_unreliable(case):
-    """The first 4 s of VO at 0.3x the scale of the rest (as a rendered clip's VO was, docs/BENCH.md): the
-    halves' scales are more than a factor 2 apart, the result is unreliable with that reason, and the
-    scale sigma reaches the farther half's scale."""
+    """The first 4 s of VO at 0.3x the scale of the rest (a rendered clip's VO had them at half, docs/BENCH.md):
+    the halves' scales are more than a factor 1.5 apart (measured here: -0.75 in ln), the result is unreliable
+    with that reason, and the scale sigma reaches the farther half's scale."""
     model, vo, _ = case
     res = SpringProblem(_scale_jump(vo, 4.0, 0.3), model, CFG).solve()
     halves = res.info["consistency"]["halves"]
@@ -57,7 +57,7 @@ def test_a_vo_scale_jump_is_reported_unreliable(case):
 
 
 def test_a_consistent_vo_passes_and_short_or_off_is_not_checked(case):
-    """The same VO without the jump: the halves agree within the threshold (measured here: 0.12 in ln) and
+    """The same VO without the jump: the halves agree within the threshold (measured here: -0.03 in ln) and
     no reason of check 5 is given; under 2 x HALF_MIN_S of VO, or with ``consistency_halves: null``, no check."""
     model, vo, _ = case
     res = SpringProblem(vo, model, CFG).solve()

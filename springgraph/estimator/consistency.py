@@ -53,7 +53,7 @@ reasons first in ``result.warnings``:
    where the coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing"), or in the
    right mode with the scale 20-80 % low (docs/BENCH.md, "Check 4 on the scale").
 5. **Scale of the two halves** (``consistency_halves``, estimator/halves_check.py): each half of the VO solved
-   from scratch; scales more than a factor 2 apart mean the VO's scale changes along the recording.
+   warm from the answer; scales more than a factor 1.5 apart: the VO's scale changes along the recording.
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -314,7 +314,7 @@ def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolve
     mode = pool.submit(gravity_mode_check, problem, result, progress)
     spacing = pool.submit(spacing_mode_check, problem, result, progress) \
         if cfg.consistency_spacing_mode and spacing_mode_applies(problem) else None
-    halves = pool.submit(halves_check, problem, progress) if halves_check_applies(problem) else None
+    halves = pool.submit(halves_check, problem, result, progress) if halves_check_applies(problem) else None
     return PendingChecks(mode, spacing, halves)
 
 

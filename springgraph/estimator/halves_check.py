@@ -7,17 +7,19 @@ one constant scale then fits neither part. Measured on a rendered clip (pattern 
 rest (Sim(3) fits to the truth per window: 0.14 against 0.305 m per VO unit) with 0.3 px reprojection
 errors, and the solve reported a scale 2.6x the full-clip alignment's at a 7 % sigma, reliable.
 
-The check solves each half of the VO again on its own, from scratch (initialisation included, no
+The check solves each half of the VO again on its own, warm from the answer (its scale, gravity and base;
+its noise model and base knot spacing; the stage-one camera spline of all the VO, read within the half; no
 post-solve terms, no marginals), and compares the two scales:
 
-    d = ln(s_second / s_first)        unreliable when |d| > consistency_halves (0.69: a factor 2)     (E23)
+    d = ln(s_second / s_first)        unreliable when |d| > consistency_halves (0.4: a factor 1.5)     (E23)
 
-The threshold is a factor, not a number of sigmas: halves are half as long, and on VO without a scale
-change their scales differ by up to 0.29 in ``ln`` on smooth and recorded bases at 5 s halves, at 4-6
-statistical sigmas (the short solves' biases); on the footfall base by up to 1.3, where the half solves
-themselves fail (docs/BENCH.md). A failure widens the scale sigma by the larger distance of a half's scale
-to the answer, as check 1 does with the other mode. Recordings shorter than ``2 * HALF_MIN_S`` are not
-checked; a half that cannot be solved skips the check (recorded in ``info``).
+The threshold is a factor, not a number of sigmas: on 10 s bench cases without a VO scale change the halves'
+scales differ by up to 0.22 in ``ln`` on the smooth and recorded bases (3 and 10 % VO noise), at several
+statistical sigmas (the 5 s solves' own biases); on the footfall base by 0.44-0.74 exactly where the whole
+answer is 21-76 % off, and by 0.06-0.25 where it is 7-8 % off (docs/BENCH.md, "From video"). On the clip
+above d = 0.51. A failure widens the scale sigma by the larger distance of a half's scale to the answer, as
+check 1 does with the other mode. Recordings shorter than ``2 * HALF_MIN_S`` are not checked; a half that
+cannot be solved skips the check (recorded in ``info``).
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from springgraph.errors import SpringgraphError
-from springgraph.estimator.config import ScaleModel, SolveResult
-from springgraph.estimator.uncertainty import set_sigmas
+from springgraph.estimator.config import SolveResult
+from springgraph.estimator.uncertainty import frozen_noise_config, set_sigmas
 from springgraph.progress import Progress
 from springgraph.trajectory import Trajectory
 
@@ -47,19 +49,25 @@ def halves_check_applies(problem: "SpringProblem") -> bool:
     return problem.config.consistency_halves is not None and float(t[-1] - t[0]) >= 2 * HALF_MIN_S
 
 
-def halves_check(problem: "SpringProblem", progress: Progress | None = None) -> dict:
-    """Solve both halves of the VO from scratch (module docstring); ``passed``, ``log_ratio`` ``d`` (E23),
-    ``scales`` [m per VO unit], ``t_split`` [s], ``threshold``; ``skipped`` with the reason when a half fails."""
+def halves_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict:
+    """Solve both halves of the VO (module docstring), warm from ``result``; ``passed``, ``log_ratio`` ``d``
+    (E23), ``scales`` [m per VO unit], ``t_split`` [s], ``threshold``; ``skipped`` with the reason when a half
+    fails."""
     cfg = problem.config
     vo = problem.vo
     t_split = 0.5 * float(vo.t[0] + vo.t[-1])
-    half_cfg = cfg.without_post_solve(max_vo_gap=problem.vo_segments.max_gap,  # the VO is one segment already
-                                      scale_model=ScaleModel.CONSTANT)
+    # the answer's noise model and base knot spacing; the VO is one segment already
+    half_cfg = frozen_noise_config(problem, result, base_knot_spacing=problem.knots.dt,
+                                   max_vo_gap=problem.vo_segments.max_gap)
+    base = problem.base_spline(problem.solution)
+    lo, hi = base.valid_range()
     scales = []
     for sel in (vo.t < t_split, vo.t >= t_split):
         try:  # the problem's own user factors stay out: they may read variables a half does not have
-            half = type(problem)(Trajectory(vo.t[sel], vo.T[sel], vo.name), problem.model, half_cfg, progress=progress)
-            scales.append(float(half.solve(marginals=False).scale))
+            half = type(problem)(Trajectory(vo.t[sel], vo.T[sel], vo.name), problem.model, half_cfg, progress=progress,
+                                 camera_fit=problem.camera_fit)  # stage one of all the VO, read within the half
+            start = half.values_from(result.scale, result.R_w_vo, base.pose(np.clip(half.knots.control_times(), lo, hi)))
+            scales.append(float(half.solve(start, yaw_reference=result.R_w_vo, marginals=False).scale))
         except SpringgraphError as exc:
             return dict(passed=True, skipped=f"a half could not be solved: {exc}", t_split=t_split)
     d = float(np.log(scales[1] / scales[0]))
