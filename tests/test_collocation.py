@@ -120,12 +120,13 @@ def test_refine_options_are_checked():
     assert SolveConfig.from_dict(SolveConfig(refine="collocation").to_dict()).refine == "collocation"
 
 
-@pytest.mark.slow
+@pytest.mark.benchmark
 def test_refine_resolves_the_gravity_flip_of_a_handheld_base():
     """Noise-free VO of a hand-held base: the two-stage solve flips gravity (flagged), the collocation
     refinement of both modes finds the right one, within 3 % / 3 deg and inside its 3 sigma, and keeps the
-    other mode in its sigmas (reliable: false) when a start ended there (about 40 s
-    idle; docs/BENCH.md, "Collocation refinement", has the bench over seeds and bases)."""
+    other mode in its sigmas (reliable: false) when a start ended there (25-40 s idle, the slowest test: a
+    benchmark since 2026-12-25, ``pytest -m benchmark``, to keep the default run under 10 min;
+    docs/BENCH.md, "Collocation refinement", has the bench over seeds and bases)."""
     torch.set_num_threads(1)
     rig = load_rig()
     sim = simulate(rig, "C", seconds=4.0, seed=1, rate_hz=360.0, handheld=1.0)

@@ -31,7 +31,11 @@ __all__ = ["spring_wrench", "com_accelerations", "offset_kinematics"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.cross(a, b)
+    """``a x b`` along the last axis (both (..., 3)), written out: ``np.cross`` computes the same products
+    but spends most of its time moving axes on these small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def spring_wrench(phys: Physics, T_root_tip: np.ndarray, V_rel: np.ndarray | None = None):
