@@ -30,14 +30,14 @@ import json
 import time
 from pathlib import Path
 
-import gtsam
 import numpy as np
 import torch
 
 from springgraph.bench_sim import parse_bases, simulate_vo_case
 from springgraph.estimator import SolveConfig, SpringProblem
-from springgraph.estimator.dense_gravity import base_jerk_psds
+from springgraph.estimator.dense_gravity import HOLD_SIGMA_RAD, base_jerk_psds
 from springgraph.factors import G
+from springgraph.factors.priors import gravity_hold
 from springgraph.metrics import gravity_error_deg
 from springgraph.models.exact import ExactSpringModel
 from springgraph.progress import progress_bar
@@ -58,15 +58,11 @@ def run_case(rig, model, kind, seed: int, noise: float, seconds: float, knots: f
     q_t, q_r = base_jerk_psds(base, float(first.t_samples[0]), float(first.t_samples[-1]), knots, psd_factor)
     dense = SpringProblem(vo, model, SolveConfig(base_knot_spacing=knots, jerk_psd_trans=q_t, jerk_psd_rot=q_r,
                                                  **QUIET))
-    lo, hi = base.valid_range()
-    start = dense.values_from(res1.scale, np.asarray(res1.R_w_vo), base.pose(np.clip(dense.knots.control_times(),
-                                                                                        lo, hi)))
-    res2 = dense.solve(start)
+    res2 = dense.solve(dense.values_from_base(res1.scale, np.asarray(res1.R_w_vo), base))
     held = None
     if hold_gravity:
         held = first.variant(first.config)
-        held.add_factor(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(np.asarray(res2.R_w_vo)),
-                                              gtsam.noiseModel.Isotropic.Sigma(3, 1e-4)))
+        held.add_factor(gravity_hold(G(0), res2.R_w_vo, HOLD_SIGMA_RAD))
         held = held.solve(first.solution, yaw_reference=np.asarray(res2.R_w_vo))
     s = truth["scale"]
 

@@ -29,7 +29,7 @@ from springgraph import lie_torch as LT
 from springgraph.factors.batch import TorchFactorBatch, VarKind
 from springgraph.factors.physics import compose_controls
 
-__all__ = ["yaw_prior", "scale_prior", "jerk_prior_batch", "control_jerk_batch", "jerk_sigma"]
+__all__ = ["yaw_prior", "gravity_hold", "scale_prior", "jerk_prior_batch", "control_jerk_batch", "jerk_sigma"]
 
 
 def yaw_prior(rot_key: int, R0: np.ndarray, sigma_yaw: float = 1e-3) -> tuple[TorchFactorBatch, gtsam.CustomFactor]:
@@ -41,6 +41,13 @@ def yaw_prior(rot_key: int, R0: np.ndarray, sigma_yaw: float = 1e-3) -> tuple[To
 
     batch = TorchFactorBatch(fn, [VarKind.ROT3], np.array([[rot_key]]), data, 1)
     return batch, batch.factors(lambda n: gtsam.noiseModel.Isotropic.Sigma(1, sigma_yaw))[0]
+
+
+def gravity_hold(rot_key: int, R_w_vo: np.ndarray, sigma_rad: float) -> gtsam.NonlinearFactor:
+    """A tight prior holding the alignment ``R_w_vo`` (3, 3) at ``rot_key``: isotropic ``sigma_rad`` [rad] on
+    its tangent (gravity, and yaw with it), for re-solves given a gravity."""
+    return gtsam.PriorFactorRot3(rot_key, gtsam.Rot3(np.asarray(R_w_vo, float)),
+                                 gtsam.noiseModel.Isotropic.Sigma(3, float(sigma_rad)))
 
 
 def scale_prior(scale_key: int, scale: float, sigma_rel: float) -> gtsam.NonlinearFactor:

@@ -391,7 +391,7 @@ def _halves(problem: "SpringProblem", result: SolveResult, pending: PendingCheck
     sigma widened and the reason returned."""
     if pending.halves is None:
         return None
-    with problem.progress.stage("estimator: consistency re-solves (the two halves, from scratch)") as bar:
+    with problem.progress.stage("estimator: consistency re-solves (the two halves, warm)") as bar:
         halves = info["halves"] = pending.halves.result()
         bar.note(halves.get("skipped") or f"ln(s2 / s1) {halves['log_ratio']:+.2f}")
     if halves["passed"]:

@@ -35,13 +35,13 @@ import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-import gtsam
 import numpy as np
 
 from springgraph.errors import SpringgraphError
 from springgraph.estimator.config import SolveResult
 from springgraph.estimator.uncertainty import gravity_change_deg, record_stage, set_sigmas
 from springgraph.factors import G
+from springgraph.factors.priors import gravity_hold
 from springgraph.lie import so3_log
 from springgraph.observability import observability_warnings
 from springgraph.spline import SplitPoseSpline
@@ -86,9 +86,7 @@ def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveR
         base = problem.base_spline(problem.solution)
         q_t, q_r = base_jerk_psds(base, float(problem.t_samples[0]), float(problem.t_samples[-1]), h)
         dense = problem.variant(cfg.without_post_solve(base_knot_spacing=h, jerk_psd_trans=q_t, jerk_psd_rot=q_r))
-        lo, hi = base.valid_range()
-        start = dense.values_from(result.scale, result.R_w_vo, base.pose(np.clip(dense.knots.control_times(), lo, hi)))
-        r_dense = dense.solve(start, yaw_reference=result.R_w_vo)
+        r_dense = dense.solve(dense.values_from_base(result.scale, result.R_w_vo, base), yaw_reference=result.R_w_vo)
         moved_deg = gravity_change_deg(result, r_dense)
         if not moved_deg <= GATE_SIGMAS * result.gravity_sigma_deg:  # the two base models disagree: keep the answer
             why = (f"the dense base's gravity is {moved_deg:.1f} deg from the answer's, beyond {GATE_SIGMAS:g} sigma "
@@ -97,8 +95,7 @@ def apply_dense_gravity(problem: "SpringProblem", result: SolveResult) -> SolveR
             return _not_applied(problem, result, t0, why, jerk_psds=[q_t, q_r],
                                 dense_gravity_vo=np.asarray(r_dense.gravity_vo).tolist())
         held_problem = problem.variant(cfg.without_post_solve())
-        held_problem.add_factor(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(np.asarray(r_dense.R_w_vo)),
-                                                      gtsam.noiseModel.Isotropic.Sigma(3, HOLD_SIGMA_RAD)))
+        held_problem.add_factor(gravity_hold(G(0), r_dense.R_w_vo, HOLD_SIGMA_RAD))
         held = held_problem.solve(problem.solution, yaw_reference=np.asarray(r_dense.R_w_vo), marginals=False)
     except (SpringgraphError, RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
         return _not_applied(problem, result, t0, f"{type(exc).__name__}: {exc}")

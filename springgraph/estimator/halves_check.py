@@ -60,13 +60,12 @@ def halves_check(problem: "SpringProblem", result: SolveResult, progress: Progre
     half_cfg = frozen_noise_config(problem, result, base_knot_spacing=problem.knots.dt,
                                    max_vo_gap=problem.vo_segments.max_gap)
     base = problem.base_spline(problem.solution)
-    lo, hi = base.valid_range()
     scales = []
     for sel in (vo.t < t_split, vo.t >= t_split):
         try:  # the problem's own user factors stay out: they may read variables a half does not have
             half = type(problem)(Trajectory(vo.t[sel], vo.T[sel], vo.name), problem.model, half_cfg, progress=progress,
                                  camera_fit=problem.camera_fit)  # stage one of all the VO, read within the half
-            start = half.values_from(result.scale, result.R_w_vo, base.pose(np.clip(half.knots.control_times(), lo, hi)))
+            start = half.values_from_base(result.scale, result.R_w_vo, base)
             scales.append(float(half.solve(start, yaw_reference=result.R_w_vo, marginals=False).scale))
         except SpringgraphError as exc:
             return dict(passed=True, skipped=f"a half could not be solved: {exc}", t_split=t_split)

@@ -57,7 +57,7 @@ from springgraph.estimator.online_estimate import OnlineEstimate, batch_systemat
 from springgraph.estimator.online_graph import OnlineGraph
 from springgraph.estimator.problem import SpringProblem
 from springgraph.factors import B, G, S
-from springgraph.factors.priors import scale_prior, yaw_prior
+from springgraph.factors.priors import gravity_hold, scale_prior, yaw_prior
 from springgraph.metrics import gravity_error_deg
 from springgraph.progress import Progress, as_progress
 from springgraph.trajectory import Trajectory
@@ -284,8 +284,7 @@ class Stream:
         # there; the smoother holds it the same way until the next batch, or its knot base pulls it back
         self.gravity_held = bool((result.info.get("dense_gravity") or {}).get("applied"))
         if self.gravity_held:
-            extra.add(gtsam.PriorFactorRot3(G(0), gtsam.Rot3(np.asarray(result.R_w_vo)),
-                                            gtsam.noiseModel.Isotropic.Sigma(3, HOLD_SIGMA_RAD)))
+            extra.add(gravity_hold(G(0), result.R_w_vo, HOLD_SIGMA_RAD))
         if cfg.scale_prior is not None:
             extra.add(scale_prior(S(0), cfg.scale_prior, cfg.scale_prior_sigma_rel))
         theta = gtsam.Values()

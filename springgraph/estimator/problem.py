@@ -302,6 +302,11 @@ class SpringProblem:
             v.insert(self.user_values)
         return v
 
+    def values_from_base(self, scale: float, R_w_vo: np.ndarray, base: SplitPoseSpline) -> gtsam.Values:
+        """:meth:`values_from` with the controls read off a world base spline ``base`` (another problem's
+        answer, other knots) at this problem's control times, clipped to its valid range: a warm start."""
+        return self.values_from(scale, R_w_vo, base.pose(np.clip(self.knots.control_times(), *base.valid_range())))
+
     def base_spline(self, values: gtsam.Values) -> SplitPoseSpline:
         """Base spline ``T_w_b(t)`` from the ``B(k)``, ``S(0)``, ``G(0)`` in ``values`` (world controls ``A_k B_k``)."""
         kn = self.knots

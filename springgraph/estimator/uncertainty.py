@@ -26,6 +26,7 @@ from springgraph.estimator.initialisation import ImpliedBaseScorer, align_up
 from springgraph.estimator.graph import build_graph
 from springgraph.estimator.post_solve import Deferred, PostSolvePool
 from springgraph.factors import B, G
+from springgraph.factors.priors import gravity_hold
 from springgraph.lie import so3_exp
 from springgraph.observability import UNRELIABLE_PREFIX, observability_warnings
 from springgraph.progress import Progress, Stage
@@ -125,7 +126,7 @@ def _profile_cost(alt: "SpringProblem", scorer: ImpliedBaseScorer, cam: PoseSpli
     initialisation builds it; ``cam``: the camera spline evaluated at ``alt.t_samples``), so each
     point gets its own start, not the solution's base. ``alt`` itself is left unchanged.
     """
-    hold = gtsam.PriorFactorRot3(G(0), gtsam.Rot3(R_w_vo), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
+    hold = gravity_hold(G(0), R_w_vo, 1e-6)
     graph = build_graph(replace(alt.spec, yaw_R0=R_w_vo, extra_factors=alt.spec.extra_factors + (hold,)))
     u = R_w_vo.T @ np.array([0.0, 0.0, 1.0])
     T_b, _ = scorer.implied_base(u[None], np.array([scale]), cam.T_w_x[:, :3, :3], cam.T_w_x[:, :3, 3],
