@@ -43,7 +43,7 @@ def _scale_jump(vo: Trajectory, t_jump: float, factor: float) -> Trajectory:
 
 def test_a_vo_scale_jump_is_reported_unreliable(case):
     """The first 4 s of VO at 0.3x the scale of the rest (a rendered clip's VO had them at half, docs/BENCH.md):
-    the halves' scales are more than a factor 1.5 apart (measured here: -0.75 in ln), the result is unreliable
+    the halves' scales are more than a factor 1.65 apart (measured here: -1.15 in ln), the result is unreliable
     with that reason, and the scale sigma reaches the farther half's scale."""
     model, vo, _ = case
     res = SpringProblem(_scale_jump(vo, 4.0, 0.3), model, CFG).solve()

@@ -141,7 +141,7 @@ class SolveConfig:
     consistency_groups: int = 16  # groups of the gravity-mode check's group-mean t-test (E15b, Ibragimov-Mueller)
     consistency_spacing_mode: bool = True  # clean VO: a cold re-solve at base_knot_factor_noisy; another gravity mode there: unreliable
     consistency_spacing_scale: float | None = 0.2  # check 4 also fails when |ln(s_coarser / s)| reaches this; None: gravity only
-    consistency_halves: float | None = 0.4  # check 5: unreliable when the VO halves' scales differ by more in ln (E23); None: off
+    consistency_halves: float | None = 0.5  # check 5: unreliable when the VO halves' scales differ by more in ln (E23); None: off
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (unitless ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda

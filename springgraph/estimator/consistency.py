@@ -53,7 +53,7 @@ reasons first in ``result.warnings``:
    where the coarser one does not (docs/BENCH.md, "Gravity mode under the base spacing"), or in the
    right mode with the scale 20-80 % low (docs/BENCH.md, "Check 4 on the scale").
 5. **Scale of the two halves** (``consistency_halves``, estimator/halves_check.py): each half of the VO solved
-   warm from the answer; scales more than a factor 1.5 apart: the VO's scale changes along the recording.
+   from scratch; scales more than a factor 1.65 apart: the VO's scale changes along the recording.
 
 Each check's numbers are in ``result.info["consistency"]``.
 """
@@ -69,7 +69,7 @@ from scipy.stats import chi2, norm
 from scipy.stats import t as student_t
 
 from springgraph.estimator.config import ScaleModel, SolveResult
-from springgraph.estimator.halves_check import halves_check, halves_check_applies, halves_reason, widen_for_halves
+from springgraph.estimator.halves_check import half_scale, halves_check_applies, halves_reason, halves_verdict, widen_for_halves
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, frozen_noise_config, set_sigmas
@@ -298,23 +298,23 @@ def widen_for_mode(problem: "SpringProblem", result: SolveResult, mode: dict) ->
 
 @dataclass
 class PendingChecks:
-    """The re-solves of checks 1 and 4 (:func:`submit_checks`), started or deferred; ``spacing`` None where
-    check 4 does not apply."""
+    """The re-solves of checks 1, 4 and 5 (:func:`submit_checks`), started or deferred; None where one does not apply."""
 
     mode: object  # .result() -> gravity_mode_check's dict
     spacing: object | None  # .result() -> spacing_mode_check's dict
-    halves: object | None = None  # .result() -> halves_check's dict (check 5, estimator/halves_check.py)
+    halves: tuple | None = None  # two .result() -> each half's scale (check 5, estimator/halves_check.py)
 
 
 def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool) -> PendingChecks:
-    """Start the re-solves of checks 1 and 4 on ``pool`` (estimator/post_solve.py): they read only the solution,
+    """Start the re-solves of checks 1, 4 and 5 on ``pool`` (estimator/post_solve.py): they read only the solution,
     its residuals and its noise model, which the knot-systematic term, running beside them, does not change."""
     cfg = problem.config
     progress = pool.progress_for(problem)
     mode = pool.submit(gravity_mode_check, problem, result, progress)
     spacing = pool.submit(spacing_mode_check, problem, result, progress) \
         if cfg.consistency_spacing_mode and spacing_mode_applies(problem) else None
-    halves = pool.submit(halves_check, problem, result, progress) if halves_check_applies(problem) else None
+    halves = tuple(pool.submit(half_scale, problem, result, second, progress) for second in (False, True)) \
+        if halves_check_applies(problem) else None
     return PendingChecks(mode, spacing, halves)
 
 
@@ -391,8 +391,8 @@ def _halves(problem: "SpringProblem", result: SolveResult, pending: PendingCheck
     sigma widened and the reason returned."""
     if pending.halves is None:
         return None
-    with problem.progress.stage("estimator: consistency re-solves (the two halves, warm)") as bar:
-        halves = info["halves"] = pending.halves.result()
+    with problem.progress.stage("estimator: consistency re-solves (the two halves)") as bar:
+        halves = info["halves"] = halves_verdict(problem, [h.result for h in pending.halves])
         bar.note(halves.get("skipped") or f"ln(s2 / s1) {halves['log_ratio']:+.2f}")
     if halves["passed"]:
         return None

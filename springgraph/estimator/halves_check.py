@@ -7,23 +7,27 @@ one constant scale then fits neither part. Measured on a rendered clip (pattern 
 rest (Sim(3) fits to the truth per window: 0.14 against 0.305 m per VO unit) with 0.3 px reprojection
 errors, and the solve reported a scale 2.6x the full-clip alignment's at a 7 % sigma, reliable.
 
-The check solves each half of the VO again on its own, warm from the answer (its scale, gravity and base;
-its noise model and base knot spacing; the stage-one camera spline of all the VO, read within the half; no
+The check solves each half of the VO again on its own, from its own initialisation (the answer's noise
+model and base knot spacing; the stage-one camera spline of all the VO, read within the half; no
 post-solve terms, no marginals), and compares the two scales:
 
-    d = ln(s_second / s_first)        unreliable when |d| > consistency_halves (0.4: a factor 1.5)     (E23)
+    d = ln(s_second / s_first)        unreliable when |d| > consistency_halves (0.5: a factor 1.65)    (E23)
 
-The threshold is a factor, not a number of sigmas: on 10 s bench cases without a VO scale change the halves'
-scales differ by up to 0.22 in ``ln`` on the smooth and recorded bases (3 and 10 % VO noise), at several
-statistical sigmas (the 5 s solves' own biases); on the footfall base by 0.44-0.74 exactly where the whole
-answer is 21-76 % off, and by 0.06-0.25 where it is 7-8 % off (docs/BENCH.md, "From video"). On the clip
-above d = 0.51. A failure widens the scale sigma by the larger distance of a half's scale to the answer, as
-check 1 does with the other mode. Recordings shorter than ``2 * HALF_MIN_S`` are not checked; a half that
-cannot be solved skips the check (recorded in ``info``).
+Each half starts from scratch, not from the answer: warm from the answer, a half stays in the answer's
+basin of the scale. On the clip above its halves then gave 0.263 and 0.282 (d = 0.07), and a synthetic VO
+whose first 4 s are at 0.3x the scale -0.15; from scratch they give d = 0.84 (0.104 and 0.242) and -1.15.
+The threshold is a factor, not a number of sigmas: on 24 10 s bench cases without a VO scale change
+(3 and 10 % VO noise, seeds 1-3) the halves differ by up to 0.29 in ``ln`` on the smooth and recorded
+bases, at several statistical sigmas (the 5 s solves' own biases), and on the footfall base by more than
+1 exactly where the whole answer is 23-42 % off (3 of 6; docs/BENCH.md, "From video"). A failure widens
+the scale sigma by the larger distance of a half's scale to the answer, as check 1 does with the other
+mode. Recordings shorter than ``2 * HALF_MIN_S`` are not checked; a half that cannot be solved skips the
+check (recorded in ``info``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -37,7 +41,8 @@ from springgraph.trajectory import Trajectory
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["HALF_MIN_S", "halves_check", "halves_check_applies", "halves_reason", "widen_for_halves"]
+__all__ = ["HALF_MIN_S", "half_scale", "halves_check", "halves_check_applies", "halves_reason", "halves_verdict",
+           "split_time", "widen_for_halves"]
 
 HALF_MIN_S = 4.9
 """The shortest half [s] the check solves: a 10 s recording of 30 Hz VO (9.97 s from first to last pose) is checked."""
@@ -49,29 +54,44 @@ def halves_check_applies(problem: "SpringProblem") -> bool:
     return problem.config.consistency_halves is not None and float(t[-1] - t[0]) >= 2 * HALF_MIN_S
 
 
-def halves_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict:
-    """Solve both halves of the VO (module docstring), warm from ``result``; ``passed``, ``log_ratio`` ``d``
-    (E23), ``scales`` [m per VO unit], ``t_split`` [s], ``threshold``; ``skipped`` with the reason when a half
-    fails."""
-    cfg = problem.config
+def half_scale(problem: "SpringProblem", result: SolveResult, second: bool, progress: Progress | None = None) -> float:
+    """The scale [m per VO unit] of the first (``second`` False) or second half of the VO, solved from its own
+    initialisation with ``result``'s noise model and base knot spacing (module docstring). Raises
+    :class:`~springgraph.errors.SpringgraphError` when the half cannot be solved."""
     vo = problem.vo
-    t_split = 0.5 * float(vo.t[0] + vo.t[-1])
+    sel = (vo.t >= split_time(problem)) if second else (vo.t < split_time(problem))
     # the answer's noise model and base knot spacing; the VO is one segment already
     half_cfg = frozen_noise_config(problem, result, base_knot_spacing=problem.knots.dt,
                                    max_vo_gap=problem.vo_segments.max_gap)
-    base = problem.base_spline(problem.solution)
-    scales = []
-    for sel in (vo.t < t_split, vo.t >= t_split):
-        try:  # the problem's own user factors stay out: they may read variables a half does not have
-            half = type(problem)(Trajectory(vo.t[sel], vo.T[sel], vo.name), problem.model, half_cfg, progress=progress,
-                                 camera_fit=problem.camera_fit)  # stage one of all the VO, read within the half
-            start = half.values_from_base(result.scale, result.R_w_vo, base)
-            scales.append(float(half.solve(start, yaw_reference=result.R_w_vo, marginals=False).scale))
-        except SpringgraphError as exc:
-            return dict(passed=True, skipped=f"a half could not be solved: {exc}", t_split=t_split)
+    # the problem's own user factors stay out: they may read variables a half does not have
+    half = type(problem)(Trajectory(vo.t[sel], vo.T[sel], vo.name), problem.model, half_cfg, progress=progress,
+                         camera_fit=problem.camera_fit)  # stage one of all the VO, read within the half
+    return float(half.solve(marginals=False).scale)
+
+
+def split_time(problem: "SpringProblem") -> float:
+    """The time [s] between the two halves: the middle of the VO."""
+    return 0.5 * float(problem.vo.t[0] + problem.vo.t[-1])
+
+
+def halves_verdict(problem: "SpringProblem", scale_calls: Sequence[Callable[[], float]]) -> dict:
+    """Check 5's record from the two halves' scales (``scale_calls``: each returns one, or raises as
+    :func:`half_scale`): ``passed``, ``log_ratio`` ``d`` (E23), ``scales``, ``t_split`` [s], ``threshold``;
+    ``skipped`` with the reason when a half fails."""
+    t_split = split_time(problem)
+    try:
+        scales = [float(call()) for call in scale_calls]
+    except SpringgraphError as exc:
+        return dict(passed=True, skipped=f"a half could not be solved: {exc}", t_split=t_split)
     d = float(np.log(scales[1] / scales[0]))
-    return dict(passed=bool(abs(d) <= cfg.consistency_halves), log_ratio=d, scales=scales, t_split=t_split,
-                threshold=float(cfg.consistency_halves))
+    threshold = float(problem.config.consistency_halves)
+    return dict(passed=bool(abs(d) <= threshold), log_ratio=d, scales=scales, t_split=t_split, threshold=threshold)
+
+
+def halves_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict:
+    """Check 5 in the caller's thread: both halves solved one after the other (:func:`halves_verdict`)."""
+    return halves_verdict(problem, [lambda second=second: half_scale(problem, result, second, progress)
+                                    for second in (False, True)])
 
 
 def halves_reason(halves: dict) -> str:

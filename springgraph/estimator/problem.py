@@ -42,6 +42,7 @@ from springgraph.lie import inv_T
 from springgraph.lm import LMParams, LMReport, levenberg_marquardt
 from springgraph.progress import Progress, as_progress
 from springgraph.spline import SplitPoseSpline
+from springgraph.spline_fit import fit_pose_spline
 from springgraph.trajectory import Trajectory
 
 __all__ = ["SpringProblem"]
@@ -303,9 +304,16 @@ class SpringProblem:
         return v
 
     def values_from_base(self, scale: float, R_w_vo: np.ndarray, base: SplitPoseSpline) -> gtsam.Values:
-        """:meth:`values_from` with the controls read off a world base spline ``base`` (another problem's
-        answer, other knots) at this problem's control times, clipped to its valid range: a warm start."""
-        return self.values_from(scale, R_w_vo, base.pose(np.clip(self.knots.control_times(), *base.valid_range())))
+        """:meth:`values_from` with this problem's base controls fitted by least squares to a world base spline
+        ``base`` (another problem's answer: other knots or another time range), sampled 4x per knot interval
+        over this problem's samples (clipped to ``base``'s valid range): a warm start. Where the two knot grids
+        coincide the fit reproduces ``base``. (A spline's poses at the control times are not its controls: read
+        so, the second half of a 30 s recording, whose grid is offset from the whole's, started check 5 at
+        1e9 rad/s^2 physics residuals and stopped stuck at 380x the first half's cost.)"""
+        kn = self.knots
+        t = np.linspace(kn.t0, float(self.t_samples[-1]), 4 * kn.count + 1)  # the grid KnotGrid.covering gives
+        fit = fit_pose_spline(Trajectory(t, base.pose(np.clip(t, *base.valid_range()))), kn.dt, kn.order, max_nfev=5)
+        return self.values_from(scale, R_w_vo, fit.T_ctrl)
 
     def base_spline(self, values: gtsam.Values) -> SplitPoseSpline:
         """Base spline ``T_w_b(t)`` from the ``B(k)``, ``S(0)``, ``G(0)`` in ``values`` (world controls ``A_k B_k``)."""
