@@ -110,3 +110,28 @@ def test_base_trajectory_is_held_outside_the_physics_samples(case):
     assert t[i0] == t0 and t[i1] == t1
     np.testing.assert_allclose(res.base.T[t < t0], np.broadcast_to(res.base.T[i0], res.base.T[t < t0].shape), atol=1e-12)
     np.testing.assert_allclose(res.base.T[t > t1], np.broadcast_to(res.base.T[i1], res.base.T[t > t1].shape), atol=1e-12)
+
+
+def test_values_from_base_reproduces_the_base_on_a_part_of_the_recording(case):
+    """``values_from_base``: a problem on the second half of the VO, its knot grid offset from the whole's,
+    started from the whole's base spline carries that base (measured: within 9e-6 m, a least-squares fit on
+    another grid) and the whole's physics residuals at the same times. Reading the base at the control times
+    instead, as check 5 once did, is 25 mm off here with residuals 40-160x the whole's (docs/BENCH.md)."""
+    prob = case["prob"]
+    values = prob.values_from(case["scale"], case["R_w_vo"], case["base_T"])
+    base = prob.base_spline(values)
+    vo = case["vo"]
+    sel = vo.t >= 0.5 * (vo.t[0] + vo.t[-1]) + 0.013  # a start off the whole's knot grid
+    half = SpringProblem(vo.subset(np.nonzero(sel)[0]), case["model"], prob.config, camera_fit=prob.camera_fit)
+    assert abs(((half.knots.t0 - prob.knots.t0) / prob.knots.dt) % 1.0 - 0.5) < 0.49  # the grids are offset
+    start = half.values_from_base(case["scale"], case["R_w_vo"], base)
+    t = half.t_samples
+    T_half, T_whole = half.base_spline(start).pose(t), base.pose(t)
+    assert np.max(np.abs(T_half[:, :3, 3] - T_whole[:, :3, 3])) < 1e-4  # m
+    dR = np.einsum("nji,njk->nik", T_half[:, :3, :3], T_whole[:, :3, :3]) - np.eye(3)
+    assert np.max(np.abs(dR)) < 1e-4
+    r_half = half.physics_residuals(start)
+    r_whole = prob.physics_residuals(values)[np.isin(prob.t_samples, t)]
+    assert r_half.shape == r_whole.shape
+    rms_half, rms_whole = np.sqrt((r_half ** 2).mean(0)), np.sqrt((r_whole ** 2).mean(0))
+    assert np.all(rms_half < 1.1 * rms_whole + 1e-3), (rms_half, rms_whole)
