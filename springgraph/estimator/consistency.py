@@ -69,7 +69,7 @@ from scipy.stats import chi2, norm
 from scipy.stats import t as student_t
 
 from springgraph.estimator.config import ScaleModel, SolveResult
-from springgraph.estimator.halves_check import half_scale, halves_check_applies, halves_reason, halves_verdict, widen_for_halves
+from springgraph.estimator.halves_check import half_solve, halves_check_applies, halves_reason, halves_verdict, widen_for_halves
 from springgraph.estimator.initialisation import starts_for_up
 from springgraph.estimator.post_solve import PostSolvePool
 from springgraph.estimator.uncertainty import add_knot_systematic, autocorr_time, frozen_noise_config, set_sigmas
@@ -302,7 +302,7 @@ class PendingChecks:
 
     mode: object  # .result() -> gravity_mode_check's dict
     spacing: object | None  # .result() -> spacing_mode_check's dict
-    halves: tuple | None = None  # two .result() -> each half's scale (check 5, estimator/halves_check.py)
+    halves: tuple | None = None  # two .result() -> each half's scale and gravity (check 5, estimator/halves_check.py)
 
 
 def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolvePool) -> PendingChecks:
@@ -313,7 +313,7 @@ def submit_checks(problem: "SpringProblem", result: SolveResult, pool: PostSolve
     mode = pool.submit(gravity_mode_check, problem, result, progress)
     spacing = pool.submit(spacing_mode_check, problem, result, progress) \
         if cfg.consistency_spacing_mode and spacing_mode_applies(problem) else None
-    halves = tuple(pool.submit(half_scale, problem, result, second, progress) for second in (False, True)) \
+    halves = tuple(pool.submit(half_solve, problem, result, second, progress) for second in (False, True)) \
         if halves_check_applies(problem) else None
     return PendingChecks(mode, spacing, halves)
 

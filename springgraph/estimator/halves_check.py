@@ -41,7 +41,7 @@ from springgraph.trajectory import Trajectory
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["HALF_MIN_S", "half_scale", "halves_check", "halves_check_applies", "halves_reason", "halves_verdict",
+__all__ = ["HALF_MIN_S", "half_solve", "halves_check", "halves_check_applies", "halves_reason", "halves_verdict",
            "split_time", "widen_for_halves"]
 
 HALF_MIN_S = 4.9
@@ -54,10 +54,12 @@ def halves_check_applies(problem: "SpringProblem") -> bool:
     return problem.config.consistency_halves is not None and float(t[-1] - t[0]) >= 2 * HALF_MIN_S
 
 
-def half_scale(problem: "SpringProblem", result: SolveResult, second: bool, progress: Progress | None = None) -> float:
-    """The scale [m per VO unit] of the first (``second`` False) or second half of the VO, solved from its own
-    initialisation with ``result``'s noise model and base knot spacing (module docstring). Raises
-    :class:`~springgraph.errors.SpringgraphError` when the half cannot be solved."""
+def half_solve(problem: "SpringProblem", result: SolveResult, second: bool,
+               progress: Progress | None = None) -> tuple[float, np.ndarray]:
+    """The scale [m per VO unit] and gravity direction (3,) in the VO frame of the first (``second`` False) or
+    second half of the VO, solved from its own initialisation with ``result``'s noise model and base knot
+    spacing (module docstring). Raises :class:`~springgraph.errors.SpringgraphError` when the half cannot be
+    solved."""
     vo = problem.vo
     sel = (vo.t >= split_time(problem)) if second else (vo.t < split_time(problem))
     # the answer's noise model and base knot spacing; the VO is one segment already
@@ -66,7 +68,8 @@ def half_scale(problem: "SpringProblem", result: SolveResult, second: bool, prog
     # the problem's own user factors stay out: they may read variables a half does not have
     half = type(problem)(Trajectory(vo.t[sel], vo.T[sel], vo.name), problem.model, half_cfg, progress=progress,
                          camera_fit=problem.camera_fit)  # stage one of all the VO, read within the half
-    return float(half.solve(marginals=False).scale)
+    r = half.solve(marginals=False)
+    return float(r.scale), np.asarray(r.gravity_vo, float)
 
 
 def split_time(problem: "SpringProblem") -> float:
@@ -74,23 +77,26 @@ def split_time(problem: "SpringProblem") -> float:
     return 0.5 * float(problem.vo.t[0] + problem.vo.t[-1])
 
 
-def halves_verdict(problem: "SpringProblem", scale_calls: Sequence[Callable[[], float]]) -> dict:
-    """Check 5's record from the two halves' scales (``scale_calls``: each returns one, or raises as
-    :func:`half_scale`): ``passed``, ``log_ratio`` ``d`` (E23), ``scales``, ``t_split`` [s], ``threshold``;
-    ``skipped`` with the reason when a half fails."""
+def halves_verdict(problem: "SpringProblem", half_calls: Sequence[Callable[[], tuple[float, np.ndarray]]]) -> dict:
+    """Check 5's record from the two halves (``half_calls``: each returns one half's scale and gravity, or raises
+    as :func:`half_solve`): ``passed``, ``log_ratio`` ``d`` (E23), ``scales``, ``gravity_angle_deg`` (between the
+    halves' gravity directions), ``t_split`` [s], ``threshold``; ``skipped`` with the reason when a half fails."""
     t_split = split_time(problem)
     try:
-        scales = [float(call()) for call in scale_calls]
+        halves = [call() for call in half_calls]
     except SpringgraphError as exc:
         return dict(passed=True, skipped=f"a half could not be solved: {exc}", t_split=t_split)
+    scales = [float(h[0]) for h in halves]
     d = float(np.log(scales[1] / scales[0]))
+    angle = float(np.degrees(np.arccos(np.clip(halves[0][1] @ halves[1][1], -1.0, 1.0))))
     threshold = float(problem.config.consistency_halves)
-    return dict(passed=bool(abs(d) <= threshold), log_ratio=d, scales=scales, t_split=t_split, threshold=threshold)
+    return dict(passed=bool(abs(d) <= threshold), log_ratio=d, scales=scales, gravity_angle_deg=angle,
+                t_split=t_split, threshold=threshold)
 
 
 def halves_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict:
     """Check 5 in the caller's thread: both halves solved one after the other (:func:`halves_verdict`)."""
-    return halves_verdict(problem, [lambda second=second: half_scale(problem, result, second, progress)
+    return halves_verdict(problem, [lambda second=second: half_solve(problem, result, second, progress)
                                     for second in (False, True)])
 
 
