@@ -19,7 +19,7 @@ whose first 4 s are at 0.3x the scale -0.15; from scratch they give d = 0.84 (0.
 The threshold is a factor, not a number of sigmas: on 24 10 s bench cases without a VO scale change
 (3 and 10 % VO noise, seeds 1-3) the halves differ by up to 0.29 in ``ln`` on the smooth and recorded
 bases, at several statistical sigmas (the 5 s solves' own biases), and on the footfall base by more than
-1 exactly where the whole answer is 23-42 % off (3 of 6; docs/BENCH.md, "From video"). A failure widens
+1 exactly where the whole answer is 21-34 % off (3 of 6; docs/BENCH.md, "From video"). A failure widens
 the scale sigma by the larger distance of a half's scale to the answer, as check 1 does with the other
 mode. Recordings shorter than ``2 * HALF_MIN_S`` are not checked; a half that cannot be solved skips the
 check (recorded in ``info``).
