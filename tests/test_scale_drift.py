@@ -45,7 +45,9 @@ def test_drift_history_follows_a_drifting_scale():
     sim = simulate(rig, "C", seconds=12.0, seed=1, rate_hz=360.0, handheld=0.0)
     cam = sim.camera.subset(np.arange(0, len(sim.camera), 12))
     vo, truth = make_vo(cam, swing_rms(sim.arrays["e"]), 0.0, 0.0, np.random.default_rng(1), scale_drift_per_10s=0.10)
-    cfg = SolveConfig(scale_model="drift", scale_knot_spacing=6.0, knot_systematic=False, information_shares=False)
+    # check 5 off: it compares constant-scale halves, not the history tested here (tests/test_halves_check.py)
+    cfg = SolveConfig(scale_model="drift", scale_knot_spacing=6.0, knot_systematic=False, information_shares=False,
+                      consistency_halves=None)
     res = SpringProblem(vo, model, cfg).solve()
     d = res.info["scale_drift"]
     assert len(d["t"]) == 3 and d["converged"]
