@@ -41,8 +41,8 @@ from springgraph.trajectory import Trajectory
 if TYPE_CHECKING:  # type hints only: problem.py imports the solver, which imports this module
     from springgraph.estimator.problem import SpringProblem
 
-__all__ = ["HALF_MIN_S", "half_solve", "halves_check", "halves_check_applies", "halves_reason", "halves_verdict",
-           "split_time", "widen_for_halves"]
+__all__ = ["HALF_MIN_S", "half_solve", "halves_check_applies", "halves_reason", "halves_verdict", "split_time",
+           "widen_for_halves"]
 
 HALF_MIN_S = 4.9
 """The shortest half [s] the check solves: a 10 s recording of 30 Hz VO (9.97 s from first to last pose) is checked."""
@@ -61,7 +61,8 @@ def half_solve(problem: "SpringProblem", result: SolveResult, second: bool,
     spacing (module docstring). Raises :class:`~springgraph.errors.SpringgraphError` when the half cannot be
     solved."""
     vo = problem.vo
-    sel = (vo.t >= split_time(problem)) if second else (vo.t < split_time(problem))
+    t_split = split_time(problem)
+    sel = (vo.t >= t_split) if second else (vo.t < t_split)
     # the answer's noise model and base knot spacing; the VO is one segment already
     half_cfg = frozen_noise_config(problem, result, base_knot_spacing=problem.knots.dt,
                                    max_vo_gap=problem.vo_segments.max_gap)
@@ -92,12 +93,6 @@ def halves_verdict(problem: "SpringProblem", half_calls: Sequence[Callable[[], t
     threshold = float(problem.config.consistency_halves)
     return dict(passed=bool(abs(d) <= threshold), log_ratio=d, scales=scales, gravity_angle_deg=angle,
                 t_split=t_split, threshold=threshold)
-
-
-def halves_check(problem: "SpringProblem", result: SolveResult, progress: Progress | None = None) -> dict:
-    """Check 5 in the caller's thread: both halves solved one after the other (:func:`halves_verdict`)."""
-    return halves_verdict(problem, [lambda second=second: half_solve(problem, result, second, progress)
-                                    for second in (False, True)])
 
 
 def halves_reason(halves: dict) -> str:
