@@ -61,6 +61,28 @@ def test_invert_model_freezes_converged_samples():
     np.testing.assert_allclose(D_mix[:40], D_true, rtol=0, atol=1e-9)
 
 
+def test_invert_model_stops_a_float32_model_at_its_rounding_floor(monkeypatch):
+    """A float32 model never meets the 1e-12 step tolerance (its outputs carry ~1e-6 of rounding): the
+    inversion stops each sample once its residual is below sqrt(eps) and no longer falls, long before the
+    ``iterations`` cap, at the float64 model's answer to within the float32 rounding."""
+    import springgraph.models.operations as ops
+    m64 = ExactSpringModel(load_rig(), damping=False)
+    m32 = ExactSpringModel(load_rig(), damping=False).float()
+    assert m32.dtype == torch.float32
+    rng = np.random.default_rng(7)
+    D0 = m64.nominal_deflection()
+    D_true = np.stack([D0 @ se3_exp(rng.normal(size=6) * np.array([0.02] * 3 + [0.004] * 3)) for _ in range(40)])
+    with torch.no_grad():
+        y = elastic_forward(m64, torch.tensor(D_true)).numpy()
+    rows = []
+    jac = ops._jac_and_value
+    monkeypatch.setattr(ops, "_jac_and_value", lambda model, D: rows.append(D.shape[0]) or jac(model, D))
+    D32, res32 = invert_model(m32, y, D0, iterations=12)
+    assert np.max(res32) < 1e-4  # at float32's floor (sqrt(eps) = 3.5e-4)
+    assert sum(rows) <= 7 * len(y)  # the cap would be 1 + 11 * 40 rows; Newton needs 4-6 per sample
+    np.testing.assert_allclose(D32, D_true, rtol=0, atol=1e-5)
+
+
 def test_damped_model_at_rest_skips_the_viscous_term_exactly():
     """At a zero deformation rate that needs no gradient (``elastic_forward``) the damped model skips its
     viscous term: its response and at-rest Jacobian are bitwise the undamped model's (the term is exactly

@@ -72,13 +72,18 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
                  max_step: float = 0.2, step_tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
     """Solve ``N(D) = y_target`` (N, 6) per sample by damped Newton from ``D_init`` ((4,4) or (N,4,4)).
 
-    Stops after ``iterations`` steps, or earlier once every sample's step is below ``step_tol``
-    (tangent norm [rad; m]: Newton has converged to rounding, usually after 5-6 steps). A sample
-    whose step fell below ``step_tol`` is not iterated further (its later steps would be smaller
-    still: Newton converges quadratically), so the Jacobians, about 15x a forward pass, are only
-    computed for the samples still moving (in the initialisation's scoring often half of them
-    never converge: candidates the spring cannot produce), and once for the first step when all
-    samples start at one ``D_init`` (4, 4).
+    Stops after ``iterations`` steps, or earlier once every sample has converged. A sample has
+    converged when its step is below ``step_tol`` (tangent norm [rad; m]: Newton has converged to
+    rounding, usually after 5-6 steps), or when its residual has reached the model's rounding floor:
+    below ``sqrt(eps)`` of the model's dtype and no longer falling (more than a quarter of the last
+    step's). A float64 model meets ``step_tol`` on the same step; a float32 network (the shipped DFN)
+    never does (its outputs carry ~1e-6 of rounding, so its steps stay near 1e-7), and without the
+    floor test it ran every sample to the ``iterations`` cap, 2-3x the Jacobians it needs.
+    A converged sample is not iterated further (its later steps would be smaller still: Newton
+    converges quadratically), so the Jacobians, about 11x a forward pass, are only computed for the
+    samples still moving (in the initialisation's scoring often a quarter of them never converge:
+    candidates the spring cannot produce), and once for the first step when all samples start at
+    one ``D_init`` (4, 4).
     Returns ``D`` (N, 4, 4) and the final residual norm (N,) in the model's units
     (each row normalised: linear by |g|, angular by 10 rad/s^2).
     """
@@ -86,13 +91,16 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
     N = y_t.shape[0]
     D = torch.as_tensor(np.broadcast_to(D_init, (N, 4, 4)).copy(), dtype=torch.float64)
     w = torch.tensor([1 / GRAVITY] * 3 + [0.1] * 3, dtype=torch.float64)
+    floor = float(np.sqrt(torch.finfo(model.dtype).eps))  # residuals below it are near rounding
     active = torch.arange(N)  # samples still moving
+    r_last = torch.full((N,), np.inf, dtype=torch.float64)  # each sample's residual norm at its last step
     for it in range(iterations):
         if it == 0 and np.ndim(D_init) == 2:  # every sample starts at the same D_init: one Jacobian for all
             J, y = (x.expand((N,) + x.shape[1:]) for x in _jac_and_value(model, D[:1]))
         else:
             J, y = _jac_and_value(model, D[active])
         r = (y - y_t[active]) * w
+        r_norm = r.norm(dim=-1)
         Jw = J * w[None, :, None]
         H = Jw.transpose(1, 2) @ Jw
         mu = 1e-12 * H.diagonal(dim1=1, dim2=2).mean(-1)[:, None, None] + 1e-12
@@ -100,7 +108,9 @@ def invert_model(model: SpringModel, y_target: np.ndarray, D_init: np.ndarray, i
         n = step.norm(dim=-1, keepdim=True)
         step = step * torch.clamp(max_step / (n + 1e-300), max=1.0)
         D[active] = D[active] @ LT.se3_exp(step)
-        active = active[n[:, 0] >= step_tol]
+        at_floor = (r_norm < floor) & (r_norm > 0.25 * r_last[active])
+        r_last[active] = r_norm
+        active = active[(n[:, 0] >= step_tol) & ~at_floor]
         if len(active) == 0:
             break
     with torch.no_grad():
