@@ -28,9 +28,12 @@ T = TypeVar("T")
 def read_yaml_mapping(path: str | os.PathLike, what: str = "config") -> dict:
     """Parse a YAML file whose top level is a mapping (empty file: ``{}``); :class:`ConfigError` names the file."""
     try:
-        raw = yaml.safe_load(Path(path).read_text())
+        raw = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a YAML file of {what} options: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                          f"offset {exc.start})") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: invalid YAML: {exc}") from None
     if raw is None:

@@ -41,6 +41,7 @@ from springgraph.lie import make_T, so3_log
 from springgraph.motion import BaseState
 from springgraph.spline import SplitPoseSpline
 from springgraph.spline_fit import fit_pose_spline
+from springgraph.textfile import read_text
 from springgraph.trajectory import Trajectory
 
 __all__ = [
@@ -82,8 +83,7 @@ def read_recording(path: str | Path) -> Trajectory:
     try:
         return read_trajectory(path)
     except FormatError as exc:
-        text = Path(path).read_text(encoding="utf-8")
-        lines = text.splitlines()
+        lines = read_text(path).splitlines()  # the reader's own FormatError for a file that is not text
         first = next((k for k, ln in enumerate(lines) if ln.strip() and not ln.strip().startswith("#")), None)
         if first is None or lines[first].split() != _TUM_COLUMNS or exc.line != first + 1:
             raise

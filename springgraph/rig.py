@@ -364,6 +364,9 @@ def load_rig(path: str | os.PathLike | None = None) -> Rig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read rig file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a rig YAML file: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                          f"offset {exc.start})") from None
     try:
         d = yaml.safe_load(text)
     except yaml.YAMLError as exc:

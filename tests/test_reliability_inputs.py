@@ -298,6 +298,45 @@ def test_unreadable_video_fails_before_the_model_loads(tmp_path, monkeypatch, ca
     assert not out.exists() and not cache.exists()
 
 
+def test_bad_gt_folder_fails_before_the_model_loads(tmp_path, monkeypatch, capsys):
+    """A ``--gt`` folder without base.tum (or with a malformed one) was found only after the whole solve."""
+    def no_model(*args, **kwargs):
+        raise AssertionError("the model was loaded before --gt was checked")
+
+    monkeypatch.setattr("springgraph.training.load_model", no_model)  # cmd_solve imports both lazily
+    monkeypatch.setattr("springgraph.models.exact.ExactSpringModel", no_model)
+    gt = tmp_path / "gt"
+    gt.mkdir()
+    out = tmp_path / "out"
+    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
+               "--gt", str(gt), "--out", str(out)])
+    assert rc == EXIT_ERROR
+    assert "gt/base.tum: file not found" in _error_line(capsys)
+    (gt / "base.tum").write_text("0 0 0 0 0 0 0 1\n1 nan 0 0 0 0 0 1\n")
+    (gt / "camera.tum").write_bytes((DATA / "traj_small.tum").read_bytes())
+    rc = main(["solve", "--video", str(tmp_path / "none.mp4"), "--intrinsics", str(DATA / "intrinsics_plain.txt"),
+               "--exact-rig", str(ROOT / "configs" / "rig.yaml"), "--gt", str(gt), "--out", str(out)])
+    assert rc == EXIT_ERROR
+    assert "gt/base.tum:2: column 2: value is 'nan'" in _error_line(capsys)
+    assert not out.exists()
+
+
+def test_binary_rig_and_config_files_are_refused_in_one_line(tmp_path, capsys):
+    """A rig or solve YAML that is not text was a UnicodeDecodeError traceback."""
+    junk = bytes(np.random.default_rng(3).integers(128, 256, 300, dtype=np.uint8))
+    rig, cfg = tmp_path / "rig.yaml", tmp_path / "solve.yaml"
+    rig.write_bytes(junk)
+    cfg.write_bytes(junk)
+    out = tmp_path / "out"
+    assert main(["simulate", "--seconds", "2", "--rig", str(rig), "--out", str(out), "--no-progress"]) == EXIT_ERROR
+    assert "rig.yaml: not a rig YAML file: not UTF-8 text (byte 0x" in _error_line(capsys)
+    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
+               "--config", str(cfg), "--out", str(out)])
+    assert rc == EXIT_ERROR
+    assert "solve.yaml: not a YAML file of solve options: not UTF-8 text (byte 0x" in _error_line(capsys)
+    assert not out.exists()
+
+
 def test_bad_stride_is_refused_first(tmp_path, capsys):
     out = tmp_path / "out"
     rc = main(["solve", "--video", str(tmp_path / "none.mp4"), "--intrinsics", str(DATA / "intrinsics_plain.txt"),

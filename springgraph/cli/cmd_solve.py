@@ -227,6 +227,7 @@ def run_video(args: argparse.Namespace) -> int:
     from springgraph.vo import check_vo_inputs  # lazy import: after the output check (module docstring)
 
     cfg = solve_config(args)
+    truth = read_truth(args)  # a bad --gt folder fails here, before the VO and the solve
     check_range(args.stride, Range(1, 1e6), "--stride")
     if args.readout_ms != 0 and args.vo != "klt_ba":
         raise ConfigError(f"--readout-ms is used by --vo klt_ba only (got --vo {args.vo})")
@@ -240,7 +241,6 @@ def run_video(args: argparse.Namespace) -> int:
     metrics = None
     if args.gt:
         metrics = ground_truth_metrics_from_dir(solved.result, solved.vo.trajectory, args.gt)
-    truth = read_truth(args)
     rrd, rrd_warnings = make_recording(args, solved.result, solved.vo.trajectory, truth, metrics, intrinsics)
     written = write_solve_outputs(args.out, solved.result, metrics=metrics, plots=not args.no_plots,
                                   vo_trajectory=solved.vo.trajectory, overwrite=args.overwrite, truth=truth,
@@ -284,11 +284,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = solve_config(args)
     vo = read_trajectory(args.trajectory)
     select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)  # VO gaps: refused before the model loads
+    truth = read_truth(args)  # a bad --gt folder fails here, before the solve
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     progress = Progress.off() if args.quiet else Progress()
     result = solve(vo, model, cfg, progress=progress)  # VO gaps: every segment solved, pooled
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
-    truth = read_truth(args)
     rrd, rrd_warnings = make_recording(args, result, vo, truth, metrics)
     written = write_solve_outputs(args.out, result, metrics=metrics, plots=not args.no_plots, overwrite=args.overwrite,
                                   truth=truth, warnings=rrd_warnings)
