@@ -33,6 +33,12 @@ from springgraph.vo.video import Resize
 MIN_REGISTERED_FRACTION = 0.8
 """VO must register at least this fraction of the frames for ``solve --video``."""
 
+MAX_VALIDATED_READOUT_S = 0.010
+"""The longest rolling-shutter readout [s] whose ``klt_ba``-corrected VO has been validated end to end
+(docs/BENCH.md, "From video with blur and rolling shutter"): on the five 12 s clips, 5 and 10 ms of readout gave
+sharp-clip errors, every solve reliable and inside 3 sigma; 25 ms left 6-17 mm of slow pose error (37-71 % of the
+swing), scale errors of 8-95 %, and one reliable solve 3.4 sigma off. A longer readout makes the result unreliable."""
+
 
 @dataclass
 class VideoSolve:
@@ -72,7 +78,23 @@ def solve_video(video_path: str | os.PathLike, intrinsics: CameraIntrinsics | st
     split = vo_split_warning(vo)
     if split:
         result.warnings.append(split)
+    readout = rolling_shutter_reason(vo)
+    if readout:
+        result.reliable = False
+        result.warnings.insert(0, UNRELIABLE_PREFIX + readout)
     return VideoSolve(vo=vo, result=result)
+
+
+def rolling_shutter_reason(vo: VOResult) -> str | None:
+    """Why a VO's rolling-shutter readout (``info["readout_s"]``: told, or estimated with ``--readout-ms auto``)
+    makes the result unreliable: longer than :data:`MAX_VALIDATED_READOUT_S`; None when it is not."""
+    readout_s = float(vo.info.get("readout_s", 0.0) or 0.0)
+    if readout_s <= MAX_VALIDATED_READOUT_S:
+        return None
+    return (f"rolling-shutter readout {1000 * readout_s:.1f} ms, beyond the {1000 * MAX_VALIDATED_READOUT_S:.0f} ms "
+            f"validated for the klt_ba correction: at 25 ms its poses kept 6-17 mm of slow error on the bench and "
+            f"one solve in five was wrong beyond its sigmas (docs/BENCH.md, \"From video with blur and rolling "
+            f"shutter\"); a global-shutter camera or a shorter readout avoids it")
 
 
 def vo_split_warning(vo: VOResult) -> str | None:

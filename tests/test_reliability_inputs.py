@@ -361,3 +361,16 @@ def test_static_vo_library_result_is_unreliable():
     assert res.reliable is False and np.isnan(res.scale_sigma)
     d = _strict_loads(dumps_json(res.to_dict()))
     assert d["scale_sigma"] is None and d["info"]["log_scale_sigma"] is None
+
+
+def test_rolling_shutter_beyond_the_validated_readout_is_unreliable():
+    """A klt_ba VO corrected for more readout than was validated end to end flags the result (the 25 ms clips of
+    docs/BENCH.md: one reliable solve in five 3.4 sigma off); within it, and on global-shutter VO, nothing."""
+    from types import SimpleNamespace
+
+    from springgraph.pipeline import MAX_VALIDATED_READOUT_S, rolling_shutter_reason
+
+    assert rolling_shutter_reason(SimpleNamespace(info={})) is None  # COLMAP / KLT: global shutter
+    assert rolling_shutter_reason(SimpleNamespace(info={"readout_s": MAX_VALIDATED_READOUT_S})) is None
+    reason = rolling_shutter_reason(SimpleNamespace(info={"readout_s": 0.025}))
+    assert reason is not None and "readout 25.0 ms, beyond the 10 ms validated" in reason
