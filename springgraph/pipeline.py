@@ -35,9 +35,10 @@ MIN_REGISTERED_FRACTION = 0.8
 
 MAX_VALIDATED_READOUT_S = 0.010
 """The longest rolling-shutter readout [s] whose ``klt_ba``-corrected VO has been validated end to end
-(docs/BENCH.md, "From video with blur and rolling shutter"): on the five 12 s clips, 5 and 10 ms of readout gave
-sharp-clip errors, every solve reliable and inside 3 sigma; 25 ms left 6-17 mm of slow pose error (37-71 % of the
-swing), scale errors of 8-95 %, and one reliable solve 3.4 sigma off. A longer readout makes the result unreliable."""
+(docs/BENCH.md, "From video with blur and rolling shutter"). On the five 12 s clips, 5 ms of readout gave the
+sharp clips' errors; at 10 ms every solve was still inside 3 sigma, one at a 31 % scale error (its VO kept 11 mm of
+slow pose error, inside a 21 % sigma); 25 ms left 6-17 mm of slow pose error (37-71 % of the swing), scale errors
+of 8-95 %, and one reliable solve 3.4 sigma off. A longer readout makes the result unreliable."""
 
 
 @dataclass
