@@ -298,25 +298,22 @@ def test_unreadable_video_fails_before_the_model_loads(tmp_path, monkeypatch, ca
     assert not out.exists() and not cache.exists()
 
 
-def test_bad_gt_folder_fails_before_the_model_loads(tmp_path, monkeypatch, capsys):
-    """A ``--gt`` folder without base.tum (or with a malformed one) was found only after the whole solve."""
-    def no_model(*args, **kwargs):
-        raise AssertionError("the model was loaded before --gt was checked")
+def test_bad_gt_folder_fails_before_the_solve(tmp_path, monkeypatch, capsys):
+    """A ``--gt`` folder without base.tum (or with a malformed one) was found only after the whole solve (50-100 s)."""
+    def no_solve(*args, **kwargs):
+        raise AssertionError("the solve ran before --gt was checked")
 
-    monkeypatch.setattr("springgraph.training.load_model", no_model)  # cmd_solve imports both lazily
-    monkeypatch.setattr("springgraph.models.exact.ExactSpringModel", no_model)
+    monkeypatch.setattr("springgraph.estimator.solve", no_solve)  # cmd_solve imports it lazily
     gt = tmp_path / "gt"
     gt.mkdir()
     out = tmp_path / "out"
-    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
-               "--gt", str(gt), "--out", str(out)])
-    assert rc == EXIT_ERROR
+    args = ["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
+            "--gt", str(gt), "--out", str(out)]
+    assert main(args) == EXIT_ERROR
     assert "gt/base.tum: file not found" in _error_line(capsys)
     (gt / "base.tum").write_text("0 0 0 0 0 0 0 1\n1 nan 0 0 0 0 0 1\n")
     (gt / "camera.tum").write_bytes((DATA / "traj_small.tum").read_bytes())
-    rc = main(["solve", "--video", str(tmp_path / "none.mp4"), "--intrinsics", str(DATA / "intrinsics_plain.txt"),
-               "--exact-rig", str(ROOT / "configs" / "rig.yaml"), "--gt", str(gt), "--out", str(out)])
-    assert rc == EXIT_ERROR
+    assert main(args) == EXIT_ERROR
     assert "gt/base.tum:2: column 2: value is 'nan'" in _error_line(capsys)
     assert not out.exists()
 
@@ -352,6 +349,25 @@ def test_data_rig_from_the_video_folder(tmp_path):
     args = Namespace(gt=None, video=str(tmp_path / "video.mp4"))
     assert cmd_solve.data_rig_fingerprint(args) == "feedfeedfeedfeed"
     assert cmd_solve.data_rig_fingerprint(Namespace(gt=None, video=None)) is None
+    # ``simulate`` writes truth.json beside camera.tum too: a trajectory from that folder carries its rig
+    args = Namespace(gt=None, video=None, trajectory=str(tmp_path / "camera.tum"))
+    assert cmd_solve.data_rig_fingerprint(args) == "feedfeedfeedfeed"
+
+
+def test_stamps_in_nanoseconds_are_refused_before_compute(tmp_path, capsys):
+    """A TUM file with ns stamps read as seconds (frames 3e7 s apart) sized the camera spline by its span: 22 GB
+    of memory in two minutes (``solve``), a 29 TiB allocation error (``simulate --base-trajectory``)."""
+    tr = read_tum(DATA / "traj_small.tum")
+    bad = tmp_path / "ns.tum"
+    write_tum(bad, Trajectory((tr.t + 1.4e9) * 1e9, tr.T))
+    out = tmp_path / "out"
+    rc = main(["solve", "--trajectory", str(bad), "--exact-rig", str(ROOT / "configs" / "rig.yaml"), "--out", str(out)])
+    assert rc == EXIT_ERROR
+    assert "Stamps must be in seconds" in _error_line(capsys)
+    rc = main(["simulate", "--base-trajectory", str(bad), "--out", str(out), "--no-progress"])
+    assert rc == EXIT_ERROR
+    assert "stamps must be in seconds" in _error_line(capsys)
+    assert not out.exists()
 
 
 def test_static_vo_library_result_is_unreliable():

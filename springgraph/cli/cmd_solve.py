@@ -169,17 +169,16 @@ def load_spring_model(model_path: str | None, exact_rig: str | None, data_rig_fi
 
 
 def data_rig_fingerprint(args: argparse.Namespace) -> str | None:
-    """The rig fingerprint the inputs carry: ``--gt DIR/truth.json``, else the ``truth.json`` beside ``--video``
-    (``springgraph simulate --video`` writes both into one folder); None for real data."""
+    """The rig fingerprint the inputs carry: ``--gt DIR/truth.json``, else the ``truth.json`` beside ``--video`` or
+    ``--trajectory`` (``springgraph simulate [--video]`` writes them into one folder); None for real data."""
     from springgraph.recording import folder_rig_fingerprint  # lazy import: after the output check (module docstring)
 
     if args.gt:
         fp = folder_rig_fingerprint(args.gt)
         if fp is not None:
             return fp
-    if args.video:
-        return folder_rig_fingerprint(Path(args.video).parent)
-    return None
+    data = args.video or getattr(args, "trajectory", None)
+    return folder_rig_fingerprint(Path(data).parent) if data else None
 
 
 def exit_status(reliable: bool, strict: bool) -> int:
@@ -227,7 +226,6 @@ def run_video(args: argparse.Namespace) -> int:
     from springgraph.vo import check_vo_inputs  # lazy import: after the output check (module docstring)
 
     cfg = solve_config(args)
-    truth = read_truth(args)  # a bad --gt folder fails here, before the VO and the solve
     check_range(args.stride, Range(1, 1e6), "--stride")
     if args.readout_ms != 0 and args.vo != "klt_ba":
         raise ConfigError(f"--readout-ms is used by --vo klt_ba only (got --vo {args.vo})")
@@ -235,6 +233,7 @@ def run_video(args: argparse.Namespace) -> int:
     _, intrinsics = check_vo_inputs(args.video, args.intrinsics)
     progress = Progress.off() if args.quiet else Progress()
     model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
+    truth = read_truth(args)  # a bad --gt folder fails here, before the VO and the solve
     solved = solve_video(args.video, args.intrinsics, model, cfg, vo_method=args.vo, stride=args.stride,
                          cache_dir=args.vo_cache, progress=progress,
                          readout_s=None if args.readout_ms is None else args.readout_ms / 1000.0)
@@ -284,8 +283,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = solve_config(args)
     vo = read_trajectory(args.trajectory)
     select_vo_segment(vo, cfg.max_vo_gap, cfg.min_vo_segment)  # VO gaps: refused before the model loads
+    model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))  # checks --gt's rig
     truth = read_truth(args)  # a bad --gt folder fails here, before the solve
-    model = load_spring_model(args.model, args.exact_rig, data_rig_fingerprint(args))
     progress = Progress.off() if args.quiet else Progress()
     result = solve(vo, model, cfg, progress=progress)  # VO gaps: every segment solved, pooled
     metrics = ground_truth_metrics_from_dir(result, vo, args.gt) if args.gt else None
