@@ -69,7 +69,8 @@ class SampleRobust:
                 k = self.huber_k
                 out = x > k
                 c = np.ones_like(x)
-                c[out] = np.sqrt(2.0 * k * x[out] - k * k) / x[out]
+                with np.errstate(invalid="ignore", over="ignore"):  # an LM trial's inf residual: NaN cost, rejected
+                    c[out] = np.sqrt(2.0 * k * x[out] - k * k) / x[out]
                 w = w * c[:, None]
             self._r_err, self._stamp_err = w, self.batch.n_evaluations
         return self._r_err
