@@ -151,7 +151,12 @@ def read_euroc_gt(path: PathLike) -> Trajectory:
     ns_arr = np.asarray(t_ns, dtype=np.int64)
     t = ns_arr.astype(np.float64) * 1e-9
     if len(ns_arr) > 1 and np.any(np.diff(ns_arr) <= 0):
-        _check_increasing(path, linenos, t)  # ns -> s is monotone, so this finds the line
+        try:
+            _check_increasing(path, linenos, t)  # ns -> s is monotone, so this finds the line
+        except FormatError as exc:  # say how the stamps were read: a comma-separated TUM file lands here
+            where = f"{exc.path}:{exc.line}: " if exc.line is not None else f"{exc.path}: "
+            raise FormatError(str(path), exc.line, str(exc)[len(where):] + " (read as EuRoC CSV: the first column "
+                              "is integer nanoseconds)") from None
     a = np.asarray(rows, dtype=np.float64)
     q_xyzw = a[:, [4, 5, 6, 3]]
     return _make_trajectory(path, t, _poses_from_rows(path, linenos, a[:, 0:3], q_xyzw))

@@ -23,7 +23,7 @@ from springgraph.cli.exit_codes import EXIT_ERROR, EXIT_OK, EXIT_UNRELIABLE
 from springgraph.cli.main import main
 from springgraph.errors import ConfigError, FormatError
 from springgraph.estimator import SolveConfig, SpringProblem
-from springgraph.formats import read_intrinsics, read_tum, write_tum
+from springgraph.formats import read_intrinsics, read_trajectory, read_tum, write_tum
 from springgraph.jsonable import dumps_json, write_json
 from springgraph.models.exact import ExactSpringModel
 from springgraph.physics.effects import resolve_effects
@@ -390,3 +390,13 @@ def test_rolling_shutter_beyond_the_validated_readout_is_unreliable():
     assert rolling_shutter_reason(SimpleNamespace(info={"readout_s": MAX_VALIDATED_READOUT_S})) is None
     reason = rolling_shutter_reason(SimpleNamespace(info={"readout_s": 0.025}))
     assert reason is not None and "readout 25.0 ms, beyond the 10 ms validated" in reason
+
+
+def test_comma_separated_tum_file_says_how_it_was_read(tmp_path):
+    """A TUM file with commas is read as EuRoC CSV (ns stamps): its seconds-stamps collapse to 0 ns, and the error
+    said only that 0 s does not follow 0 s."""
+    path = tmp_path / "commas.tum"
+    path.write_text("0.0,0,0,0,1,0,0,0\n0.0028,0,0,0,1,0,0,0\n0.0056,0,0,0,1,0,0,0\n")
+    with pytest.raises(FormatError, match=r"commas.tum:2: timestamp 0 s is not after .* \(read as EuRoC CSV: the "
+                                          r"first column is integer nanoseconds\)"):
+        read_trajectory(path)
