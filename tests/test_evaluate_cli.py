@@ -102,3 +102,12 @@ def test_failing_cli_writes_nothing(files, capsys):
     assert rc == 2
     assert "t_max_diff" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("flag, value", [("--t_max_diff", "-1"), ("--delta", "0")])
+def test_non_positive_matching_window_or_delta_is_refused(files, capsys, flag, value):
+    """``--t_max_diff -1`` ran to an empty association, ``--delta 0`` to a silently empty RPE."""
+    d, *_ = files
+    rc = main(["evaluate", "--ref", str(d / "ref.tum"), "--est", str(d / "ref.tum"), flag, value])
+    assert rc == 2
+    assert f"{flag} = {value} is outside the allowed range > 0" in capsys.readouterr().err

@@ -12,6 +12,7 @@ from springgraph.evaluate import evaluate_files
 from springgraph.jsonable import dumps_json
 from springgraph.outputs import check_output_file
 from springgraph.plots import render_pngs_or_warn, trajectory_figure
+from springgraph.ranges import Range, check_range
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_range(args.t_max_diff, Range(0.0, None, lo_open=True, unit="s"), "--t_max_diff")  # before anything is read
+    check_range(args.delta, Range(0.0, None, lo_open=True, unit=args.delta_unit), "--delta")
     outputs = [p for p in (args.save_json, args.plot) if p]  # checked before anything is read
     checked = [check_output_file(p, args.overwrite, inputs=[args.ref, args.est]) for p in outputs]
     if len(set(checked)) < len(checked):
