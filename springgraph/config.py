@@ -19,6 +19,7 @@ from typing import Any, TypeVar
 import yaml
 
 from springgraph.errors import ConfigError
+from springgraph.textfile import yaml_error_text
 
 __all__ = ["config_from_mapping", "read_yaml_mapping", "config_to_mapping", "non_default_items"]
 
@@ -35,7 +36,7 @@ def read_yaml_mapping(path: str | os.PathLike, what: str = "config") -> dict:
         raise ConfigError(f"{path}: not a YAML file of {what} options: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
                           f"offset {exc.start})") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
+        raise ConfigError(f"{path}: invalid YAML: {yaml_error_text(exc)}") from None
     if raw is None:
         return {}
     if not isinstance(raw, dict):

@@ -46,6 +46,7 @@ from springgraph.physics.effects import resolve_effects
 from springgraph.ranges import Range, check_range
 from springgraph.resources import config_path
 from springgraph.stiffness import beam_stiffness, coil_stiffness
+from springgraph.textfile import yaml_error_text
 
 __all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "coil_stiffness", "DEFAULT_RIG_PATH", "DECOUPLED_RIG_PATH"]
 
@@ -370,5 +371,5 @@ def load_rig(path: str | os.PathLike | None = None) -> Rig:
     try:
         d = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
+        raise ConfigError(f"{path}: invalid YAML: {yaml_error_text(exc)}") from None
     return rig_from_dict(d, source=str(path))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from springgraph.errors import FormatError
 
-__all__ = ["read_text", "data_lines", "parse_floats"]
+__all__ = ["read_text", "data_lines", "parse_floats", "yaml_error_text"]
 
 PathLike = str | os.PathLike
 
@@ -58,3 +58,11 @@ def parse_floats(path: PathLike, lineno: int, fields: list[str]) -> list[float]:
             raise FormatError(str(path), lineno, f"column {k + 1}: value is {tok!r} (NaN/inf not allowed)")
         values.append(v)
     return values
+
+
+def yaml_error_text(exc: Exception) -> str:
+    """One line for a PyYAML error: ``line L, column C: problem`` (1-based) where PyYAML marks it, else its first line;
+    PyYAML's own text spans several lines (a quoted snippet and a caret)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).split("\n")[0]
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}" if mark is not None else problem

@@ -400,3 +400,17 @@ def test_comma_separated_tum_file_says_how_it_was_read(tmp_path):
     with pytest.raises(FormatError, match=r"commas.tum:2: timestamp 0 s is not after .* \(read as EuRoC CSV: the "
                                           r"first column is integer nanoseconds\)"):
         read_trajectory(path)
+
+
+def test_malformed_yaml_is_one_line_with_its_position(tmp_path, capsys):
+    """PyYAML's message spans four lines (a quoted snippet and a caret); the error is one line with line and column."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("max_iterations: 5\nreweight: c: d\n")
+    out = tmp_path / "out"
+    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
+               "--config", str(bad), "--out", str(out)])
+    assert rc == EXIT_ERROR
+    assert "bad.yaml: invalid YAML: line 2, column 12: mapping values are not allowed here" in _error_line(capsys)
+    assert main(["simulate", "--seconds", "2", "--rig", str(bad), "--out", str(out), "--no-progress"]) == EXIT_ERROR
+    assert "bad.yaml: invalid YAML: line 2, column 12:" in _error_line(capsys)
+    assert not out.exists()
