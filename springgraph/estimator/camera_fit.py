@@ -314,8 +314,8 @@ def camera_smoothing_weight(config: SolveConfig, vo: Trajectory, dt: float,
     gcv_info = None
     if isinstance(lam, str):  # "auto" (SolveConfig rejects any other string)
         lam, gcv_info = choose_camera_smoothing(vo, dt, order)
-        if config.camera_smoothing_per_channel:
-            lam = (gcv_info["lambda_rot"], gcv_info["lambda_pos"])
+        if config.camera_smoothing_per_channel:  # (camera_smoothing_pos_factor: experimental, default 1)
+            lam = (gcv_info["lambda_rot"], gcv_info["lambda_pos"] * config.camera_smoothing_pos_factor)
         lam = tuple(x if x > 1e-3 else 0.0 for x in lam) if isinstance(lam, tuple) else (lam if lam > 1e-3 else 0.0)
     if isinstance(lam, tuple):
         return (None if max(lam) == 0.0 else tuple(float(x) * config.camera_smoothing_factor for x in lam)), gcv_info

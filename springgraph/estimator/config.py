@@ -87,7 +87,7 @@ SOLVE_RANGES: dict[str, Range] = {
     "consistency_spacing_scale": _POS, "consistency_halves": _POS,
     "consistency_groups": Range(2, 1e4),
     "camera_knot_spacing": Range(0.0, 10.0, lo_open=True, unit="s"),
-    "camera_smoothing": Range(0.0, None), "camera_smoothing_factor": _POS,
+    "camera_smoothing": Range(0.0, None), "camera_smoothing_factor": _POS, "camera_smoothing_pos_factor": _POS,
     "huber_k": _POS, "physics_huber_k": _POS,
     "vo_sigma_rot": Range(0.0, None, lo_open=True, unit="rad"), "vo_sigma_trans": _POS,
     "physics_sigma_lin": Range(0.0, None, lo_open=True, unit="m/s^2"),
@@ -145,6 +145,7 @@ class SolveConfig:
     camera_knot_spacing: float | None = None  # s; None: the VO frame interval (median), see SpringProblem
     camera_smoothing: float | str | None = "auto"  # lambda (unitless ratio); "auto": GCV (choose_camera_smoothing); None/0: off
     camera_smoothing_factor: float = 1.0  # multiplies the chosen lambda
+    camera_smoothing_pos_factor: float = 1.0  # experimental: also multiplies the position channel's per-channel lambda (BENCH.md, "Noise-induced scale bias")
     camera_smoothing_per_channel: bool = True  # "auto": GCV's own lambda for rotation and for position
     huber_k: float | None = 1.345  # VO Huber threshold in whitened units; None: plain Gaussian
     vo_sigma_rot: float | None = None  # rad; None: estimated robustly from the stage-one residuals
