@@ -71,3 +71,19 @@ def test_factor_must_smooth_more(factor):
     """The term solves the more-smoothed side only: a factor of 1 or below is refused."""
     with pytest.raises(ConfigError):
         SolveConfig.from_dict({"smoothing_systematic_factor": factor})
+
+
+def test_position_factor_scales_only_the_position_channels_weight(rig):
+    """``camera_smoothing_pos_factor`` (experimental) multiplies GCV's position-channel lambda and leaves the
+    rotation channel's as GCV chose it."""
+    # lazy import: only this test reads stage one's weight directly
+    from springgraph.estimator.camera_fit import camera_smoothing_weight
+
+    vo = _vo(rig, 30.0)
+    dt = float(np.median(np.diff(vo.t)))
+    (rot1, pos1), _ = camera_smoothing_weight(SolveConfig(), vo, dt, 4)
+    (rot3, pos3), _ = camera_smoothing_weight(SolveConfig(camera_smoothing_pos_factor=3.0), vo, dt, 4)
+    assert pos1 > 0
+    assert rot3 == rot1 and pos3 == pytest.approx(3.0 * pos1, rel=1e-12)
+    with pytest.raises(ConfigError, match="camera_smoothing_pos_factor"):
+        SolveConfig(camera_smoothing_pos_factor=0.0)
