@@ -1,7 +1,7 @@
 """``solve --video`` on blurred and rolling-shutter clips: error, sigma and coverage per clip (benchmark, not a test).
 
     python benchmarks/bench_video_effects.py [--clips C1 C2 C3 A1 A2] [--effects sharp blur rs all]
-        [--seconds 12] [--exposure-ms 8] [--readout-ms 25] [--noise 6000 5] [--out DIR]
+        [--seconds 12] [--exposure-ms 8] [--readout-ms 25] [--noise 6000 5] [--config SOLVE.yaml] [--out DIR]
 
 Issue 15 asks what motion blur and rolling shutter do to a video result, and that the sigmas cover the
 truth (>= 95 %) either way. Each clip is one of the five of docs/BENCH.md, "From video" (pattern and
@@ -18,7 +18,8 @@ Each is solved as the demo solves (``klt_ba`` VO, the shipped DFN, ``dense_gravi
 printed: the VO's pose jitter against the rendered truth (:mod:`springgraph.pose_jitter`: Sim(3)
 aligned, 1 Hz high-pass) in mm / deg and in % of the spring swing, err_s, err_G, the reported
 relative scale sigma and gravity sigma, whether the truth is inside 3 sigma (scale / gravity),
-``reliable``, and the time. A VO or solve failure is a row with its message. ``--out`` keeps the
+``reliable``, and the time. A VO or solve failure is a row with its message. ``--config``: a solve YAML
+whose fields replace the defaults (``dense_gravity: true`` unless it says otherwise). ``--out`` keeps the
 clips, VO caches and ``rows.json``.
 """
 
@@ -35,6 +36,7 @@ import numpy as np
 import torch
 
 from springgraph.bench_sim import ground_truth_metrics
+from springgraph.config import read_yaml_mapping
 from springgraph.errors import SpringgraphError
 from springgraph.estimator import SolveConfig
 from springgraph.formats import CameraIntrinsics
@@ -58,7 +60,7 @@ def effect_settings(name: str, args: argparse.Namespace) -> RenderSettings:
     return RenderSettings(exposure_s=exposure, readout_s=readout, noise=noise, scene=SceneKind.RICH)
 
 
-def run_one(clip: str, effect: str, args: argparse.Namespace, model, out: Path) -> dict:
+def run_one(clip: str, effect: str, args: argparse.Namespace, model, out: Path, config: SolveConfig) -> dict:
     """Simulate, render, solve one clip with one effect; the row's numbers."""
     pattern, seed = clip[0], int(clip[1:])
     rig = load_rig(DEFAULT_RIG_PATH)
@@ -76,7 +78,7 @@ def run_one(clip: str, effect: str, args: argparse.Namespace, model, out: Path) 
     t0 = time.perf_counter()
     try:
         solved = solve_video(rendered.video_path, rendered.intrinsics_path, model,
-                             config=SolveConfig(dense_gravity=True), vo_method="klt_ba",
+                             config=config, vo_method="klt_ba",
                              cache_dir=out / f"{clip}_{effect}_vo", progress=False, readout_s=settings.readout_s)
     except SpringgraphError as exc:
         row.update(failed=str(exc), solve_s=time.perf_counter() - t0)
@@ -138,6 +140,7 @@ def main() -> None:
     ap.add_argument("--exposure-ms", type=float, default=8.0)
     ap.add_argument("--readout-ms", type=float, default=25.0)
     ap.add_argument("--noise", nargs=2, type=float, default=(6000.0, 5.0), metavar=("FULL_WELL_E", "READ_E"))
+    ap.add_argument("--config", type=Path, default=None, help="solve YAML (default: dense_gravity: true)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -146,13 +149,15 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     rig = load_rig(DEFAULT_RIG_PATH)
     model = load_model(default_model_path(), expected_rig_fingerprint=rig.fingerprint())
+    fields = {"dense_gravity": True} | (read_yaml_mapping(args.config, "solve") if args.config else {})
+    config = SolveConfig(**fields)
     print(f"clips {' '.join(args.clips)}, {args.seconds:g} s, 320x240, 30 fps, smooth base, shipped DFN, klt_ba, "
           f"dense_gravity; blur {args.exposure_ms:g} ms, rolling shutter {args.readout_ms:g} ms (told), "
           f"noise {args.noise[0]:g} / {args.noise[1]:g} e-; files in {out}")
     rows = []
     cases = [(c, e) for e in args.effects for c in args.clips]
     for clip, eff in progress_bar(cases, desc="bench video effects", unit="clip"):
-        rows.append(run_one(clip, eff, args, model, out))
+        rows.append(run_one(clip, eff, args, model, out, config))
         (out / "rows.json").write_text(json.dumps(rows, indent=1, default=float), encoding="utf-8")
     print(table(rows))
     print()
