@@ -60,10 +60,9 @@ def effect_settings(name: str, args: argparse.Namespace) -> RenderSettings:
     return RenderSettings(exposure_s=exposure, readout_s=readout, noise=noise, scene=SceneKind.RICH)
 
 
-def run_one(clip: str, effect: str, args: argparse.Namespace, model, out: Path, config: SolveConfig) -> dict:
+def run_one(clip: str, effect: str, args: argparse.Namespace, rig, model, out: Path, config: SolveConfig) -> dict:
     """Simulate, render, solve one clip with one effect; the row's numbers."""
     pattern, seed = clip[0], int(clip[1:])
-    rig = load_rig(DEFAULT_RIG_PATH)
     sim = simulate(rig, pattern, seconds=args.seconds, seed=seed, handheld=0.0)
     swing = swing_rms(sim.arrays["e"])
     camera = Trajectory(sim.t, sim.arrays["T_w_c"], name="camera (truth)")
@@ -150,14 +149,14 @@ def main() -> None:
     rig = load_rig(DEFAULT_RIG_PATH)
     model = load_model(default_model_path(), expected_rig_fingerprint=rig.fingerprint())
     fields = {"dense_gravity": True} | (read_yaml_mapping(args.config, "solve") if args.config else {})
-    config = SolveConfig(**fields)
+    config = SolveConfig.from_dict(fields, str(args.config or "bench_video_effects"))
     print(f"clips {' '.join(args.clips)}, {args.seconds:g} s, 320x240, 30 fps, smooth base, shipped DFN, klt_ba, "
           f"dense_gravity; blur {args.exposure_ms:g} ms, rolling shutter {args.readout_ms:g} ms (told), "
           f"noise {args.noise[0]:g} / {args.noise[1]:g} e-; files in {out}")
     rows = []
     cases = [(c, e) for e in args.effects for c in args.clips]
     for clip, eff in progress_bar(cases, desc="bench video effects", unit="clip"):
-        rows.append(run_one(clip, eff, args, model, out, config))
+        rows.append(run_one(clip, eff, args, rig, model, out, config))
         (out / "rows.json").write_text(json.dumps(rows, indent=1, default=float), encoding="utf-8")
     print(table(rows))
     print()

@@ -58,7 +58,8 @@ def _poses_from_rows(path: PathLike, linenos: list[int], p: np.ndarray, q_xyzw: 
     return T
 
 
-def _check_increasing(path: PathLike, linenos: list[int], t: np.ndarray) -> None:
+def _check_increasing(path: PathLike, linenos: list[int], t: np.ndarray, read_as: str = "") -> None:
+    """:class:`FormatError` at the first stamp of ``t`` [s] not after the one before; ``read_as`` ends the message."""
     if len(t) > 1:
         dt = np.diff(t)
         if np.any(dt <= 0):
@@ -66,7 +67,8 @@ def _check_increasing(path: PathLike, linenos: list[int], t: np.ndarray) -> None
             raise FormatError(
                 str(path),
                 linenos[i],
-                f"timestamp {fmt_num(t[i])} s is not after the previous one ({fmt_num(t[i - 1])} s, line {linenos[i - 1]})",
+                f"timestamp {fmt_num(t[i])} s is not after the previous one ({fmt_num(t[i - 1])} s, line {linenos[i - 1]})"
+                f"{read_as}",
             )
 
 
@@ -151,12 +153,8 @@ def read_euroc_gt(path: PathLike) -> Trajectory:
     ns_arr = np.asarray(t_ns, dtype=np.int64)
     t = ns_arr.astype(np.float64) * 1e-9
     if len(ns_arr) > 1 and np.any(np.diff(ns_arr) <= 0):
-        try:
-            _check_increasing(path, linenos, t)  # ns -> s is monotone, so this finds the line
-        except FormatError as exc:  # say how the stamps were read: a comma-separated TUM file lands here
-            where = f"{exc.path}:{exc.line}: " if exc.line is not None else f"{exc.path}: "
-            raise FormatError(str(path), exc.line, str(exc)[len(where):] + " (read as EuRoC CSV: the first column "
-                              "is integer nanoseconds)") from None
+        # ns -> s is monotone, so this finds the line; a comma-separated TUM file lands here: say how it was read
+        _check_increasing(path, linenos, t, " (read as EuRoC CSV: the first column is integer nanoseconds)")
     a = np.asarray(rows, dtype=np.float64)
     q_xyzw = a[:, [4, 5, 6, 3]]
     return _make_trajectory(path, t, _poses_from_rows(path, linenos, a[:, 0:3], q_xyzw))

@@ -42,7 +42,7 @@ from springgraph.motion import BaseState
 from springgraph.spline import SplitPoseSpline
 from springgraph.spline_fit import fit_pose_spline
 from springgraph.textfile import read_text
-from springgraph.trajectory import Trajectory
+from springgraph.trajectory import Trajectory, frame_interval_problem
 
 __all__ = [
     "TUM_RGBD_CITATION", "SAMPLES_PER_KNOT", "TAIL_S", "Mount", "RecordedBaseMotion", "read_recording",
@@ -108,21 +108,14 @@ def recording_citation(path: str | Path) -> str:
 # ---------------------------------------------------------------------------------------- windows
 
 
-MAX_SAMPLE_INTERVAL_S = 1.0
-"""The longest median interval [s] of a replayed recording: motion capture runs at 30-1000 Hz; longer intervals are
-stamps in ns, us or ms read as seconds."""
-
-
 def _rate(traj: Trajectory) -> float:
     """Median sample interval [s]."""
     if len(traj) < 3:
         raise ConfigError(f"recording {traj.name}: needs at least 3 poses, has {len(traj)}")
-    dt = float(np.median(np.diff(traj.t)))
-    if dt > MAX_SAMPLE_INTERVAL_S:  # before anything is sized by the span (it would be millions of seconds)
-        raise ConfigError(f"recording {traj.name}: samples {dt:.4g} s apart (median), more than {MAX_SAMPLE_INTERVAL_S:g} s: "
-                          f"stamps must be in seconds (TUM); stamps in ns or ms read this way (EuRoC CSV ns stamps "
-                          f"are converted)")
-    return dt
+    units = frame_interval_problem(traj.t)  # before anything is sized by the span
+    if units:
+        raise ConfigError(f"recording {traj.name}: {units}")
+    return float(np.median(np.diff(traj.t)))
 
 
 def _segment(t: np.ndarray, lo: float, hi: float, gap: float, name: str) -> tuple[int, int]:

@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from springgraph.atomic import atomic_output_file
+from springgraph.config import read_yaml_mapping
 from springgraph.constants import GRAVITY
 from springgraph.errors import ConfigError
 from springgraph.jsonable import to_jsonable
@@ -46,7 +47,6 @@ from springgraph.physics.effects import resolve_effects
 from springgraph.ranges import Range, check_range
 from springgraph.resources import config_path
 from springgraph.stiffness import beam_stiffness, coil_stiffness
-from springgraph.textfile import yaml_error_text
 
 __all__ = ["Rig", "load_rig", "rig_from_dict", "beam_stiffness", "coil_stiffness", "DEFAULT_RIG_PATH", "DECOUPLED_RIG_PATH"]
 
@@ -361,15 +361,4 @@ def rig_from_dict(d: dict, source: str = "<dict>") -> Rig:
 def load_rig(path: str | os.PathLike | None = None) -> Rig:
     """Load a rig YAML (default: the shipped ``rig.yaml``); :class:`ConfigError` names the file on failure."""
     path = Path(path) if path is not None else DEFAULT_RIG_PATH
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read rig file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a rig YAML file: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
-                          f"offset {exc.start})") from None
-    try:
-        d = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {yaml_error_text(exc)}") from None
-    return rig_from_dict(d, source=str(path))
+    return rig_from_dict(read_yaml_mapping(path, "rig"), source=str(path))

@@ -9,6 +9,12 @@ import numpy as np
 from springgraph.errors import TrajectoryError, fmt_num
 from springgraph.lie import inv_T
 
+MAX_FRAME_INTERVAL_S = 1.0
+"""The longest median interval [s] between poses accepted as input (VO or a replayed recording): VO slower than
+1 Hz cannot follow a spring's modes (1.5 Hz and up on the default rig), motion capture runs at 30-1000 Hz, and
+such intervals are usually stamps in ms, us or ns read as seconds, whose spans (millions of seconds) would size
+the splines beyond any memory."""
+
 
 @dataclass(frozen=True)
 class Trajectory:
@@ -68,6 +74,19 @@ class Trajectory:
         if len(other) != len(self):
             raise TrajectoryError("relative_to needs trajectories of equal length")
         return inv_T(other.T) @ self.T
+
+
+def frame_interval_problem(t: np.ndarray) -> str | None:
+    """Why stamps ``t`` [s] are not seconds of a usable rate: a median interval above :data:`MAX_FRAME_INTERVAL_S`
+    (the message says what it usually is); None when they are, or with fewer than 2 stamps."""
+    t = np.asarray(t, float)
+    if len(t) < 2:
+        return None
+    dt = float(np.median(np.diff(t)))
+    if dt <= MAX_FRAME_INTERVAL_S:
+        return None
+    return (f"poses {dt:.4g} s apart (median; span {t[-1] - t[0]:.4g} s), more than {MAX_FRAME_INTERVAL_S:g} s: "
+            f"stamps must be in seconds (TUM); stamps in ns or ms read this way (EuRoC CSV ns stamps are converted)")
 
 
 def associate(

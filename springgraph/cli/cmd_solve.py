@@ -177,7 +177,7 @@ def data_rig_fingerprint(args: argparse.Namespace) -> str | None:
         fp = folder_rig_fingerprint(args.gt)
         if fp is not None:
             return fp
-    data = args.video or getattr(args, "trajectory", None)
+    data = args.video or args.trajectory
     return folder_rig_fingerprint(Path(data).parent) if data else None
 
 

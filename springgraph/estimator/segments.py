@@ -21,9 +21,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from springgraph.errors import EstimationError
-from springgraph.trajectory import Trajectory
+from springgraph.trajectory import Trajectory, frame_interval_problem
 
-__all__ = ["MIN_GAP_FLOOR_S", "GAP_INTERVALS", "MAX_FRAME_INTERVAL_S", "VOSegment", "SegmentSelection", "default_max_gap", "split_at_gaps",
+__all__ = ["MIN_GAP_FLOOR_S", "GAP_INTERVALS", "VOSegment", "SegmentSelection", "default_max_gap", "split_at_gaps",
            "select_vo_segment", "usable_segments", "pooled_summary"]
 
 MIN_GAP_FLOOR_S = 0.25
@@ -31,11 +31,6 @@ MIN_GAP_FLOOR_S = 0.25
 
 GAP_INTERVALS = 5.0
 """The default gap threshold in median frame intervals (above :data:`MIN_GAP_FLOOR_S` for VO slower than 20 Hz)."""
-
-MAX_FRAME_INTERVAL_S = 1.0
-"""The longest median VO frame interval [s] accepted: VO slower than 1 Hz cannot follow a spring's modes
-(1.5 Hz and up on the default rig), and such intervals are usually stamps in ms, us or ns read as seconds,
-whose spans (millions of seconds) would size the camera spline beyond any memory."""
 
 USED = "solved"
 TOO_SHORT = "dropped: shorter than min_vo_segment"
@@ -119,13 +114,9 @@ def select_vo_segment(vo: Trajectory, max_gap: float | None = None, min_duration
     segment is at least ``min_duration`` long (the message lists the segments).
     """
     t = vo.t
-    if len(t) >= 2:
-        dt = float(np.median(np.diff(t)))
-        if dt > MAX_FRAME_INTERVAL_S:
-            raise EstimationError(
-                f"VO frames are {dt:.4g} s apart (median; span {t[-1] - t[0]:.4g} s): more than "
-                f"{MAX_FRAME_INTERVAL_S:g} s, too slow for the spring's motion. Stamps must be in seconds "
-                f"(TUM); a file whose stamps are in ns or ms reads this way (EuRoC CSV stamps in ns are converted)")
+    units = frame_interval_problem(t)  # before anything is sized by the span
+    if units:
+        raise EstimationError(f"VO {units}")
     gap = default_max_gap(t) if max_gap is None else float(max_gap)
     ranges = split_at_gaps(t, gap)
     if len(ranges) <= 1:
