@@ -34,6 +34,8 @@ from springgraph.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
+SOLVE_SMALL_VO = ["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml")]
+"""``springgraph solve`` of the small test VO with the default rig's exact model (the options each test adds follow)."""
 
 
 def _strict_loads(text: str):
@@ -161,8 +163,7 @@ def test_solver_config_values_checked_with_range(tmp_path, capsys):
     cfg = tmp_path / "solve.yaml"
     cfg.write_text("max_iterations: 0\n")
     out = tmp_path / "out"
-    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
-               "--config", str(cfg), "--out", str(out)])
+    rc = main(SOLVE_SMALL_VO + ["--config", str(cfg), "--out", str(out)])
     assert rc == EXIT_ERROR
     assert "solve.yaml: max_iterations = 0 is outside the allowed range [1, 1e+06]" in _error_line(capsys)
     assert not out.exists()
@@ -307,8 +308,7 @@ def test_bad_gt_folder_fails_before_the_solve(tmp_path, monkeypatch, capsys):
     gt = tmp_path / "gt"
     gt.mkdir()
     out = tmp_path / "out"
-    args = ["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
-            "--gt", str(gt), "--out", str(out)]
+    args = SOLVE_SMALL_VO + ["--gt", str(gt), "--out", str(out)]
     assert main(args) == EXIT_ERROR
     assert "gt/base.tum: file not found" in _error_line(capsys)
     (gt / "base.tum").write_text("0 0 0 0 0 0 0 1\n1 nan 0 0 0 0 0 1\n")
@@ -326,9 +326,8 @@ def test_binary_rig_and_config_files_are_refused_in_one_line(tmp_path, capsys):
     cfg.write_bytes(junk)
     out = tmp_path / "out"
     assert main(["simulate", "--seconds", "2", "--rig", str(rig), "--out", str(out), "--no-progress"]) == EXIT_ERROR
-    assert "rig.yaml: not a rig YAML file: not UTF-8 text (byte 0x" in _error_line(capsys)
-    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
-               "--config", str(cfg), "--out", str(out)])
+    assert "rig.yaml: not a YAML file of rig options: not UTF-8 text (byte 0x" in _error_line(capsys)
+    rc = main(SOLVE_SMALL_VO + ["--config", str(cfg), "--out", str(out)])
     assert rc == EXIT_ERROR
     assert "solve.yaml: not a YAML file of solve options: not UTF-8 text (byte 0x" in _error_line(capsys)
     assert not out.exists()
@@ -346,9 +345,9 @@ def test_bad_stride_is_refused_first(tmp_path, capsys):
 def test_data_rig_from_the_video_folder(tmp_path):
     """``simulate --video`` writes truth.json beside video.mp4: that folder's rig is the data's rig."""
     (tmp_path / "truth.json").write_text(json.dumps({"rig_fingerprint": "feedfeedfeedfeed"}))
-    args = Namespace(gt=None, video=str(tmp_path / "video.mp4"))
+    args = Namespace(gt=None, video=str(tmp_path / "video.mp4"), trajectory=None)
     assert cmd_solve.data_rig_fingerprint(args) == "feedfeedfeedfeed"
-    assert cmd_solve.data_rig_fingerprint(Namespace(gt=None, video=None)) is None
+    assert cmd_solve.data_rig_fingerprint(Namespace(gt=None, video=None, trajectory=None)) is None
     # ``simulate`` writes truth.json beside camera.tum too: a trajectory from that folder carries its rig
     args = Namespace(gt=None, video=None, trajectory=str(tmp_path / "camera.tum"))
     assert cmd_solve.data_rig_fingerprint(args) == "feedfeedfeedfeed"
@@ -363,7 +362,8 @@ def test_stamps_in_nanoseconds_are_refused_before_compute(tmp_path, capsys):
     out = tmp_path / "out"
     rc = main(["solve", "--trajectory", str(bad), "--exact-rig", str(ROOT / "configs" / "rig.yaml"), "--out", str(out)])
     assert rc == EXIT_ERROR
-    assert "Stamps must be in seconds" in _error_line(capsys)
+    err = _error_line(capsys)
+    assert err.startswith("springgraph solve: error: VO poses ") and "stamps must be in seconds" in err
     rc = main(["simulate", "--base-trajectory", str(bad), "--out", str(out), "--no-progress"])
     assert rc == EXIT_ERROR
     assert "stamps must be in seconds" in _error_line(capsys)
@@ -407,8 +407,7 @@ def test_malformed_yaml_is_one_line_with_its_position(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("max_iterations: 5\nreweight: c: d\n")
     out = tmp_path / "out"
-    rc = main(["solve", "--trajectory", str(DATA / "traj_small.tum"), "--exact-rig", str(ROOT / "configs" / "rig.yaml"),
-               "--config", str(bad), "--out", str(out)])
+    rc = main(SOLVE_SMALL_VO + ["--config", str(bad), "--out", str(out)])
     assert rc == EXIT_ERROR
     assert "bad.yaml: invalid YAML: line 2, column 12: mapping values are not allowed here" in _error_line(capsys)
     assert main(["simulate", "--seconds", "2", "--rig", str(bad), "--out", str(out), "--no-progress"]) == EXIT_ERROR
